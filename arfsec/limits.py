@@ -1,0 +1,59 @@
+"""Every bound arfsec enforces on outside input, in one place.
+
+Limits are checked while streaming and before allocating, so a hostile package fails fast
+and in bounded memory. Defaults are generous for real avatars (a 100k-vertex body with a
+few hundred blendshapes and 4k textures is well inside them) and tight for bombs.
+Raise a limit only for input you trust: `Limits(max_entry_size=8 * GiB)`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+__all__ = ["DEFAULT_LIMITS", "GiB", "KiB", "Limits", "MiB"]
+
+KiB = 1024
+MiB = 1024 * KiB
+GiB = 1024 * MiB
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    # Zip container. 65,535 is the classic zip entry limit; allowing ZIP64 counts beyond it
+    # but capping at 100k keeps a central-directory parse under ~0.3 s and ~50 MB.
+    max_entries: int = 100_000
+    # Size of the central directory we are willing to read into memory.
+    max_central_directory: int = 64 * MiB
+    # One entry's uncompressed size. The largest real item is a dense weight tensor
+    # (100k vertices x 100 joints x 4 bytes = 40 MB); 4 GiB leaves room for video textures.
+    max_entry_size: int = 4 * GiB
+    # Sum of all uncompressed sizes in one package.
+    max_total_size: int = 16 * GiB
+    # DEFLATE ratio cap. Real meshes and JSON compress 2-20x; bombs reach 1000x.
+    max_compression_ratio: float = 200.0
+    # The ratio cap applies only above this size: tiny JSON entries can compress far better.
+    ratio_exempt_below: int = 1 * MiB
+    # Entry names: bytes of UTF-8 and path components.
+    max_name_length: int = 1024
+    max_path_depth: int = 32
+
+    # JSON documents (arf.json, manifests, policies).
+    max_json_size: int = 64 * MiB
+    max_json_depth: int = 64
+
+    # Binary items.
+    max_tensor_dims: int = 8
+    max_tensor_elements: int = 1 << 30  # 4 GiB of float32
+    max_glb_size: int = 2 * GiB
+    max_gltf_accessor_count: int = 1 << 26  # 67M elements per accessor
+    max_gltf_nodes: int = 100_000
+
+    # Document model: per-collection item counts (a 100k-node scene is far beyond any avatar).
+    max_collection_items: int = 100_000
+
+    def with_(self, **changes: int | float) -> Limits:
+        """A copy with some limits changed; named so call sites read as intent."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+DEFAULT_LIMITS = Limits()
