@@ -38,7 +38,8 @@ class Limits:
     max_path_depth: int = 32
 
     # JSON documents (arf.json, manifests, policies).
-    max_json_size: int = 64 * MiB
+    # arf.json of a 100k-node scene is about 20 MB; manifests and policies are far smaller.
+    max_json_size: int = 32 * MiB
     max_json_depth: int = 64
 
     # Binary items.
@@ -47,9 +48,22 @@ class Limits:
     max_glb_size: int = 2 * GiB
     max_gltf_accessor_count: int = 1 << 26  # 67M elements per accessor
     max_gltf_nodes: int = 100_000
+    # Decoded bytes of one glTF accessor. An accessor without a bufferView (zero-filled, or
+    # sparse over zeros) is backed by no input bytes, so without this a few bytes of JSON
+    # could ask for count x MAT4 = 4 GiB. 1 GiB is ~90M float32 VEC3 vertices.
+    max_gltf_accessor_bytes: int = 1 * GiB
 
     # Document model: per-collection item counts (a 100k-node scene is far beyond any avatar).
     max_collection_items: int = 100_000
+
+    # AAU animation streams (arfsec.stream). Declared payload length of one unit: the layout's
+    # largest sample (JOINT with velocities, 65,536 entries) is 9 + 65,536 x 130 B = 8.1 MiB, a
+    # real one (100 joints) 13 KB. 1 MiB still fits 8,000 joints with velocities and every
+    # blendshape sample the layout allows; it bounds what the live parser buffers per unit.
+    max_aau_payload: int = 1 * MiB
+    # Units in one stream decoded at once: 2 h of a 90 Hz face + body + landmark capture. The
+    # per-unit decoder spends ~0.5 KB of Python objects per unit, so this keeps it near 1 GB.
+    max_aau_units: int = 2_000_000
 
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""

@@ -1,0 +1,3 @@
+from arfsec.cli import main
+
+main()

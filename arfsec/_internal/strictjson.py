@@ -1,0 +1,158 @@
+"""Strict I-JSON parsing (RFC 7493) with the position of every problem.
+
+Signatures and policies depend on every reader seeing the same values, so a document with
+duplicate keys (which copy wins?), NaN/Infinity (not JSON), integers beyond 2**53 (silently
+rounded by most readers) or floats beyond binary64 range is refused, never repaired.
+
+One tokenising pass checks structure (depth, duplicate keys, number ranges, bare constants)
+and locates the problem; then the C parser builds the values. The C parser alone would
+raise `RecursionError` on deeply nested input and cannot say where a duplicate key sits.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from typing import Any
+
+from arfsec.errors import JsonError, LimitExceeded
+from arfsec.limits import DEFAULT_LIMITS, Limits
+
+__all__ = ["dumps_canonical_form", "loads"]
+
+I_JSON_MAX_INT = 2**53 - 1
+
+_TOKEN = re.compile(
+    r"""
+    (?P<ws>[ \t\r\n]+)
+  | (?P<str>"[^"\\\x00-\x1f]*(?:\\.[^"\\\x00-\x1f]*)*")
+  | (?P<num>-?(?:0|[1-9][0-9]*)(?P<frac>\.[0-9]+)?(?P<exp>[eE][+-]?[0-9]+)?)
+  | (?P<punct>[\[\]{}:,])
+  | (?P<lit>true|false|null)
+    """,
+    re.VERBOSE,
+)
+_BAD_CONSTANT = re.compile(r"-?(?:NaN|Infinity|inf|nan)")
+
+
+def _locate(text: str, pos: int) -> tuple[int, int]:
+    line = text.count("\n", 0, pos) + 1
+    col = pos - (text.rfind("\n", 0, pos) + 1) + 1
+    return line, col
+
+
+def _fail(text: str, message: str, pos: int) -> JsonError:
+    line, col = _locate(text, pos)
+    return JsonError(message, pos, line, col)
+
+
+def _check_number(text: str, m: re.Match[str]) -> None:
+    token = m.group("num")
+    if m.group("frac") is None and m.group("exp") is None:
+        # Integer: compare by digit count first so a 10,000-digit literal costs nothing.
+        digits = len(token.lstrip("-"))
+        if digits > 16 or abs(int(token)) > I_JSON_MAX_INT:
+            raise _fail(text, f"integer {token[:24]} is beyond the I-JSON range ±(2**53-1)",
+                        m.start())
+    elif not math.isfinite(float(token)):
+        raise _fail(text, f"number {token[:24]} is beyond the binary64 range", m.start())
+
+
+def _scan(text: str, max_depth: int) -> None:
+    """Validate structure token by token; raise JsonError at the first problem."""
+    stack: list[tuple[str, set[str]]] = []  # ("{" with keys seen) or ("[", unused)
+    expect_key = False
+    pos = 0
+    n = len(text)
+    match = _TOKEN.match
+    seen_value = False
+    while pos < n:
+        m = match(text, pos)
+        if m is None:
+            bad = _BAD_CONSTANT.match(text, pos)
+            if bad:
+                raise _fail(text, f"{bad.group()} is not a JSON value", pos)
+            ch = text[pos]
+            if ch == '"':
+                raise _fail(text, "unterminated string or control character in string", pos)
+            raise _fail(text, f"unexpected character {ch!r}", pos)
+        kind = m.lastgroup
+        if kind == "ws":
+            pos = m.end()
+            continue
+        if not stack and seen_value:
+            raise _fail(text, "extra data after the JSON value", pos)
+        if kind == "punct":
+            ch = m.group()
+            if ch in "[{":
+                if len(stack) >= max_depth:
+                    line, col = _locate(text, pos)
+                    raise LimitExceeded("max_json_depth", len(stack) + 1, max_depth,
+                                        f"line {line} column {col}")
+                stack.append((ch, set()))
+                expect_key = ch == "{"
+            elif ch in "]}":
+                if not stack or stack[-1][0] != ("[" if ch == "]" else "{"):
+                    raise _fail(text, f"unbalanced {ch!r}", pos)
+                stack.pop()
+                expect_key = False
+                if not stack:
+                    seen_value = True
+            elif ch == ",":
+                expect_key = bool(stack) and stack[-1][0] == "{"
+            pos = m.end()
+            continue
+        if kind == "str" and expect_key:
+            key = json.loads(m.group())
+            keys = stack[-1][1]
+            if key in keys:
+                raise _fail(text, f"duplicate key {key!r}", m.start())
+            keys.add(key)
+            expect_key = False
+        elif kind == "num":
+            _check_number(text, m)
+        if not stack:
+            seen_value = True
+        pos = m.end()
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON value")
+
+
+def loads(data: str | bytes | bytearray | memoryview, *, limits: Limits = DEFAULT_LIMITS) -> Any:
+    """Parse strict I-JSON; raise `JsonError` (with position) or `LimitExceeded`."""
+    size = len(data)
+    if size > limits.max_json_size:
+        raise LimitExceeded("max_json_size", size, limits.max_json_size)
+    if isinstance(data, str):
+        text = data
+    else:
+        raw = bytes(data)
+        if raw.startswith(b"\xef\xbb\xbf"):
+            raise JsonError("byte order mark before JSON text", 0, 1, 1)
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise JsonError(f"invalid UTF-8 ({e.reason})", e.start, *_locate_bytes(raw, e.start)) from None
+    _scan(text, limits.max_json_depth)
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except (ValueError, RecursionError) as e:  # the scan should have caught it: be safe anyway
+        pos = getattr(e, "pos", 0) or 0
+        raise _fail(text, str(getattr(e, "msg", e)), pos) from None
+
+
+def _locate_bytes(raw: bytes, pos: int) -> tuple[int, int]:
+    line = raw.count(b"\n", 0, pos) + 1
+    return line, pos - (raw.rfind(b"\n", 0, pos) + 1) + 1
+
+
+def dumps_canonical_form(value: Any) -> bytes:
+    """Stable, human-readable JSON for files we write (not the RFC 8785 signing form).
+
+    Two-space indent and insertion order keep diffs of `arf.json` readable; the same model
+    always serialises to the same bytes, which makes `pack` deterministic.
+    """
+    return (json.dumps(value, indent=2, ensure_ascii=False, allow_nan=False) + "\n").encode()

@@ -1,0 +1,42 @@
+"""The `arf` command line: a thin client of the library.
+
+Each command parses its options, calls one library function and renders the result;
+`ArfError` maps to exit codes (0 ok, 1 invalid input, 2 usage). Command modules import
+the heavy parts of the library inside the command body, so `arf --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from arfsec import __version__
+from arfsec.cli import package_cmds, sample_cmd
+
+app = typer.Typer(
+    name="arf",
+    help="arfsec: sign, protect, publish and animate MPEG ARF avatars (ISO/IEC 23090-39).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"arfsec {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+) -> None:
+    """arfsec command line."""
+
+
+package_cmds.register(app)
+sample_cmd.register(app)
+
+
+def main() -> None:
+    app()

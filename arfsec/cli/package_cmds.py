@@ -1,0 +1,230 @@
+"""Package commands: inspect, validate, pack, unpack, cat, schema."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.tree import Tree
+
+from arfsec.cli._output import emit_json, err, errors_handled, human_size, out, progress
+
+JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
+
+
+def _summary(pkg: Any) -> dict[str, Any]:
+    """What `inspect` shows: read from the central directory and arf.json only."""
+    doc = pkg.document
+    ix = pkg.index
+    size_of = {e.name: e.size for e in pkg.reader.entries}
+    protections = {p.id: p for p in doc.structure.protectionConfigurations or []}
+
+    def item_row(item: Any) -> dict[str, Any]:
+        row = {"id": item.id, "name": item.name, "type": item.type, "uri": item.uri,
+               "size": size_of.get(item.uri)}
+        if item.protection is not None:
+            pc = protections.get(item.protection)
+            row["protection"] = {"id": item.protection, "scheme": pc.scheme if pc else None,
+                                 "kid": pc.kid if pc else None}
+        return row
+
+    assets = []
+    for ai, a in enumerate(doc.structure.assets):
+        lods = []
+        for li, lod in enumerate(a.lods):
+            sel = ix.select(a.id, li)
+            items = ix.lod_data_items(sel)
+            lods.append({
+                "name": lod.name,
+                "meshes": [{"id": m, "name": getattr(ix.meshes.get(m), "name", None)} for m in lod.meshes],
+                "skins": lod.skins, "skeletons": lod.skeletons, "blendshapeSets": lod.blendshapeSets,
+                "landmarkSets": lod.landmarkSets, "textureSets": lod.textureSets,
+                "items": [item_row(i) for i in items],
+                "bytes": sum(size_of.get(i.uri, 0) for i in items),
+                "protected_items": sum(1 for i in items if i.protection is not None),
+            })
+        assets.append({"index": ai, "id": a.id, "name": a.name, "isMain": bool(a.isMain), "lods": lods})
+    c = doc.components
+    counts = {k: len(getattr(c, k) or []) for k in ("nodes", "skeletons", "skins", "meshes", "blendshapeSets",
+                                                    "landmarkSets", "textureSets", "mappings")}
+    skel_sizes = {s.id: len(s.joints) for s in c.skeletons or []}
+    shape_counts = {b.id: len(b.shapes) for b in c.blendshapeSets or []}
+    lic = doc.metadata.license
+    pre = doc.preamble
+    return {
+        "metadata": {"name": doc.metadata.name, "id": doc.metadata.id, "age": doc.metadata.age,
+                     "gender": doc.metadata.gender},
+        "license": lic.model_dump(mode="json", exclude_none=True) if lic else None,
+        "preamble": {
+            "signature": pre.signature, "version": pre.version,
+            "supportedAnimations": pre.supportedAnimations.model_dump(mode="json", exclude_none=True)
+            if pre.supportedAnimations else None,
+            "authenticationFeatures": {
+                "publicKeyUri": pre.authenticationFeatures.publicKeyUri,
+                "face": pre.authenticationFeatures.faceFeatures is not None,
+                "voice": pre.authenticationFeatures.voiceFeatures is not None,
+            } if pre.authenticationFeatures else None,
+        },
+        "components": counts,
+        "skeleton_joints": skel_sizes,
+        "blendshape_counts": shape_counts,
+        "assets": assets,
+        "protection": [p.model_dump(mode="json", exclude_none=True, exclude={"wrappedKeys"})
+                       | {"recipients": len(p.wrappedKeys or [])} for p in protections.values()],
+        "entries": [{"name": e.name, "size": e.size, "compressed": e.compressed_size,
+                     "method": "deflate" if e.method == 8 else "store"} for e in pkg.reader.entries],
+        "total_size": sum(e.size for e in pkg.reader.entries),
+        "warnings": [w.to_dict() for w in pkg.warnings],
+    }
+
+
+def _render_inspect(path: Path, s: dict[str, Any]) -> None:
+    md = s["metadata"]
+    tree = Tree(f"[bold]{md['name']}[/]  id={md['id']}  age={md['age']}  gender={md['gender']}")
+    pre = s["preamble"]
+    anim = pre["supportedAnimations"] or {}
+    anims = tree.add(f"ARF {pre['version']} · animations")
+    for k, v in anim.items():
+        if v:
+            anims.add(f"{k}: {', '.join(v)}")
+    if pre["authenticationFeatures"]:
+        af = pre["authenticationFeatures"]
+        mods = [m for m in ("face", "voice") if af[m]]
+        tree.add(f"authenticationFeatures: {', '.join(mods) or 'none'} → {af['publicKeyUri']}")
+    if s["license"]:
+        lic = tree.add("license (VRM vocabulary)")
+        for k, v in s["license"].items():
+            lic.add(f"{k}: {v}")
+    comps = tree.add("components")
+    comps.add(", ".join(f"{k} {v}" for k, v in s["components"].items() if v))
+    for sid, n in s["skeleton_joints"].items():
+        comps.add(f"skeleton {sid}: {n} joints")
+    for bid, n in s["blendshape_counts"].items():
+        comps.add(f"blendshape set {bid}: {n} shapes")
+    for a in s["assets"]:
+        at = tree.add(f"asset {a['id']} [bold]{a['name']}[/]" + (" (main)" if a["isMain"] else ""))
+        for lod in a["lods"]:
+            prot = f", {lod['protected_items']} protected" if lod["protected_items"] else ""
+            lt = at.add(f"LOD [cyan]{lod['name']}[/]: {len(lod['items'])} items, {human_size(lod['bytes'])}{prot}")
+            for m in lod["meshes"]:
+                lt.add(f"mesh {m['id']} {m['name']}")
+            for key in ("skins", "skeletons", "blendshapeSets", "landmarkSets", "textureSets"):
+                if lod[key]:
+                    lt.add(f"{key}: {lod[key]}")
+            for it in lod["items"]:
+                if it.get("protection"):
+                    p = it["protection"]
+                    lt.add(f"[yellow]protected[/] {it['uri']} ({p['scheme']}, kid {p['kid']})")
+    for p in s["protection"]:
+        tree.add(f"protection {p['id']}: {p['scheme']} kid={p['kid']} recipients={p['recipients']}"
+                 + (f" keyUri={p['keyUri']}" if p.get("keyUri") else ""))
+    tree.add(f"{len(s['entries'])} entries, {human_size(s['total_size'])}")
+    out.print(f"[bold]{path}[/]")
+    out.print(tree)
+    for w in s["warnings"]:
+        err.print(f"[yellow]warning:[/] {w['path']}: {w['message']}")
+
+
+def inspect(path: Path = typer.Argument(..., help="Package to inspect."), as_json: bool = JSON_OPT) -> None:
+    """Show assets, LODs, components, sizes, protection and warnings (reads only the index)."""
+    from arfsec.package import Package
+
+    with errors_handled(as_json), Package.open(path) as pkg:
+        s = _summary(pkg)
+    if as_json:
+        emit_json({"ok": True, "path": str(path), **s})
+    else:
+        _render_inspect(path, s)
+
+
+def validate(
+    path: Path = typer.Argument(..., help="Package to validate."),
+    strict: bool = typer.Option(False, "--strict", help="Refuse every deviation from the canonical form."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Check container, document, every data item and every LOD; list every problem.
+
+    Exit 0 when valid, 1 when invalid, 2 on a usage error.
+    """
+    from arfsec.validate import validate_package
+
+    if not path.exists():
+        err.print(f"[bold red]error:[/] {path} does not exist")
+        raise typer.Exit(2)
+    with errors_handled(as_json), progress("validating", not as_json):
+        report = validate_package(path, mode="strict" if strict else "lenient")
+    if as_json:
+        emit_json({"ok": report.ok, **report.to_dict()})
+    else:
+        for w in report.warnings:
+            err.print(f"[yellow]warning:[/] {w}")
+        for e in report.errors:
+            err.print(f"[red]error:[/] {e}")
+        status = "[green]valid[/]" if report.ok else f"[red]invalid[/] ({len(report.errors)} problems)"
+        out.print(f"{path}: {status} ({report.mode}; {report.entries} entries, {report.items_checked} items, "
+                  f"{report.lods_checked} LODs checked, {len(report.warnings)} warnings)")
+    raise typer.Exit(0 if report.ok else 1)
+
+
+def pack(
+    directory: Path = typer.Argument(..., help="Directory holding arf.json and its files."),
+    output: Path = typer.Option(..., "-o", "--output", help="Package to write (.arf)."),
+    strict: bool = typer.Option(False, "--strict", help="Validate the document strictly."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Pack a directory into a canonical, deterministic package (written atomically)."""
+    from arfsec.package import pack_directory
+
+    with errors_handled(as_json), progress("packing", not as_json):
+        warnings = pack_directory(directory, output, mode="strict" if strict else "lenient")
+    size = output.stat().st_size
+    if as_json:
+        emit_json({"ok": True, "output": str(output), "size": size, "warnings": [w.to_dict() for w in warnings]})
+    else:
+        for w in warnings:
+            err.print(f"[yellow]warning:[/] {w}")
+        out.print(f"wrote {output} ({human_size(size)})")
+
+
+def unpack(
+    path: Path = typer.Argument(..., help="Package to extract."),
+    output: Path = typer.Option(..., "-o", "--output", help="Directory to extract into."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Extract every entry safely: nothing is ever written outside the target directory."""
+    from arfsec.container import ZipReader, safe_extract
+
+    with errors_handled(as_json), ZipReader(path) as reader, progress("extracting", not as_json):
+        written = safe_extract(reader, output)
+    if as_json:
+        emit_json({"ok": True, "output": str(output), "files": [str(p) for p in written]})
+    else:
+        out.print(f"extracted {len(written)} files into {output}")
+
+
+def cat(
+    path: Path = typer.Argument(..., help="Package."),
+    entry: str = typer.Argument(..., help="Entry name, e.g. arf.json or meshes/body.glb."),
+) -> None:
+    """Write one entry's bytes to stdout, reading nothing else of the package."""
+    from arfsec.container import ZipReader
+
+    with errors_handled(False), ZipReader(path) as reader, reader.open(entry) as f:
+        stdout = sys.stdout.buffer
+        while chunk := f.read(1 << 20):
+            stdout.write(chunk)
+        stdout.flush()
+
+
+def schema() -> None:
+    """Print the JSON Schema of the canonical ARF document."""
+    from arfsec.model import document_json_schema
+
+    emit_json(document_json_schema())
+
+
+def register(app: typer.Typer) -> None:
+    for fn in (inspect, validate, pack, unpack, cat, schema):
+        app.command()(fn)

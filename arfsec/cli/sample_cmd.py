@@ -1,0 +1,39 @@
+"""`arf sample`: generate a realistic, valid avatar package."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from arfsec.cli._output import emit_json, errors_handled, human_size, out, progress
+
+
+def sample(
+    output: Path = typer.Option(..., "-o", "--output", help="Package to write (.arf)."),
+    vertices: int = typer.Option(30_000, "--vertices", min=200, max=5_000_000, help="Body vertices (about)."),
+    joints: int = typer.Option(65, "--joints", min=1, max=1000, help="Skeleton joints."),
+    blendshapes: int = typer.Option(52, "--blendshapes", min=1, max=52, help="ARKit blendshapes (first K)."),
+    seed: int = typer.Option(0, "--seed", help="Random seed; the same options give the same bytes."),
+    as_json: bool = typer.Option(False, "--json", help="Machine-readable output on stdout."),
+) -> None:
+    """Write a sample humanoid: skinned body, 52 ARKit blendshapes, landmarks, textures, 2 LODs."""
+    from arfsec.sample.build import SampleOptions, generate_sample
+
+    opts = SampleOptions(vertices=vertices, joints=joints, blendshapes=blendshapes, seed=seed)
+    with errors_handled(as_json), progress("sample", not as_json) as step:
+        doc = generate_sample(output, opts, progress=step)
+    size = output.stat().st_size
+    info = {"output": str(output), "size": size, "avatar_id": doc.metadata.id,
+            "joints": len(doc.components.skeletons[0].joints) if doc.components.skeletons else 0,
+            "blendshapes": sum(len(b.shapes) for b in doc.components.blendshapeSets or []),
+            "data_items": len(doc.data)}
+    if as_json:
+        emit_json({"ok": True, **info})
+    else:
+        out.print(f"wrote {output} ({human_size(size)}): {info['joints']} joints, "
+                  f"{info['blendshapes']} blendshapes, {info['data_items']} data items")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(sample)

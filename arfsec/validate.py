@@ -1,0 +1,181 @@
+"""Validate a whole package and report every problem (`arf validate`).
+
+`Package.open` stops at the first fatal problem, which is right for a loader. A validator
+should list everything it can: the container first (a hostile container ends the run,
+since nothing inside it can be trusted), then the document, then each data item on its
+own, then each asset/LOD as the loader would assemble it.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from arfsec.codec.gltf import load_gltf
+from arfsec.codec.png import png_info
+from arfsec.codec.tensor import decode_sparse_weights, decode_tensor
+from arfsec.container import ZipReader
+from arfsec.errors import ArfError, DocumentInvalid, Problem
+from arfsec.limits import DEFAULT_LIMITS, Limits
+from arfsec.model import DOCUMENT_ENTRY, DataItem, DataType, Mode, parse_document
+from arfsec.package import Package, Source
+
+__all__ = ["ValidationReport", "validate_package"]
+
+ItemCheck = Callable[[bytes, DataItem, Limits], None]
+
+
+@dataclass
+class ValidationReport:
+    path: str
+    mode: Mode
+    errors: list[Problem] = field(default_factory=list)
+    warnings: list[Problem] = field(default_factory=list)
+    entries: int = 0
+    items_checked: int = 0
+    lods_checked: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": self.path,
+            "mode": self.mode,
+            "valid": self.ok,
+            "entries": self.entries,
+            "items_checked": self.items_checked,
+            "lods_checked": self.lods_checked,
+            "errors": [p.to_dict() for p in self.errors],
+            "warnings": [p.to_dict() for p in self.warnings],
+        }
+
+
+def _problem(path: str, e: ArfError) -> Problem:
+    return Problem(path, e.message, "error", e.code)
+
+
+def _check_glb(data: bytes, item: DataItem, limits: Limits) -> None:
+    gl = load_gltf(data, limits=limits, where=item.uri)
+    for m in range(len(gl.json.get("meshes") or [])):
+        gl.mesh_primitives(m)
+
+
+def _check_dense(data: bytes, item: DataItem, limits: Limits) -> None:
+    decode_tensor(data, limits=limits, where=item.uri)
+
+
+def _check_sparse(data: bytes, item: DataItem, limits: Limits) -> None:
+    decode_sparse_weights(data, limits=limits, where=item.uri)
+
+
+def _check_png(data: bytes, item: DataItem, limits: Limits) -> None:
+    png_info(data)
+
+
+def _check_jpeg(data: bytes, item: DataItem, limits: Limits) -> None:
+    if not (data.startswith(b"\xff\xd8\xff") and data.rstrip(b"\x00").endswith(b"\xff\xd9")):
+        raise ArfError(f"{item.uri}: not a JPEG (SOI/EOI markers missing)")
+
+
+_ITEM_CHECKS: dict[str, ItemCheck] = {
+    DataType.GLB: _check_glb,
+    DataType.DENSE: _check_dense,
+    DataType.SPARSE: _check_sparse,
+    DataType.PNG: _check_png,
+    DataType.JPEG: _check_jpeg,
+}
+
+
+def register_item_check(data_type: str, check: ItemCheck) -> None:
+    """Let other layers (animation streams) validate their own data types."""
+    _ITEM_CHECKS[data_type] = check
+
+
+def validate_package(
+    source: Source, *, mode: Mode = "lenient", limits: Limits = DEFAULT_LIMITS
+) -> ValidationReport:
+    """Check everything; never raises for bad input (it becomes a problem in the report)."""
+    name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "<bytes>"
+    report = ValidationReport(name, mode)
+    try:
+        reader = ZipReader(source, limits=limits)
+    except ArfError as e:
+        report.errors.append(_problem("container", e))
+        return report
+    with reader:
+        report.entries = len(reader.entries)
+        try:
+            reader.verify_layout()
+        except ArfError as e:
+            report.errors.append(_problem("container", e))
+            return report
+        if DOCUMENT_ENTRY not in reader:
+            report.errors.append(Problem("container", f"no {DOCUMENT_ENTRY} entry", "error", "entry_not_found"))
+            return report
+        try:
+            raw = reader.read(DOCUMENT_ENTRY)
+            parsed = parse_document(raw, mode=mode, entry_names=set(reader.names()), limits=limits)
+        except DocumentInvalid as e:
+            report.errors.extend(e.problems)
+            report.warnings.extend(e.warnings)
+            return report
+        except ArfError as e:
+            report.errors.append(_problem(DOCUMENT_ENTRY, e))
+            return report
+        report.warnings.extend(parsed.warnings)
+        doc = parsed.document
+        pkg = Package(reader, doc, raw, list(parsed.warnings), mode)
+        item_ok = _check_items(pkg, report, limits)
+        if item_ok:
+            _check_lods(pkg, report, limits)
+        for n in pkg.unreferenced_entries():
+            report.warnings.append(Problem(n, "entry is not a declared data item", "warning", "unreferenced_entry"))
+    return report
+
+
+def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool:
+    ok = True
+    for i, item in enumerate(pkg.document.data):
+        path = f"$.data[{i}]"
+        if item.uri.startswith(("http://", "https://")) or item.uri not in pkg.reader:
+            continue
+        info = pkg.reader.info(item.uri)
+        if item.byteLength is not None and item.offset is None and item.byteLength != info.size:
+            report.errors.append(Problem(f"{path}.byteLength",
+                                         f"declares {item.byteLength} bytes; entry {item.uri!r} has {info.size}"))
+            ok = False
+            continue
+        if item.protection is not None:
+            continue  # encrypted bytes: checked by the protection layer with a key
+        check = _ITEM_CHECKS.get(item.type)
+        if check is None:
+            continue
+        try:
+            check(pkg.read_item(item), item, limits)
+        except ArfError as e:
+            report.errors.append(_problem(f"{path} ({item.uri})", e))
+            ok = False
+        report.items_checked += 1
+    return ok
+
+
+def _check_lods(pkg: Package, report: ValidationReport, limits: Limits) -> None:
+    from arfsec.avatar import Avatar  # the loader composes the layers this module checks
+
+    for ai, asset in enumerate(pkg.document.structure.assets):
+        for li, lod in enumerate(asset.lods):
+            if any(pkg.index.data_item(d.id) and d.protection is not None for d in pkg.index.lod_data_items(
+                    pkg.index.select(asset.id, li))):
+                continue
+            try:
+                avatar = Avatar.load(pkg, asset=asset.id, lod=li, limits=limits)
+            except ArfError as e:
+                report.errors.append(_problem(f"$.structure.assets[{ai}].lods[{li}] ({lod.name})", e))
+                continue
+            report.lods_checked += 1
+            known = {(w.path, w.message) for w in report.warnings}
+            report.warnings.extend(w for w in avatar.warnings if (w.path, w.message) not in known)

@@ -1,0 +1,74 @@
+import pytest
+
+from arfsec._internal.strictjson import dumps_canonical_form, loads
+from arfsec.errors import JsonError, LimitExceeded
+from arfsec.limits import Limits
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment", "position"),
+    [
+        ('{"a": 1, "a": 2}', "duplicate key 'a'", 9),
+        ('{"x": {"b": 1, "c": [1, {"b": 2, "b": 3}]}}', "duplicate key 'b'", 33),
+        ("[1, NaN]", "NaN is not a JSON value", 4),
+        ('{"v": Infinity}', "Infinity is not a JSON value", 6),
+        ('{"v": -Infinity}', "-Infinity is not a JSON value", 6),
+        ("[9007199254740992]", "beyond the I-JSON range", 1),
+        ("[-9007199254740993]", "beyond the I-JSON range", 1),
+        ("[" + "1" * 400 + "]", "beyond the I-JSON range", 1),
+        ("[1e400]", "beyond the binary64 range", 1),
+        ('{"a": 1} 2', "extra data", 9),
+        ('{"a": 1} x', "unexpected character", 9),
+        ('{"a": "\x01"}', "control character", 6),
+        ('{"a" 1}', "Expecting ':'", 5),
+    ],
+)
+def test_refused_with_position(text, fragment, position):
+    with pytest.raises(JsonError) as e:
+        loads(text)
+    assert fragment in str(e.value)
+    assert e.value.position == position
+
+
+def test_position_has_line_and_column():
+    with pytest.raises(JsonError) as e:
+        loads('{\n  "a": 1,\n  "a": 2\n}')
+    assert (e.value.line, e.value.column) == (3, 3)
+
+
+def test_accepts_i_json_edges():
+    assert loads("[9007199254740991, -9007199254740991, 1.5e308, 0.1]") == [
+        9007199254740991, -9007199254740991, 1.5e308, 0.1]
+    # Keys that repeat in *different* objects are fine.
+    assert loads('[{"a": 1}, {"a": 2}]') == [{"a": 1}, {"a": 2}]
+
+
+def test_deep_nesting_is_a_limit_not_recursion_error():
+    with pytest.raises(LimitExceeded) as e:
+        loads("[" * 100_000 + "]" * 100_000)
+    assert e.value.limit == "max_json_depth"
+
+
+def test_huge_document_refused_before_parsing():
+    big = '"' + "x" * (50 * 1024 * 1024) + '"'
+    with pytest.raises(LimitExceeded) as e:
+        loads(big)
+    assert e.value.limit == "max_json_size"
+
+
+def test_invalid_utf8_and_bom():
+    with pytest.raises(JsonError, match="invalid UTF-8"):
+        loads(b'{"a": "\xff"}')
+    with pytest.raises(JsonError, match="byte order mark"):
+        loads(b'\xef\xbb\xbf{}')
+
+
+def test_custom_limits():
+    with pytest.raises(LimitExceeded):
+        loads("[[[1]]]", limits=Limits(max_json_depth=2))
+
+
+def test_canonical_form_is_stable():
+    v = {"b": [1, 2.5, "é"], "a": {"x": None}}
+    assert dumps_canonical_form(v) == dumps_canonical_form(loads(dumps_canonical_form(v)))
+    assert dumps_canonical_form(v).endswith(b"\n")
