@@ -350,6 +350,7 @@ class _Loader:
         for j in order:
             m = pre[j] @ rest[j]
             rest_global[j] = m if parents[j] < 0 else rest_global[parents[j]] @ m
+        ibm: npt.NDArray[np.float64]
         if skel.inverseBindMatrix is not None:
             item = self.ix.data.get(skel.inverseBindMatrix)
             if item is None:
@@ -369,7 +370,7 @@ class _Loader:
                 ibm = np.linalg.inv(np.stack([np.asarray(n.transform, dtype=np.float64).reshape(4, 4)
                                               for n in nodes if n is not None]))
             else:
-                ibm = np.linalg.inv(rest_global)
+                ibm = np.asarray(np.linalg.inv(rest_global), dtype=np.float64)
         return SkeletonData(
             id=sid, name=skel.name, node_ids=list(skel.joints),
             names=[n.name for n in nodes if n is not None], parents=parents, order=order,
@@ -409,7 +410,7 @@ class _Loader:
                 if sw.n_verts != V or sw.n_joints != J:
                     raise MalformedError(f"{item.uri}: sparse weights are {sw.n_verts}x{sw.n_joints}, "
                                          f"the mesh/skeleton need {V}x{J}")
-                dense = sparse_to_dense(sw)
+                dense = sparse_to_dense(*sw, limits=self.limits)
             else:
                 t = self.tensor(item)
                 if t.ndim != 2 or t.shape[1] != J:
@@ -492,14 +493,14 @@ def top_k_influences(dense: npt.NDArray[np.floating], k: int) -> tuple[npt.NDArr
     """The k largest weights per row of a dense [V, J] matrix, renormalised to sum 1."""
     V, J = dense.shape
     k_eff = min(k, J)
-    idx = np.argpartition(-dense, k_eff - 1, axis=1)[:, :k_eff] if J > k_eff else np.tile(np.arange(J), (V, 1))
+    idx = np.argpartition(-dense, k_eff - 1, axis=1)[:, :k_eff] if k_eff < J else np.tile(np.arange(J), (V, 1))
     w = np.take_along_axis(dense, idx, axis=1).astype(np.float32)
     # Sort each row by weight, largest first, so truncating to fewer influences stays valid.
     o = np.argsort(-w, axis=1, kind="stable")
     idx = np.take_along_axis(idx, o, axis=1)
     w = np.take_along_axis(w, o, axis=1)
     s = w.sum(axis=1, keepdims=True)
-    w = w / np.where(s == 0, 1.0, s)
+    w = (w / np.where(s == 0, 1.0, s)).astype(np.float32)
     if k_eff < k:
         idx = np.pad(idx, ((0, 0), (0, k - k_eff)))
         w = np.pad(w, ((0, 0), (0, k - k_eff)))

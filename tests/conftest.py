@@ -3,6 +3,7 @@ skip with a reason when a clone stands alone."""
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -33,3 +34,40 @@ def gltf_dir() -> Path:
 @pytest.fixture
 def vrm_dir() -> Path:
     return shared_path("data", "vrm")
+
+
+@pytest.fixture(scope="session")
+def small_sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A complete sample avatar, small enough to build once per test session (~0.1 s)."""
+    from arfsec.sample.build import SampleOptions, generate_sample
+
+    path = tmp_path_factory.mktemp("sample") / "avatar.arf"
+    generate_sample(path, SampleOptions(vertices=3000, seed=3))
+    return path
+
+
+class CountingFile(io.RawIOBase):
+    """A seekable file that counts the bytes handed out, to prove partial access."""
+
+    def __init__(self, data: bytes) -> None:
+        self._buf = io.BytesIO(data)
+        self.bytes_read = 0
+        self.reads = 0
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._buf.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._buf.tell()
+
+    def readinto(self, b) -> int:  # type: ignore[no-untyped-def]
+        n = self._buf.readinto(b)
+        self.bytes_read += n
+        self.reads += 1
+        return n

@@ -17,7 +17,8 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from arfsec.errors import ArfError, DocumentInvalid
 
-out = Console(highlight=False, soft_wrap=True)
+# Piped output is for reading later: do not crop it to 80 columns.
+out = Console(highlight=False, soft_wrap=True, width=None if sys.stdout.isatty() else 160)
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 

@@ -60,9 +60,9 @@ def _data_path(obj: Any, loc: tuple[int | str, ...], missing: bool) -> str:
     kept: list[int | str] = []
     cur = obj
     for i, part in enumerate(loc):
-        if isinstance(cur, dict) and isinstance(part, str) and part in cur:
-            cur = cur[part]
-        elif isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur):
+        in_dict = isinstance(cur, dict) and isinstance(part, str) and part in cur
+        in_list = isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur)
+        if in_dict or in_list:
             cur = cur[part]
         elif missing and i == len(loc) - 1 and isinstance(cur, dict):
             pass

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 import posixpath
-from collections.abc import Sequence
+from collections.abc import Container, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 from arfsec.errors import Problem
 from arfsec.model.document import DataType, Document, Node, ShapeRef
@@ -136,7 +136,7 @@ _COLLECTIONS: tuple[tuple[str, str], ...] = (
 
 def _check_ids(ix: DocumentIndex, r: Report) -> None:
     for attr, path in _COLLECTIONS:
-        m: IdMap[object] = getattr(ix, attr)  # type: ignore[type-var]
+        m: IdMap[Any] = getattr(ix, attr)
         for id_, pos in m.duplicates:
             r.error(f"{path}[{pos}].id", f"duplicate id {id_} (first at position {m.positions[id_]})", "duplicate_id")
     for id_, pos in ix.data.duplicates:
@@ -148,7 +148,7 @@ def _check_ids(ix: DocumentIndex, r: Report) -> None:
 
 
 def _ref_list(
-    r: Report, path: str, ids: Sequence[int], target: IdMap[object], what: str, *, unique: bool = True
+    r: Report, path: str, ids: Sequence[int], target: Container[int], what: str, *, unique: bool = True
 ) -> None:
     seen: set[int] = set()
     for j, id_ in enumerate(ids):
@@ -176,17 +176,18 @@ def _check_structure(doc: Document, ix: DocumentIndex, r: Report) -> None:
             if lod.name in names:
                 r.error(f"{lp}.name", f"LOD name {lod.name!r} repeats within the asset")
             names.add(lod.name)
-            _ref_list(r, f"{lp}.meshes", lod.meshes, ix.meshes, "mesh")  # type: ignore[arg-type]
-            _ref_list(r, f"{lp}.skins", lod.skins, ix.skins, "skin")  # type: ignore[arg-type]
-            _ref_list(r, f"{lp}.skeletons", lod.skeletons, ix.skeletons, "skeleton")  # type: ignore[arg-type]
-            _ref_list(r, f"{lp}.blendshapeSets", lod.blendshapeSets, ix.blendshape_sets, "blendshape set")  # type: ignore[arg-type]
-            _ref_list(r, f"{lp}.landmarkSets", lod.landmarkSets, ix.landmark_sets, "landmark set")  # type: ignore[arg-type]
-            _ref_list(r, f"{lp}.textureSets", lod.textureSets, ix.texture_sets, "texture set")  # type: ignore[arg-type]
+            _ref_list(r, f"{lp}.meshes", lod.meshes, ix.meshes, "mesh")
+            _ref_list(r, f"{lp}.skins", lod.skins, ix.skins, "skin")
+            _ref_list(r, f"{lp}.skeletons", lod.skeletons, ix.skeletons, "skeleton")
+            _ref_list(r, f"{lp}.blendshapeSets", lod.blendshapeSets, ix.blendshape_sets, "blendshape set")
+            _ref_list(r, f"{lp}.landmarkSets", lod.landmarkSets, ix.landmark_sets, "landmark set")
+            _ref_list(r, f"{lp}.textureSets", lod.textureSets, ix.texture_sets, "texture set")
             lod_meshes = set(lod.meshes)
             for j, sid in enumerate(lod.skins):
                 skin = ix.skins.get(sid)
                 if skin is not None and skin.mesh not in lod_meshes:
-                    r.deviation(f"{lp}.skins[{j}]", f"skin {sid} deforms mesh {skin.mesh}, which this LOD does not list")
+                    r.deviation(f"{lp}.skins[{j}]",
+                                f"skin {sid} deforms mesh {skin.mesh}, which this LOD does not list")
             if lod.name in _B2A_LOD_NAMES and not lod.meshes and lod.skins:
                 r.warn(f"{lp}", "LOD lists skins but no meshes (blender2arf)", "variant")
     for pi, pc in enumerate(doc.structure.protectionConfigurations or []):
@@ -280,7 +281,7 @@ def _check_matrix(r: Report, path: str, m: Sequence[float]) -> None:
 def _check_skeletons(doc: Document, ix: DocumentIndex, r: Report) -> None:
     for i, s in enumerate(doc.components.skeletons or []):
         base = f"$.components.skeletons[{i}]"
-        _ref_list(r, f"{base}.joints", s.joints, ix.nodes, "node")  # type: ignore[arg-type]
+        _ref_list(r, f"{base}.joints", s.joints, ix.nodes, "node")
         if not s.joints:
             r.error(f"{base}.joints", "a skeleton needs at least one joint")
         if s.root is None:

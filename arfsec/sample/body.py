@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from arfsec.sample.skeleton import JointSpec, rest_globals
 
-__all__ = ["Body", "HEAD_RADII", "build_body", "head_centre"]
+__all__ = ["HEAD_RADII", "Body", "build_body", "head_centre"]
 
 #: Head ellipsoid radii (x, y, z) in metres, centred above the head joint.
 HEAD_RADII = np.array([0.095, 0.115, 0.105])
@@ -37,7 +37,8 @@ class Body:
 def head_centre(joints: list[JointSpec]) -> npt.NDArray[np.float64]:
     pos = rest_globals(joints)
     names = [j.name for j in joints]
-    return pos[names.index("head")] + _HEAD_OFFSET if "head" in names else pos[0] + _HEAD_OFFSET
+    base = pos[names.index("head")] if "head" in names else pos[0]
+    return np.asarray(base + _HEAD_OFFSET, dtype=np.float64)
 
 
 def _grid_faces(rows: int, cols: int, base: int, wrap: bool) -> npt.NDArray[np.uint32]:

@@ -90,7 +90,8 @@ def _texture(seed: int, variant: int, size: int = 256) -> npt.NDArray[np.uint8]:
         for cx in (0.3, 0.7):
             blush = np.exp(-(((x - cx) / 0.08) ** 2 + ((y - 0.55) / 0.06) ** 2))
             img += blush[..., None] * np.array([20.0, -40.0, -30.0])
-    return np.clip(img, 0, 255).astype(np.uint8)
+    out: npt.NDArray[np.uint8] = np.clip(img, 0, 255).astype(np.uint8)
+    return out
 
 
 def _ibm(joints: list[JointSpec]) -> npt.NDArray[np.float32]:
@@ -131,9 +132,12 @@ def generate_sample(
     nodes = []
     for i, j in enumerate(joints):
         children = [k for k, x in enumerate(joints) if x.parent == j.name]
-        parent = {"parent": names.index(j.parent)} if j.parent is not None else {}
-        nodes.append(Node(id=i, name=j.name, mapping=j.path, **parent, children=children,
-                          translation=list(j.offset), rotation=[0.0, 0.0, 0.0, 1.0], scale=[1.0, 1.0, 1.0]))
+        node: dict[str, object] = {"id": i, "name": j.name, "mapping": j.path}
+        if j.parent is not None:
+            node["parent"] = names.index(j.parent)
+        node.update(children=children, translation=list(j.offset), rotation=[0.0, 0.0, 0.0, 1.0],
+                    scale=[1.0, 1.0, 1.0])
+        nodes.append(Node.model_validate(node))
     ibm_id = items.add("skeleton_ibm", DataType.DENSE, "data/skeleton_ibm.bin", encode_tensor(_ibm(joints)))
 
     say(f"body mesh ({options.vertices} vertices)")
@@ -167,8 +171,9 @@ def generate_sample(
     has_face = bool(shape_ids)
     meshes = [Mesh(id=0, name="body", path="meshes/body", data=[body_id]),
               Mesh(id=1, name="body_low", path="meshes/body_low", data=[low_id])]
-    skins = [Skin(id=0, name="body_skin", skeleton=0, mesh=0, weights=w_id, textureSet=0,
-                  **({"blendshapeSet": 0, "landmarkSet": 0} if has_face else {})),
+    face_refs = {"blendshapeSet": 0, "landmarkSet": 0} if has_face else {}
+    skins = [Skin.model_validate({"id": 0, "name": "body_skin", "skeleton": 0, "mesh": 0, "weights": w_id,
+                                  "textureSet": 0, **face_refs}),
              Skin(id=1, name="body_low_skin", skeleton=0, mesh=1, weights=wl_id)]
     components = Components(
         nodes=nodes,
