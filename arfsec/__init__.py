@@ -1,3 +1,67 @@
-"""arfsec: a security- and DRM-aware package manager for MPEG ARF avatars (ISO/IEC 23090-39)."""
+"""arfsec: a security- and DRM-aware package manager for MPEG ARF avatars (ISO/IEC 23090-39).
+
+```python
+import arfsec
+report = arfsec.validate_package("avatar.arf", mode="strict")
+avatar = arfsec.Avatar.load("avatar.arf", lod="high_quality")
+```
+
+Public names are loaded on first use (PEP 562), so `import arfsec` and `arf --help`
+stay fast: numpy and the codecs are imported only by what needs them.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+# public name -> module that defines it
+_EXPORTS: dict[str, str] = {
+    "ArfError": "arfsec.errors",
+    "DocumentInvalid": "arfsec.errors",
+    "LimitExceeded": "arfsec.errors",
+    "MalformedError": "arfsec.errors",
+    "Problem": "arfsec.errors",
+    "UsageError": "arfsec.errors",
+    "DEFAULT_LIMITS": "arfsec.limits",
+    "Limits": "arfsec.limits",
+    "Document": "arfsec.model",
+    "DocumentIndex": "arfsec.model",
+    "parse_document": "arfsec.model",
+    "serialize_document": "arfsec.model",
+    "Package": "arfsec.package",
+    "build_package": "arfsec.package",
+    "pack_directory": "arfsec.package",
+    "Avatar": "arfsec.avatar",
+    "ValidationReport": "arfsec.validate",
+    "validate_package": "arfsec.validate",
+    "SampleOptions": "arfsec.sample.build",
+    "generate_sample": "arfsec.sample.build",
+}
+
+__all__ = ["__version__", *sorted(_EXPORTS)]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'arfsec' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from arfsec.avatar import Avatar
+    from arfsec.errors import ArfError, DocumentInvalid, LimitExceeded, MalformedError, Problem, UsageError
+    from arfsec.limits import DEFAULT_LIMITS, Limits
+    from arfsec.model import Document, DocumentIndex, parse_document, serialize_document
+    from arfsec.package import Package, build_package, pack_directory
+    from arfsec.sample.build import SampleOptions, generate_sample
+    from arfsec.validate import ValidationReport, validate_package

@@ -27,7 +27,7 @@ from arfsec.codec.gltf import load_gltf
 from arfsec.codec.tensor import decode_sparse_weights, decode_tensor, sparse_to_dense
 from arfsec.errors import MalformedError, Problem
 from arfsec.limits import DEFAULT_LIMITS, Limits
-from arfsec.model import DataItem, DataType, DocumentIndex, LodSelection, Mesh, Node
+from arfsec.model import DataItem, DataType, DocumentIndex, LodSelection, Mapping, Mesh, Node
 from arfsec.model import Skeleton as SkeletonModel
 from arfsec.package import Package, Source
 
@@ -126,6 +126,9 @@ class Avatar:
     skeletons: dict[int, SkeletonData]
     warnings: list[Problem]
     entries_read: list[str]
+    #: Animation links (`components.mappings`, and blender2arf's `animationLinks`).
+    mappings: list[Mapping] = field(default_factory=list)
+    avatar_id: str = ""
 
     @classmethod
     def load(
@@ -238,7 +241,10 @@ class _Loader:
             if target is not None:
                 target.textures.append(tex)
         self._check_units(list(meshes.values()))
-        return Avatar(sel, list(meshes.values()), skeletons, self.warnings, self.read)
+        c = self.pkg.document.components
+        links = list(c.mappings or []) + list(c.animationLinks or [])
+        return Avatar(sel, list(meshes.values()), skeletons, self.warnings, self.read, links,
+                      str(self.pkg.document.metadata.id))
 
     # -- meshes ---------------------------------------------------------------------------------
 

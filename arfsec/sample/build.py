@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from arfsec.animate.frameworks import ARKIT_URN, FB_FACE2_TO_ARKIT, FB_FACE2_URN
 from arfsec.animate.transforms import global_transforms
 from arfsec.codec.glb_writer import ImageData, MeshData, PrimitiveData, write_glb
 from arfsec.codec.png import encode_png
@@ -47,10 +48,9 @@ from arfsec.sample.body import HEAD_RADII, Body, build_body, head_centre
 from arfsec.sample.face import ARKIT_BLENDSHAPES, blendshape_targets, landmark_vertices
 from arfsec.sample.skeleton import JointSpec, humanoid_joints
 
-__all__ = ["ARKIT_URN", "BODY_URN", "SampleOptions", "generate_sample"]
+__all__ = ["BODY_URN", "SampleOptions", "generate_sample"]
 
-#: Framework URNs the sample declares (docs/format-decisions.md).
-ARKIT_URN = "urn:arfsec:framework:arkit:blendshapes:52"
+#: The body framework URN the sample declares (blender2arf's).
 BODY_URN = "urn:mpeg:avatar:animation:body:2024"
 
 Progress = Callable[[str], None]
@@ -112,6 +112,19 @@ def _body_glb(body: Body, name: str, textured: bool, texture: bytes | None) -> b
                                                          "metallicFactor": 0.0, "roughnessFactor": 0.8}}
     images = [ImageData(data=texture or b"", mime_type="image/png", name="skin")]
     return write_glb([MeshData(primitives=[prim], name=name)], images=images, materials=[material])
+
+
+def _mappings(shape_names: tuple[str, ...]) -> list[Mapping]:
+    """ARKit drives the ARKit-named shapes one to one; OpenXR FB face tracking through FACS."""
+    arkit = [MappingEntry(id=i, name=n, source=n, target=n, mappingType="blendshape")
+             for i, n in enumerate(shape_names)]
+    present = set(shape_names)
+    fb = [MappingEntry.model_validate({"id": i, "source": src, "target": fb_name, "mappingType": "blendshape",
+                                       **({} if w == 1.0 else {"weight": w})})
+          for i, (fb_name, src, w) in enumerate(e for e in FB_FACE2_TO_ARKIT if e[1] in present)]
+    return [Mapping(id=0, name="ARKit face", animationStandard=ARKIT_URN, version="1.0", mappings=arkit),
+            Mapping(id=1, name="OpenXR FB face tracking 2", animationStandard=FB_FACE2_URN, version="1.0",
+                    mappings=fb)]
 
 
 def generate_sample(
@@ -187,9 +200,7 @@ def generate_sample(
         textureSets=[TextureSet(id=0, name="skin", material=body_id, materialPath="/materials/0",
                                 targets=[TextureTarget(id=0, name="base", texture=t0),
                                          TextureTarget(id=1, name="blush", texture=t1)])],
-        mappings=[Mapping(id=0, name="ARKit face", animationStandard=ARKIT_URN, version="1.0",
-                          mappings=[MappingEntry(id=i, name=n, source=n, target=n, mappingType="blendshape")
-                                    for i, n in enumerate(shape_names)])] if has_face else [],
+        mappings=_mappings(shape_names) if has_face else [],
     )
     high = Lod(name="high_quality", meshes=[0], skins=[0], skeletons=[0],
                blendshapeSets=[0] if has_face else [], landmarkSets=[0] if has_face else [], textureSets=[0])
@@ -199,7 +210,7 @@ def generate_sample(
         preamble=Preamble(
             signature="ARF", version="1.0",
             supportedAnimations=SupportedAnimations(
-                faceAnimations=[ARKIT_URN] if has_face else [], bodyAnimations=[BODY_URN],
+                faceAnimations=[ARKIT_URN, FB_FACE2_URN] if has_face else [], bodyAnimations=[BODY_URN],
                 handAnimations=[], landmarkAnimations=[], textureAnimations=[]),
         ),
         metadata=Metadata(

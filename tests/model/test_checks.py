@@ -75,7 +75,7 @@ ERRORS = [
          "$.components.nodes[1].children[0]", "also a child"),
     Case("zero quaternion", _set("components.nodes.0.rotation", [0, 0, 0, 0]), "$.components.nodes[0].rotation",
          "quaternion is zero"),
-    Case("affine last row", _set("components.nodes.2.transform", IDENTITY[:12] + [0, 0, 0, 2]),
+    Case("affine last row", _set("components.nodes.2.transform", [*IDENTITY[:12], 0, 0, 0, 2]),
          "$.components.nodes[2].transform", "last row"),
     Case("blendshape base dangling", _set("components.blendshapeSets.0.baseMesh", 8),
          "$.components.blendshapeSets[0].baseMesh", "no mesh"),

@@ -5,7 +5,8 @@ import pytest
 
 from arfsec.avatar import Avatar
 from arfsec.package import Package
-from arfsec.sample.build import ARKIT_URN, SampleOptions, generate_sample
+from arfsec.animate.frameworks import ARKIT_URN, FB_FACE2_URN
+from arfsec.sample.build import SampleOptions, generate_sample
 from arfsec.sample.face import ARKIT_BLENDSHAPES
 from arfsec.validate import validate_package
 
@@ -35,7 +36,7 @@ def test_sample_is_strictly_valid_and_complete(small_sample):
         assert len(nodes) == 65
         assert all(n.mapping and n.mapping.startswith("/full_body/") for n in nodes)
         assert doc.preamble.supportedAnimations is not None
-        assert doc.preamble.supportedAnimations.faceAnimations == [ARKIT_URN]
+        assert doc.preamble.supportedAnimations.faceAnimations == [ARKIT_URN, FB_FACE2_URN]
         assert doc.metadata.license is not None and doc.metadata.license.avatarPermission == "everyone"
         mapping = (doc.components.mappings or [])[0]
         assert [m.target for m in mapping.mappings] == list(ARKIT_BLENDSHAPES)
