@@ -22,14 +22,14 @@ def landmark_positions(
     """[L, 3] landmark positions on a (deformed) mesh: vertex landmarks, or points given
     by a triangle index and barycentric weights over that triangle's three corners."""
     if vertices is not None:
-        taken: F32 = np.take(positions, vertices, axis=0, out=out)  # type: ignore[assignment]
+        taken: F32 = np.take(positions, vertices, axis=0, out=out)
         return taken
     if faces is None or barycentrics is None or triangles is None:
         raise ValueError("landmarks need vertices, or faces, barycentrics and the mesh triangles")
     corners = positions[triangles[faces]]  # [L, 3 corners, 3]
-    res = np.einsum("lc,lcd->ld", barycentrics, corners)
+    res: F32 = np.einsum("lc,lcd->ld", barycentrics, corners).astype(np.float32)
     if out is None:
-        return res.astype(np.float32)
+        return res
     out[:] = res
     return out
 
