@@ -41,7 +41,29 @@ _EXPORTS: dict[str, str] = {
     "generate_sample": "arfsec.sample.build",
 }
 
-__all__ = ["__version__", *sorted(_EXPORTS)]
+__all__ = [
+    "DEFAULT_LIMITS",
+    "ArfError",
+    "Avatar",
+    "Document",
+    "DocumentIndex",
+    "DocumentInvalid",
+    "LimitExceeded",
+    "Limits",
+    "MalformedError",
+    "Package",
+    "Problem",
+    "SampleOptions",
+    "UsageError",
+    "ValidationReport",
+    "__version__",
+    "build_package",
+    "generate_sample",
+    "pack_directory",
+    "parse_document",
+    "serialize_document",
+    "validate_package",
+]
 
 
 def __getattr__(name: str) -> Any:

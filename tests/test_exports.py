@@ -20,3 +20,7 @@ def test_import_and_cli_help_do_not_load_numpy():
     code = "import sys, arfsec, arfsec.cli; print('numpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_all_lists_exactly_the_lazy_exports():
+    assert set(arfsec.__all__) - {"__version__"} == set(arfsec._EXPORTS)

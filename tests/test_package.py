@@ -29,10 +29,10 @@ def test_build_refuses_missing_or_undeclared_items(tmp_path):
     doc = parse_document(json.dumps(document())).document
     files = _files(document())
     files.pop("textures/skin.png")
-    with pytest.raises(UsageError, match="textures/skin.png"):
+    with pytest.raises(UsageError, match=r"textures/skin\.png"):
         build_package(tmp_path / "x.arf", doc, files)
     files = {**_files(document()), "extra.bin": b""}
-    with pytest.raises(UsageError, match="extra.bin"):
+    with pytest.raises(UsageError, match=r"extra\.bin"):
         build_package(tmp_path / "x.arf", doc, files)
     assert not (tmp_path / "x.arf").exists()
 
@@ -63,7 +63,7 @@ def test_pack_refuses_a_document_that_would_not_open(tmp_path):
     with pytest.raises(DocumentInvalid, match="not an entry of the container"):
         pack_directory(src, tmp_path / "out.arf")
     assert not (tmp_path / "out.arf").exists()
-    with pytest.raises(UsageError, match="arf.json"):
+    with pytest.raises(UsageError, match=r"arf\.json"):
         pack_directory(tmp_path / "nothing", tmp_path / "out.arf")
 
 
@@ -83,13 +83,13 @@ def test_pack_refuses_symlinks(tmp_path):
 def test_open_requires_arf_json_and_valid_uris(tmp_path):
     p = tmp_path / "p.arf"
     write_package(p, {"other.txt": b"x"})
-    with pytest.raises(EntryNotFound, match="arf.json"):
+    with pytest.raises(EntryNotFound, match=r"arf\.json"):
         Package.open(p)
     d = document()
     files = _files(d)
     files.pop("data/ibm.bin")
     write_package(p, {"arf.json": json.dumps(d).encode(), **files})
-    with pytest.raises(DocumentInvalid, match="data/ibm.bin"):
+    with pytest.raises(DocumentInvalid, match=r"data/ibm\.bin"):
         Package.open(p)
 
 

@@ -1,0 +1,26 @@
+"""Hardened zip container for ARF packages: a validating lazy reader, a deterministic writer
+and a safe extractor (ARF.md section 4, SECURITY.md section 7).
+
+The implementation lives in `reader`, `writer` and `extract`; this module is the stable surface.
+
+Example:
+
+    from arfsec.container import ZipReader, write_package
+
+    write_package("avatar.arf", {"arf.json": doc, "meshes/body.glb": glb})
+    with ZipReader("avatar.arf") as zr:
+        doc = zr.read("arf.json")
+"""
+
+from arfsec.container.extract import safe_extract
+from arfsec.container.reader import EntryInfo, ZipReader
+from arfsec.container.writer import ZipWriter, canonical_order, write_package
+
+__all__ = [
+    "EntryInfo",
+    "ZipReader",
+    "ZipWriter",
+    "canonical_order",
+    "safe_extract",
+    "write_package",
+]
