@@ -65,6 +65,25 @@ class Limits:
     # per-unit decoder spends ~0.5 KB of Python objects per unit, so this keeps it near 1 GB.
     max_aau_units: int = 2_000_000
 
+    # Signatures (arfsec.security; ARF.md section 6). A manifest line is about 130 bytes plus
+    # the path, so 100k entries (max_entries) need about 16 MB; the envelope adds base64 (4/3)
+    # and the signatures. Both are read into memory, so they are capped before reading.
+    max_manifest_size: int = 24 * MiB
+    max_envelope_size: int = 33 * MiB
+    # Author plus countersignatures (registry, mirrors). python-tuf counts thresholds over a
+    # handful of keys; 16 leaves room for rotation overlaps and bounds verification to ~2 ms.
+    max_signatures: int = 16
+    # Public keys fetched or read by URI: a JWK or PEM of one key is < 1 KiB. 64 KiB refuses
+    # "endless data" (TUF) long before it costs anything.
+    max_key_size: int = 64 * KiB
+    # https: key fetch: connect and per-read timeouts, plus an overall deadline that stops a
+    # server dripping one byte per read timeout (SECURITY.md 10 F6, "slow retrieval").
+    key_fetch_timeout: float = 10.0
+    key_fetch_deadline: float = 30.0
+    # authenticationFeatures: elements of one feature vector. Face embeddings are 128-2048
+    # float32 values, speaker embeddings 192-512; 65,536 is generous and caps a decrypt at 256 KiB.
+    max_feature_elements: int = 65_536
+
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
         return replace(self, **changes)  # type: ignore[arg-type]

@@ -1,0 +1,214 @@
+"""AAU stream decode speed: naive struct-per-field vs the reference decoder vs the batch decoder.
+
+Targets (PERF.md section 11.4, this 2-core machine): batch decode of a homogeneous run
+>= 5 M entries/s; of a mixed stream >= 0.35 M units/s; live per-unit decode <= 10 us. The
+naive baseline is timed in the same run (PERF.md: compare against a baseline from the same job),
+over a prefix of each stream so it stays within seconds; its rate is what is compared.
+
+Streams, built here with the arfsec encoder (ARF.md section 7 layout):
+- homogeneous: one CONFIG, then N blendshape units of 52 entries (one unit per frame);
+- mixed: blendshape (52) / joint (65, row-major 4x4) / landmark (68, 3-D) interleaved frame by
+  frame, N units in all;
+- mixed-irregular: the same units in a shuffled kind order (per-track times still sorted), which
+  defeats the walk's periodic fast path and measures the per-unit header walk.
+
+Usage: python benchmarks/bench_stream_decode.py [--units N] [--repeat R] [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import statistics
+import struct
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from arfsec.stream import (
+    BlendshapeUnit,
+    ConfigUnit,
+    JointUnit,
+    LandmarkUnit,
+    LiveParser,
+    Unit,
+    decode_stream,
+    decode_track,
+    encode_stream,
+)
+
+N_BLEND, N_JOINT, N_LANDMARK = 52, 65, 68
+TARGET_HOMOGENEOUS_ENTRIES = 5e6
+TARGET_MIXED_UNITS = 0.35e6
+TARGET_LIVE_US = 10.0
+
+
+# --- stream builders ----------------------------------------------------------------------------
+def _blend(rng: np.random.Generator, t: int) -> BlendshapeUnit:
+    return BlendshapeUnit(t, 0, np.arange(N_BLEND), rng.random(N_BLEND, dtype=np.float32))
+
+
+def _joint(rng: np.random.Generator, t: int) -> JointUnit:
+    m = np.tile(np.eye(4, dtype=np.float32).reshape(16), (N_JOINT, 1))
+    m[:, 3] = rng.random(N_JOINT, dtype=np.float32)
+    return JointUnit(t, 0, np.arange(N_JOINT), m)
+
+
+def _landmark(rng: np.random.Generator, t: int) -> LandmarkUnit:
+    return LandmarkUnit(t, 0, True, np.arange(N_LANDMARK), rng.random((N_LANDMARK, 3), dtype=np.float32))
+
+
+def build_streams(n: int) -> dict[str, tuple[bytes, int, int]]:
+    """name -> (bytes, units excluding CONFIG, entries)."""
+    rng = np.random.default_rng(0)
+    config = ConfigUnit(0, "urn:mpeg:avatar:animation:face:2024", 90.0)
+    homog: list[Unit] = [config, *(_blend(rng, t) for t in range(n))]
+    makers = (_blend, _joint, _landmark)
+    mixed: list[Unit] = [config]
+    mixed += [makers[k % 3](rng, k // 3) for k in range(n)]
+    # Shuffle the kind order inside windows of frames; each track keeps its own order.
+    order = np.arange(n)
+    for start in range(0, n, 30):
+        rng.shuffle(order[start : start + 30])
+    per_kind: dict[type, list[Unit]] = {}
+    for u in mixed[1:]:
+        per_kind.setdefault(type(u), []).append(u)
+    kinds = [type(mixed[1 + i]) for i in order]
+    cursor = {k: iter(v) for k, v in per_kind.items()}
+    irregular: list[Unit] = [config] + [next(cursor[k]) for k in kinds]
+    out = {}
+    for name, units in (("homogeneous", homog), ("mixed", mixed), ("mixed-irregular", irregular)):
+        entries = sum(getattr(u, "count", 0) for u in units)
+        out[name] = (encode_stream(units), len(units) - 1, entries)
+    return out
+
+
+# --- naive baseline: one struct call per field -----------------------------------------------------
+def naive_decode(buf: bytes, max_units: int) -> tuple[dict[int, list[Any]], int, int, int]:
+    """Decode up to `max_units` units field by field; returns columns, units, entries, bytes."""
+    u8 = struct.Struct(">B").unpack_from
+    u16 = struct.Struct(">H").unpack_from
+    u32 = struct.Struct(">I").unpack_from
+    f32 = struct.Struct(">f").unpack_from
+    cols: dict[int, list[Any]] = {1: [], 2: [], 3: []}
+    pos = units = entries = 0
+    while pos < len(buf) and units <= max_units:
+        (h,) = u8(buf, pos)
+        (length,) = u32(buf, pos + 1)
+        code = h >> 1
+        p = pos + 5
+        if code == 0:
+            (plen,) = u8(buf, p + 4)
+            (_timescale,) = f32(buf, p + 5 + plen)
+        else:
+            (ts,) = u32(buf, p)
+            (sid,) = u16(buf, p + 4)
+            (_flags,) = u8(buf, p + 6)
+            (cm1,) = u16(buf, p + 7)
+            q = p + 9
+            idx, vals = [], []
+            for _ in range(cm1 + 1):
+                (i,) = u16(buf, q)
+                q += 2
+                if code == 1:
+                    (w,) = f32(buf, q)
+                    q += 4
+                    vals.append(w)
+                elif code == 2:
+                    vals.append([f32(buf, q + 4 * k)[0] for k in range(16)])
+                    q += 64
+                else:
+                    vals.append([f32(buf, q + 4 * k)[0] for k in range(3)])
+                    q += 12
+                idx.append(i)
+            cols[code].append((ts, sid, idx, vals))
+            entries += cm1 + 1
+            units += 1
+        pos += 5 + length
+    arrays = {
+        code: [np.array([r[2] for r in rows], np.uint16), np.array([r[3] for r in rows], np.float32)]
+        for code, rows in cols.items()
+        if rows
+    }
+    return arrays, units, entries, pos
+
+
+# --- timing -------------------------------------------------------------------------------------
+def median_time(fn: Callable[[], object], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def live_latency_us(data: bytes, n: int) -> float:
+    """Median per-unit time when every unit arrives in its own chunk (the 60-90 Hz live case)."""
+    p = LiveParser()
+    config_len = 5 + int.from_bytes(data[1:5], "big")
+    p.feed(data[:config_len])
+    chunks: list[bytes] = []
+    pos = config_len
+    while pos < len(data) and len(chunks) < n:
+        length = int.from_bytes(data[pos + 1 : pos + 5], "big")
+        chunks.append(data[pos : pos + 5 + length])
+        pos += 5 + length
+    t0 = time.perf_counter()
+    for c in chunks:
+        p.feed(c)
+    return (time.perf_counter() - t0) / len(chunks) * 1e6
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--units", type=int, default=100_000, help="sample units per stream")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per decoder (median)")
+    ap.add_argument("--naive-units", type=int, default=10_000, help="prefix decoded by the baseline")
+    ap.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
+    args = ap.parse_args(argv)
+
+    t0 = time.perf_counter()
+    streams = build_streams(args.units)
+    print(f"built streams in {time.perf_counter() - t0:.1f} s (numpy {np.__version__})\n")
+    header = f"{'stream':16} {'decoder':9} {'units':>8} {'MB':>7} {'time s':>8} {'M entries/s':>12}"
+    header += f" {'M units/s':>10} {'MB/s':>8} {'x naive':>8}"
+    print(header)
+    print("-" * len(header))
+    results: dict[tuple[str, str], tuple[float, float]] = {}
+    for name, (data, units, entries) in streams.items():
+        t = time.perf_counter()
+        _, nu, ne, nb = naive_decode(data, args.naive_units)
+        tn = time.perf_counter() - t
+        naive_rate = ne / tn
+        rows = [("naive", tn, nu, ne, nb)]
+        tr = median_time(functools.partial(decode_stream, data), args.repeat)
+        rows.append(("per-unit", tr, units, entries, len(data)))
+        tb = median_time(functools.partial(decode_track, data), args.repeat)
+        rows.append(("batch", tb, units, entries, len(data)))
+        for dec, secs, nu_, ne_, nb_ in rows:
+            ratio = (ne_ / secs) / naive_rate
+            results[(name, dec)] = (ne_ / secs, nu_ / secs)
+            print(
+                f"{name:16} {dec:9} {nu_:8d} {nb_ / 1e6:7.1f} {secs:8.3f} {ne_ / secs / 1e6:12.2f}"
+                f" {nu_ / secs / 1e6:10.3f} {nb_ / secs / 1e6:8.0f} {ratio:8.1f}"
+            )
+    live = {name: live_latency_us(streams[name][0], min(args.units, 20_000)) for name in ("homogeneous", "mixed")}
+    print(f"\nlive per-unit decode: homogeneous {live['homogeneous']:.1f} us, mixed {live['mixed']:.1f} us")
+
+    checks = [
+        ("batch homogeneous >= 5 M entries/s", results[("homogeneous", "batch")][0] >= TARGET_HOMOGENEOUS_ENTRIES),
+        ("batch mixed >= 0.35 M units/s", results[("mixed", "batch")][1] >= TARGET_MIXED_UNITS),
+        ("live per-unit <= 10 us", max(live.values()) <= TARGET_LIVE_US),
+    ]
+    print()
+    for label, ok in checks:
+        print(f"{'PASS' if ok else 'MISS'}  {label}")
+    return 1 if args.check and not all(ok for _, ok in checks) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
