@@ -1,4 +1,9 @@
-"""Compiled kernels for the optional `fast` extra (numba). Imported only when selected."""
+"""Compiled kernels for the optional `fast` extra (numba). Imported only when selected.
+
+One fused pass per vertex: blend the k skin matrices with scalar accumulators (no
+temporaries), apply to the position, write. `prange` spreads vertices over the cores;
+each vertex is independent, so the result does not depend on the thread count.
+"""
 
 from __future__ import annotations
 
@@ -6,27 +11,35 @@ from typing import Any
 
 import numba
 import numpy as np
+from numba import prange
 
 
-@numba.njit(cache=True, fastmath=False, nogil=True, boundscheck=False)
+@numba.njit(parallel=True, nogil=True, boundscheck=False, fastmath=True, cache=True)
 def _skin(joints: Any, weights: Any, skin: Any, positions: Any, out: Any) -> None:  # pragma: no cover - compiled
     V, k = joints.shape
-    b = np.empty(12, dtype=np.float32)
-    for v in range(V):
-        for c in range(12):
-            b[c] = 0.0
+    for v in prange(V):
+        b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = b8 = b9 = b10 = b11 = np.float32(0.0)
         for i in range(k):
             w = weights[v, i]
-            if w != 0.0:
-                j = joints[v, i]
-                for c in range(12):
-                    b[c] += w * skin[j, c]
+            j = joints[v, i]
+            b0 += w * skin[j, 0]
+            b1 += w * skin[j, 1]
+            b2 += w * skin[j, 2]
+            b3 += w * skin[j, 3]
+            b4 += w * skin[j, 4]
+            b5 += w * skin[j, 5]
+            b6 += w * skin[j, 6]
+            b7 += w * skin[j, 7]
+            b8 += w * skin[j, 8]
+            b9 += w * skin[j, 9]
+            b10 += w * skin[j, 10]
+            b11 += w * skin[j, 11]
         x = positions[v, 0]
         y = positions[v, 1]
         z = positions[v, 2]
-        out[v, 0] = b[0] * x + b[1] * y + b[2] * z + b[3]
-        out[v, 1] = b[4] * x + b[5] * y + b[6] * z + b[7]
-        out[v, 2] = b[8] * x + b[9] * y + b[10] * z + b[11]
+        out[v, 0] = b0 * x + b1 * y + b2 * z + b3
+        out[v, 1] = b4 * x + b5 * y + b6 * z + b7
+        out[v, 2] = b8 * x + b9 * y + b10 * z + b11
 
 
 def skin(joints: Any, weights: Any, skin_matrices: Any, positions: Any, out: Any) -> None:

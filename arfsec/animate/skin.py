@@ -5,7 +5,7 @@ weights as a CSR matrix [V, J] times the [J, 12] affine skin matrices: C loops, 
 12] temporaries), then applies them. It reaches about 35 M vertices/s on one core here,
 where gathering matrices with fancy indexing reaches 12 (PERF.md section 3).
 The optional `numba` backend (`pip install arfsec[fast]`) fuses both steps in one pass
-over the vertices, which is memory-bound at over 100 M vertices/s.
+over the vertices and spreads vertices over the cores.
 """
 
 from __future__ import annotations
@@ -18,6 +18,11 @@ import numpy.typing as npt
 from scipy import sparse
 
 __all__ = ["Backend", "SkinKernel", "numba_available"]
+
+try:  # scipy's C kernel behind `csr @ dense`, which accumulates into a caller's buffer
+    from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
+except ImportError:  # pragma: no cover - older or future scipy: fall back to the public operator
+    _csr_matvecs = None
 
 F32 = npt.NDArray[np.float32]
 Backend = Literal["auto", "numpy", "numba"]
@@ -56,7 +61,9 @@ class SkinKernel:
             self._csr = sparse.csr_matrix(
                 (self.weights.ravel(), self.joints.ravel(), np.arange(0, V * k + 1, k)), shape=(V, joint_count)
             )
-            self._tmp = np.empty((V, 3), dtype=np.float32)
+            # Reused output of the sparse product: a fresh 4.8 MB array per frame would
+            # cost more in page faults than the product itself (PERF.md section 1).
+            self._blended = np.zeros((V, 12), dtype=np.float32)
 
     def apply(self, skin: F32, positions: F32, out: F32) -> F32:
         """Skin `positions` [V, 3] with skin matrices `skin` [J, 12] (row-major 3x4) into `out`."""
@@ -65,7 +72,17 @@ class SkinKernel:
         if self.backend == "numba":
             self._numba(self.joints, self.weights, skin, positions, out)
             return out
-        blended = (self._csr @ skin).reshape(-1, 3, 4)  # [V, 3, 4]
+        blended = self._blend(np.ascontiguousarray(skin, dtype=np.float32)).reshape(-1, 3, 4)  # [V, 3, 4]
         np.einsum("vij,vj->vi", blended[:, :, :3], positions, out=out)
         np.add(out, blended[:, :, 3], out=out)
+        return out
+
+    def _blend(self, skin: F32) -> F32:
+        """Per-vertex blended matrices [V, 12] = weights (CSR) @ skin matrices, into a reused buffer."""
+        if _csr_matvecs is None:
+            return np.asarray(self._csr @ skin, dtype=np.float32)
+        out = self._blended
+        out.fill(0.0)
+        c = self._csr
+        _csr_matvecs(c.shape[0], c.shape[1], 12, c.indptr, c.indices, c.data, skin.ravel(), out.ravel())
         return out

@@ -10,7 +10,7 @@ from __future__ import annotations
 import typer
 
 from arfsec import __version__
-from arfsec.cli import package_cmds, sample_cmd
+from arfsec.cli import animate_cmds, package_cmds, sample_cmd
 
 app = typer.Typer(
     name="arf",
@@ -36,6 +36,7 @@ def _root(
 
 package_cmds.register(app)
 sample_cmd.register(app)
+animate_cmds.register(app)
 
 
 def main() -> None:

@@ -20,6 +20,7 @@ __all__ = ["HEAD_RADII", "Body", "build_body", "head_centre"]
 HEAD_RADII = np.array([0.095, 0.115, 0.105])
 _HEAD_OFFSET = np.array([0.0, 0.10, 0.01])
 # Segments go from a joint to a preferred child: the palm spans hand -> middle finger.
+_PELVIS_DROP = np.array([0.0, -0.09, 0.0])
 _PREFERRED_CHILD = {"leftHand": "leftMiddleProximal", "rightHand": "rightMiddleProximal",
                     "upperChest": "neck", "hips": "spine"}
 
@@ -108,13 +109,14 @@ def build_body(joints: list[JointSpec], vertices: int, influences: int = 4) -> B
     count = 0
     J = len(joints)
     for (a, b, radius), sides, n_rings in zip(segs, ring_sides, rings, strict=True):
-        axis = rest[b] - rest[a]
+        start = rest[a] + (_PELVIS_DROP if parent[a] < 0 else 0.0)  # the pelvis reaches down to the legs
+        axis = rest[b] - start
         u, v = _frame(axis)
         t = np.linspace(0.0, 1.0, n_rings)
         ang = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
         taper = 1.0 - 0.15 * t
         ring = np.cos(ang)[None, :, None] * u + np.sin(ang)[None, :, None] * v
-        p = rest[a] + t[:, None, None] * axis + radius * taper[:, None, None] * ring
+        p = start + t[:, None, None] * axis + radius * taper[:, None, None] * ring
         pos_parts.append(p.reshape(-1, 3))
         uv = np.stack(np.broadcast_arrays(ang[None, :] / (2 * np.pi), t[:, None]), axis=-1)
         uv_parts.append(uv.reshape(-1, 2))

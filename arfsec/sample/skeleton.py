@@ -80,7 +80,11 @@ HUMANOID: tuple[JointSpec, ...] = tuple(_build())
 
 
 def humanoid_joints(count: int) -> list[JointSpec]:
-    """`count` joints: a prefix of the humanoid (parents first), or extra hair joints."""
+    """`count` joints: a prefix of the humanoid (parents first), or extra face joints.
+
+    Face rigs are flat (each joint a child of the head), which keeps a 100-joint skeleton
+    at the humanoid's depth of about a dozen levels.
+    """
     if count < 1:
         raise ValueError("a skeleton needs at least one joint")
     # Keep a closed prefix: the order above lists torso, head, then limbs; cut whole chains.
@@ -89,9 +93,9 @@ def humanoid_joints(count: int) -> list[JointSpec]:
     joints = [x for x in joints if x.parent is None or x.parent in names]
     k = 0
     while len(joints) < count:
-        parent = "head" if k == 0 else f"hair{k - 1}"
-        off = (0.0, 0.12, -0.06) if k == 0 else (0.0, -0.05, -0.02)
-        joints.append(JointSpec(f"hair{k}", parent, off, f"/full_body/upper_body/head/hair/{k}", 0.0))
+        angle = 2 * np.pi * k / 36
+        off = (0.08 * float(np.sin(angle)), 0.1 + 0.04 * float(np.cos(angle)), 0.09)
+        joints.append(JointSpec(f"face{k}", "head", off, f"/full_body/upper_body/head/face/{k}", 0.0))
         k += 1
     return joints
 

@@ -1,0 +1,139 @@
+"""Play a stream on an avatar and keep the result: the work behind `arf animate`.
+
+The stream is an `.aau` file or a track stored in the package (a declared
+`application/mpeg.arf.aau` item, or libarf's undeclared `animations/<name>.bin`). Frames
+go to `.npz` (positions `[frames, V, 3]`, timestamps in seconds and ticks) or `.glb` (the
+rest mesh with one morph target per frame and a STEP animation over them), written
+atomically; `--preview` adds PNG renders of evenly spaced frames.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from arfsec._internal.atomic import atomic_write
+from arfsec.animator import Animator, Gate
+from arfsec.avatar import Avatar
+from arfsec.errors import UsageError
+from arfsec.model import DataType
+from arfsec.package import STREAM_INDEX, Package
+from arfsec.preview import render_png
+
+__all__ = ["AnimateRequest", "read_stream", "run_animation"]
+
+
+@dataclass(frozen=True)
+class AnimateRequest:
+    package: Path
+    stream: str
+    output: Path
+    asset: str | None = None
+    lod: str | None = None
+    mesh: str | None = None
+    sequence: str | None = None
+    preview: Path | None = None
+    preview_frames: int = 4
+    strict: bool = True
+    gate: Gate | None = None
+
+
+def read_stream(pkg: Package, stream: str) -> tuple[bytes, str]:
+    """The stream's bytes and where they came from: a file, a declared track or an entry."""
+    path = Path(stream)
+    if path.suffix in (".aau", ".bin") and path.is_file():
+        return path.read_bytes(), str(path)
+    for item in pkg.document.data:
+        if item.type == DataType.AAU and stream in (item.name, item.uri, Path(item.uri).stem):
+            return pkg.read_item(item), item.uri
+    for candidate in (stream, f"animations/{stream}.aau", f"animations/{stream}.bin"):
+        if candidate in pkg.reader:
+            return pkg.read_entry(candidate), candidate
+    raise UsageError(f"{stream!r} is neither an .aau file nor a track of the package")
+
+
+def _sequence_range(pkg: Package, uri: str, name: str) -> tuple[int, int]:
+    from arfsec._internal import strictjson
+
+    if STREAM_INDEX not in pkg.reader:
+        raise UsageError(f"the package has no {STREAM_INDEX}, so no sequence {name!r}")
+    index = strictjson.loads(pkg.read_entry(STREAM_INDEX))
+    entries = index.get("sequences", []) if isinstance(index, dict) else index
+    for s in entries:
+        if isinstance(s, dict) and s.get("name") == name and s.get("uri") == uri:
+            return int(s["start"]), int(s["end"])
+    raise UsageError(f"no sequence {name!r} for {uri} in {STREAM_INDEX}")
+
+
+def run_animation(req: AnimateRequest) -> dict[str, Any]:
+    with Package.open(req.package) as pkg:
+        data, source = read_stream(pkg, req.stream)
+        window = _sequence_range(pkg, source, req.sequence) if req.sequence else None
+        lod: str | int | None = int(req.lod) if req.lod is not None and req.lod.isdigit() else req.lod
+        asset: str | int | None = int(req.asset) if req.asset is not None and req.asset.isdigit() else req.asset
+        avatar = Avatar.load(pkg, asset=asset, lod=lod)
+    animator = Animator(avatar, mesh=req.mesh, gate=req.gate)
+    positions: list[npt.NDArray[np.float32]] = []
+    ticks: list[int] = []
+    seconds: list[float] = []
+    started = time.perf_counter()
+    for frame in animator.play(data, strict=req.strict):
+        if window is not None and not window[0] <= frame.timestamp <= window[1]:
+            continue
+        positions.append(frame.positions.copy())
+        ticks.append(frame.timestamp)
+        seconds.append(frame.time)
+    compute = time.perf_counter() - started
+    if not positions:
+        raise UsageError("the stream produced no frames" + (f" in sequence {req.sequence!r}" if window else ""))
+    stack = np.stack(positions)
+    mesh = animator.mesh
+    if req.output.suffix.lower() == ".npz":
+        buf = io.BytesIO()
+        np.savez(buf, positions=stack, times=np.asarray(seconds), ticks=np.asarray(ticks, dtype=np.int64),
+                 faces=mesh.faces)
+        payload = buf.getvalue()
+    else:
+        payload = _frames_glb(mesh.positions, mesh.faces, stack, np.asarray(seconds, dtype=np.float32))
+    with atomic_write(req.output, mode=0o644) as f:
+        f.write(payload)
+    previews = _previews(req, stack, mesh.faces, ticks) if req.preview else []
+    duration = seconds[-1] - seconds[0] if len(seconds) > 1 else 0.0
+    return {
+        "output": str(req.output), "stream": source, "frames": len(positions), "vertices": int(stack.shape[1]),
+        "duration": duration, "fps": len(positions) / compute if compute > 0 else float("inf"),
+        "previews": [str(p) for p in previews],
+        "warnings": [w.to_dict() for w in avatar.warnings],
+    }
+
+
+def _previews(req: AnimateRequest, frames: npt.NDArray[np.float32], faces: npt.NDArray[np.uint32],
+              ticks: list[int]) -> list[Path]:
+    assert req.preview is not None
+    req.preview.mkdir(parents=True, exist_ok=True)
+    lo, hi = frames.min(axis=(0, 1)), frames.max(axis=(0, 1))
+    picks = np.unique(np.linspace(0, len(frames) - 1, min(req.preview_frames, len(frames))).round().astype(int))
+    written = []
+    for i in picks:
+        path = req.preview / f"frame_{ticks[i]:06d}.png"
+        with atomic_write(path, mode=0o644) as f:
+            f.write(render_png(frames[i], faces, size=512, bounds=(lo, hi)))
+        written.append(path)
+    return written
+
+
+def _frames_glb(base: npt.NDArray[np.float32], faces: npt.NDArray[np.uint32], frames: npt.NDArray[np.float32],
+                times: npt.NDArray[np.float32]) -> bytes:
+    """The rest mesh with one morph target per frame, animated with STEP weights."""
+    from arfsec.codec.glb_writer import MeshData, PrimitiveData, write_glb
+
+    deltas = frames - base[None]
+    prim = PrimitiveData(positions=base, indices=faces.reshape(-1), targets=[{"POSITION": d} for d in deltas])
+    mesh = MeshData(primitives=[prim], name="frames", target_names=[f"frame{i}" for i in range(len(frames))])
+    return write_glb([mesh], extras={"arfsec": {"frameTimes": [float(t) for t in times]}})

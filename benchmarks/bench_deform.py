@@ -1,0 +1,283 @@
+"""Deformation speed against baselines and the memory-bandwidth floor, all measured in this run.
+
+    python benchmarks/bench_deform.py [--scale 1.0] [--repeat 30]
+
+Rows: blendshapes (30k vertices x 52 and x 70 shapes: dense worst case and the sample's
+face region), linear blend skinning (50k and 100k vertices x 100 joints x 4 influences),
+and a whole sample-avatar frame including the decode of that frame's AAUs. Baselines:
+naive Python (per vertex, timed on a slice and scaled), plain numpy written the obvious
+way, and the floor = bytes the kernel must touch / copy bandwidth measured here.
+`--scale` shrinks every size for a quick run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from arfsec.animate.blend import BlendshapeKernel
+from arfsec.animate.pose import PoseSolver
+from arfsec.animate.skin import SkinKernel, numba_available
+from arfsec.animate.transforms import compose_trs, global_transforms
+
+
+def timeit(fn: Callable[[], object], repeat: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def read_floor(nbytes: int, repeat: int) -> float:
+    """Time to stream `nbytes` through one core here (a dot product of a buffer with itself):
+    the memory-bandwidth floor for a kernel that must read that much, at that size's cache level."""
+    a = np.ones(max(1, nbytes // 4), np.float32)
+    return timeit(lambda: a @ a, repeat)
+
+
+_C_LBS = r"""
+#include <stdint.h>
+void lbs(int V, int k, const int32_t *J, const float *W, const float *S, const float *P, float *O) {
+  for (int v = 0; v < V; v++) {
+    float b[12] = {0};
+    for (int i = 0; i < k; i++) {
+      float w = W[v * k + i]; const float *m = S + J[v * k + i] * 12;
+      for (int c = 0; c < 12; c++) b[c] += w * m[c];
+    }
+    float x = P[3 * v], y = P[3 * v + 1], z = P[3 * v + 2];
+    O[3 * v] = b[0] * x + b[1] * y + b[2] * z + b[3];
+    O[3 * v + 1] = b[4] * x + b[5] * y + b[6] * z + b[7];
+    O[3 * v + 2] = b[8] * x + b[9] * y + b[10] * z + b[11];
+  }
+}
+"""
+
+
+def c_anchor() -> Callable[..., None] | None:
+    """The plain C loop of PERF.md section 3 (gcc -O3 -march=native), if a compiler is here."""
+    import ctypes
+    import shutil
+    import subprocess
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        return None
+    tmp = Path(tempfile.mkdtemp())
+    (tmp / "lbs.c").write_text(_C_LBS)
+    so = tmp / "lbs.so"
+    proc = subprocess.run([cc, "-O3", "-march=native", "-shared", "-fPIC", "-o", str(so), str(tmp / "lbs.c")],
+                          capture_output=True, check=False)
+    if proc.returncode != 0:
+        return None
+    fn = ctypes.CDLL(str(so)).lbs
+    ptr = ctypes.c_void_p
+
+    def call(joints: np.ndarray, weights: np.ndarray, skin: np.ndarray, pos: np.ndarray, out: np.ndarray) -> None:
+        fn(ctypes.c_int(len(pos)), ctypes.c_int(joints.shape[1]), ptr(joints.ctypes.data), ptr(weights.ctypes.data),
+           ptr(skin.ctypes.data), ptr(pos.ctypes.data), ptr(out.ctypes.data))
+
+    return call
+
+
+def row(name: str, seconds: float, base: float | None, floor: float | None, extra: str = "") -> None:
+    ratio = f"{base / seconds:8.1f}x" if base else "        "
+    fl = f"{floor / seconds:6.2f}" if floor else "      "
+    print(f"{name:<44} {seconds * 1e3:10.3f} ms {ratio} {fl}   {extra}")
+
+
+def bench_blend(V: int, K: int, repeat: int) -> None:
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(V, 3)).astype(np.float32)
+    dense = rng.normal(size=(K, V, 3)).astype(np.float32) * 0.01
+    w = rng.random(K).astype(np.float32)
+    out = np.empty_like(base)
+    n = 300
+    sub = dense[:, :n].tolist()
+    bl = base[:n].tolist()
+    wl = w.tolist()
+
+    def naive() -> None:
+        for v in range(n):
+            for c in range(3):
+                s = bl[v][c]
+                for k in range(K):
+                    s += wl[k] * sub[k][v][c]
+
+    t_naive = timeit(naive, 3) * V / n
+
+    def loop() -> None:
+        np.copyto(out, base)
+        for k in range(K):
+            out[...] += w[k] * dense[k]
+
+    t_loop = timeit(loop, repeat)
+    kernel = BlendshapeKernel(base, dense)
+    t_dense = timeit(lambda: kernel.apply(w, out), repeat)
+    floor = read_floor(K * V * 12 + 2 * V * 12, repeat)  # read the table and base once, write out
+    print(f"-- blendshapes V={V} K={K}")
+    row("naive Python (scaled from 300 vertices)", t_naive, None, None)
+    row("plain numpy: loop over shapes", t_loop, t_naive, floor)
+    row(f"arfsec {kernel.kind} kernel (all vertices move)", t_dense, t_naive, floor,
+        "target <= 1.0 ms" + (" PASS" if t_dense <= 1e-3 else " MISS"))
+    region = np.zeros_like(dense)
+    face = rng.choice(V, V // 10, replace=False)
+    region[:, face] = dense[:, face]
+    rk = BlendshapeKernel(base, region)
+    sparse_w = np.zeros(K, np.float32)
+    sparse_w[rng.choice(K, 6, replace=False)] = 0.7
+    t_region = timeit(lambda: rk.apply(w, out), repeat)
+    t_few = timeit(lambda: rk.apply(sparse_w, out), repeat)
+    rfloor = read_floor(K * len(face) * 12 + 2 * V * 12, repeat)
+    row(f"arfsec {rk.kind} kernel (10% face region)", t_region, t_naive, rfloor)
+    row("arfsec region kernel, 6 active shapes", t_few, t_naive, None)
+
+
+def bench_skin(V: int, J: int, repeat: int) -> None:
+    rng = np.random.default_rng(1)
+    pos = rng.normal(size=(V, 3)).astype(np.float32)
+    joints = rng.integers(0, J, size=(V, 4))
+    w = rng.random((V, 4)).astype(np.float32)
+    w /= w.sum(axis=1, keepdims=True)
+    skin = rng.normal(size=(J, 12)).astype(np.float32)
+    out = np.empty_like(pos)
+    n = 2000
+    pl, jl, wl, sl = pos[:n].tolist(), joints[:n].tolist(), w[:n].tolist(), skin.tolist()
+
+    def naive() -> None:
+        for v in range(n):
+            x, y, z = pl[v]
+            acc = [0.0, 0.0, 0.0]
+            for j, wt in zip(jl[v], wl[v], strict=True):
+                m = sl[j]
+                for r in range(3):
+                    acc[r] += wt * (m[4 * r] * x + m[4 * r + 1] * y + m[4 * r + 2] * z + m[4 * r + 3])
+
+    t_naive = timeit(naive, 3) * V / n
+    m34 = skin.reshape(J, 3, 4)
+
+    def plain() -> None:
+        blended = np.einsum("vk,vkij->vij", w, m34[joints])
+        np.einsum("vij,vj->vi", blended[:, :, :3], pos, out=out)
+        out[...] += blended[:, :, 3]
+
+    t_plain = timeit(plain, max(3, repeat // 3))
+    floor = read_floor(V * 48, repeat)  # positions, joints, weights in, positions out
+    print(f"-- linear blend skinning V={V} J={J} k=4")
+    row("naive Python (scaled from 2000 vertices)", t_naive, None, floor, f"{V / t_naive / 1e6:.2f} Mverts/s")
+    row("plain numpy: gather matrices + einsum", t_plain, t_naive, floor, f"{V / t_plain / 1e6:.1f} Mverts/s")
+    k = SkinKernel(joints, w, J, backend="numpy")
+    t = timeit(lambda: k.apply(skin, pos, out), repeat)
+    row("arfsec numpy (CSR blend + apply)", t, t_naive, floor,
+        f"{V / t / 1e6:.1f} Mverts/s, target >= 30" + (" PASS" if V / t >= 30e6 else " MISS"))
+    if numba_available():
+        kn = SkinKernel(joints, w, J, backend="numba")
+        t = timeit(lambda: kn.apply(skin, pos, out), repeat)
+        row("arfsec numba (fused, optional extra)", t, t_naive, floor,
+            f"{V / t / 1e6:.1f} Mverts/s, target >= 100" + (" PASS" if V / t >= 100e6 else " MISS"))
+    else:
+        print("arfsec numba: not installed (pip install arfsec[fast])")
+    c = c_anchor()
+    if c is not None:
+        j32 = np.ascontiguousarray(joints, dtype=np.int32)
+        t = timeit(lambda: c(j32, w, skin, pos, out), repeat)
+        row("C anchor: gcc -O3 -march=native, 1 thread", t, t_naive, floor, f"{V / t / 1e6:.1f} Mverts/s")
+
+
+def bench_hierarchy(J: int, repeat: int) -> None:
+    from arfsec.sample.skeleton import humanoid_joints
+
+    rng = np.random.default_rng(2)
+    joints = humanoid_joints(J)  # 65 body joints and flat face joints: 12 levels, as in PERF.md section 3
+    names = [j.name for j in joints]
+    parents = [names.index(j.parent) if j.parent else -1 for j in joints]
+    local = compose_trs([j.offset for j in joints], rng.normal(size=(J, 4)))
+    ibm = np.linalg.inv(global_transforms(local, parents))
+    solver = PoseSolver(parents, local, None, ibm)
+
+    def loop() -> None:
+        g = np.empty_like(local)
+        for j in range(J):
+            g[j] = local[j] if parents[j] < 0 else g[parents[j]] @ local[j]
+        g @ ibm
+
+    t_loop = timeit(loop, repeat)
+    t = timeit(solver.solve, repeat)
+    print(f"-- humanoid skeleton J={J} ({len(solver.levels)} levels): globals + skin matrices")
+    row("plain numpy: loop over joints", t_loop, None, None)
+    row("arfsec PoseSolver (batched per depth level)", t, t_loop, None, "target <= 0.12 ms"
+        + (" PASS" if t <= 0.12e-3 else " MISS"))
+
+
+def _frame_loop(animator: Any, parser: Any, frames: list[bytes]) -> Callable[[], None]:
+    """One frame: feed its bytes to the live parser, apply the units, deform."""
+    state = {"i": 0}
+
+    def one_frame() -> None:
+        i = state["i"]
+        for u in parser.feed(frames[i % len(frames)]):
+            animator.apply(u)
+        animator.frame(i)
+        state["i"] = i + 1
+
+    return one_frame
+
+
+def bench_avatar_frame(vertices: int, repeat: int) -> None:
+    from arfsec.animate.frameworks import ARKIT_URN
+    from arfsec.animator import Animator
+    from arfsec.avatar import Avatar
+    from arfsec.sample.build import SampleOptions, generate_sample
+    from arfsec.stream import BlendshapeUnit, ConfigUnit, JointUnit, LiveParser, encode_unit
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "a.arf"
+        generate_sample(path, SampleOptions(vertices=vertices))
+        avatar = Avatar.load(path)
+    rng = np.random.default_rng(3)
+    J = avatar.skeletons[0].joint_count
+    frames = []
+    for f in range(60):
+        mats = np.repeat(np.eye(4, dtype=np.float32)[None], J, axis=0)
+        mats[:, :3, 3] = avatar.skeletons[0].rest_local[:, :3, 3]
+        frames.append(encode_unit(BlendshapeUnit(f, 0, np.arange(52), rng.random(52).astype(np.float32) * 0.5))
+                      + encode_unit(JointUnit(f, 0, np.arange(J), mats.reshape(J, 16))))
+    for backend in ("numpy", "numba") if numba_available() else ("numpy",):
+        animator = Animator(avatar, backend=backend)  # type: ignore[arg-type]
+        parser = LiveParser(constraints=animator.constraints())
+        for u in parser.feed(encode_unit(ConfigUnit(0, ARKIT_URN, 30.0))):
+            animator.apply(u)
+        t = timeit(_frame_loop(animator, parser, frames), repeat)
+        label = f"sample avatar frame ({avatar.meshes[0].vertex_count} v, 52 shapes, {J} joints) {backend}"
+        row(label, t, None, None, "decode+blend+pose+skin+landmarks, target <= 1.5 ms"
+            + (" PASS" if t <= 1.5e-3 else " MISS"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scale", type=float, default=1.0, help="multiply every size by this (e.g. 0.1 for a quick run)")
+    ap.add_argument("--repeat", type=int, default=30)
+    args = ap.parse_args()
+    s = args.scale
+    print("floor column: time of one sdot pass over the bytes the kernel must touch, measured here, / the kernel time"
+          " (1.00 = at that bandwidth; above 1 = faster than a plain streaming read)")
+    print(f"{'case':<44} {'median':>13} {'vs naive':>9} {'floor':>6}")
+    for K in (52, 70):
+        bench_blend(int(30_000 * s), K, args.repeat)
+    for V in (50_000, 100_000):
+        bench_skin(int(V * s), 100, args.repeat)
+    bench_hierarchy(100, args.repeat)
+    bench_avatar_frame(max(1000, int(30_000 * s)), args.repeat)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from arfsec.cli import app
+from arfsec.codec.gltf import load_gltf
+from arfsec.codec.png import decode_png
+from arfsec.sample.motion import body_track, face_track
+from arfsec.sample.skeleton import humanoid_joints
+
+runner = CliRunner()
+
+
+def test_animate_npz_with_previews(small_sample, tmp_path):
+    stream = tmp_path / "body.aau"
+    stream.write_bytes(body_track(humanoid_joints(65), "urn:mpeg:avatar:animation:body:2024").data)
+    out = tmp_path / "frames.npz"
+    res = runner.invoke(app, ["animate", str(small_sample), str(stream), "-o", str(out), "--preview",
+                              str(tmp_path / "prev"), "--preview-frames", "3", "--json"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["frames"] == 181 and summary["duration"] == 6.0
+    with np.load(out) as npz:
+        assert npz["positions"].shape == (181, summary["vertices"], 3)
+        assert npz["times"][-1] == 6.0 and npz["ticks"][-1] == 180
+        moved = np.abs(npz["positions"][30] - npz["positions"][0]).max()
+    assert moved > 0.05  # the wave lifts the arm
+    pngs = sorted((tmp_path / "prev").glob("*.png"))
+    assert len(pngs) == 3
+    img = decode_png(pngs[1].read_bytes())
+    assert img.shape == (512, 512, 3) and (img < 240).any()
+
+
+def test_animate_glb_is_a_morph_animation(small_sample, tmp_path):
+    stream = tmp_path / "face.aau"
+    stream.write_bytes(face_track(52).data)
+    out = tmp_path / "frames.glb"
+    res = runner.invoke(app, ["animate", str(small_sample), str(stream), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    asset = load_gltf(out.read_bytes())
+    prims = asset.mesh_primitives(0)
+    assert len(prims[0].targets) == 61
+
+
+def test_animate_refuses_bad_requests(small_sample, tmp_path):
+    res = runner.invoke(app, ["animate", str(small_sample), "nope", "-o", str(tmp_path / "x.npz")])
+    assert res.exit_code == 2
+    res = runner.invoke(app, ["animate", str(small_sample), "x.aau", "-o", str(tmp_path / "x.txt")])
+    assert res.exit_code == 2
+    bad = tmp_path / "bad.aau"
+    bad.write_bytes(face_track(52).data[:-3])  # truncated
+    res = runner.invoke(app, ["animate", str(small_sample), str(bad), "-o", str(tmp_path / "x.npz"), "--json"])
+    assert res.exit_code == 1
+    assert json.loads(res.stdout)["error"] == "stream"
+    assert not (tmp_path / "x.npz").exists()
