@@ -3,9 +3,9 @@ import hashlib
 import numpy as np
 import pytest
 
+from arfsec.animate.frameworks import ARKIT_URN, FB_FACE2_URN
 from arfsec.avatar import Avatar
 from arfsec.package import Package
-from arfsec.animate.frameworks import ARKIT_URN, FB_FACE2_URN
 from arfsec.sample.build import SampleOptions, generate_sample
 from arfsec.sample.face import ARKIT_BLENDSHAPES
 from arfsec.validate import validate_package
