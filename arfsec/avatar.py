@@ -27,7 +27,7 @@ from arfsec.codec.gltf import load_gltf
 from arfsec.codec.tensor import decode_sparse_weights, decode_tensor, sparse_to_dense
 from arfsec.errors import MalformedError, Problem
 from arfsec.limits import DEFAULT_LIMITS, Limits
-from arfsec.model import DataItem, DataType, DocumentIndex, LodSelection, Mapping, Mesh, Node
+from arfsec.model import DataItem, DataType, DocumentIndex, LodSelection, Mapping, Mesh, Metadata, Node
 from arfsec.model import Skeleton as SkeletonModel
 from arfsec.package import Package, Source
 
@@ -129,6 +129,8 @@ class Avatar:
     #: Animation links (`components.mappings`, and blender2arf's `animationLinks`).
     mappings: list[Mapping] = field(default_factory=list)
     avatar_id: str = ""
+    #: The document's metadata (licence included): what policies decide on.
+    metadata: Metadata | None = None
 
     @classmethod
     def load(
@@ -243,8 +245,8 @@ class _Loader:
         self._check_units(list(meshes.values()))
         c = self.pkg.document.components
         links = list(c.mappings or []) + list(c.animationLinks or [])
-        return Avatar(sel, list(meshes.values()), skeletons, self.warnings, self.read, links,
-                      str(self.pkg.document.metadata.id))
+        meta = self.pkg.document.metadata
+        return Avatar(sel, list(meshes.values()), skeletons, self.warnings, self.read, links, str(meta.id), meta)
 
     # -- meshes ---------------------------------------------------------------------------------
 

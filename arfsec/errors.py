@@ -17,16 +17,53 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   │   ├── StrayBytes               bytes before the first header, between entries, after EOCD
 │   │   ├── UnsupportedEntry         method, encryption flag, symlink or device entry
 │   │   ├── CorruptEntry             CRC or size mismatch while reading
-│   │   └── EntryNotFound            a name the container does not hold
+│   │   ├── EntryNotFound            a name the container does not hold
+│   │   └── ContainerNotCanonical    signed package whose zip headers are not the writer's
 │   ├── TensorError                dense/sparse tensor payloads
 │   ├── GltfError                  glTF / GLB structure and accessors
-│   └── StreamError                AAU animation stream (.offset)
+│   ├── StreamError                AAU animation stream (.offset)
+│   ├── EnvelopeMalformed          signature envelope not shaped as ARF.md section 6 says (.field)
+│   └── KeyFormatError             a PEM, JWK, did:key or raw key that cannot be read
 ├── LimitExceeded                a configured bound was hit (.limit, .value, .maximum; exit 1)
 │                                also a MalformedError: outside input asked for too much
+├── VerificationError            a well-formed package that fails verification (exit 4)
+│   ├── NotSigned                  no signature envelope in the package
+│   ├── UnknownPayloadType         envelope payloadType is not the arfsec manifest type
+│   ├── UnknownAlgorithm           key type or JWK alg that cannot sign (none, HMAC, X25519, ...)
+│   ├── SignatureInvalid           a signature does not verify, or none could be (.keyid)
+│   ├── DuplicateSignature         one key signs the envelope twice (.keyid)
+│   ├── ManifestNotCanonical       payload bytes are not their own RFC 8785 form (or not I-JSON)
+│   ├── ManifestInvalid            wrong `_type`, missing or unknown members, bad values (.field)
+│   ├── AvatarMismatch             manifest avatarId is not the document's metadata.id
+│   ├── EntrySetMismatch           container entries differ from the manifest's (.entry)
+│   │   ├── MissingEntry             listed in the manifest, absent from the container
+│   │   ├── UnexpectedEntry          in the container, not listed (also inside META-INF/arfsec/)
+│   │   └── DuplicateEntry           listed twice in the manifest
+│   ├── SizeMismatch               entry size differs from the manifest (.entry)
+│   ├── HashMismatch               entry sha256 differs from the manifest (.entry)
+│   ├── FeatureBindingMismatch     authenticationFeatures envelope names another avatar or field
+│   └── UntrustedSigner            valid, but fewer than the threshold of trusted keys signed (exit 3)
+├── DecryptionError              any HPKE/AEAD failure, collapsed into one error (exit 4)
+├── KeyResolutionError           a key URI cannot give exactly one acceptable key (exit 1)
+│   ├── UnsupportedKeyUri          scheme other than file:, https:, did:key: (http: included)
+│   └── KeyPinMismatch             the key at a URI changed since it was pinned
+├── TransportError               fetching a key over https failed (exit 1)
+│   ├── FetchTimeout               connect/read timeout or overall deadline passed
+│   ├── FetchFailed                HTTP status other than 200, or a connection error (.status)
+│   └── ResponseTooLarge           body over the size cap (.limit)
+├── KeystoreError                the local keystore cannot do what was asked (exit 2)
+│   ├── KeyNotFound                no key of that name
+│   ├── KeyExists                  a key of that name already exists
+│   └── BadPassphrase              wrong passphrase, or a corrupt or tampered key file
+├── PolicyDenied                 the policy refused the action (.rule, .reason; exit 5)
 └── UsageError                   the caller asked for something impossible (exit 2)
 ```
 
 API misuse (wrong argument types) raises the built-in `TypeError`/`ValueError`.
+
+Verification errors carry no secret material: `DecryptionError` says which field failed and
+nothing about why (wrong key, wrong context and tampering look the same, as with Fernet's
+`InvalidToken`), so error types and messages cannot become a decryption oracle.
 """
 
 from __future__ import annotations
@@ -36,24 +73,57 @@ from typing import Any
 
 __all__ = [
     "ArfError",
+    "AvatarMismatch",
+    "BadPassphrase",
     "ContainerError",
+    "ContainerNotCanonical",
     "CorruptEntry",
+    "DecryptionError",
     "DocumentInvalid",
+    "DuplicateEntry",
+    "DuplicateSignature",
     "EntryNotFound",
+    "EntrySetMismatch",
+    "EnvelopeMalformed",
+    "FeatureBindingMismatch",
+    "FetchFailed",
+    "FetchTimeout",
     "GltfError",
+    "HashMismatch",
     "HeaderMismatch",
     "JsonError",
+    "KeyExists",
+    "KeyFormatError",
+    "KeyNotFound",
+    "KeyPinMismatch",
+    "KeyResolutionError",
+    "KeystoreError",
     "LimitExceeded",
     "MalformedError",
+    "ManifestInvalid",
+    "ManifestNotCanonical",
+    "MissingEntry",
     "NameCollision",
+    "NotSigned",
     "OverlappingEntries",
+    "PolicyDenied",
     "Problem",
+    "ResponseTooLarge",
+    "SignatureInvalid",
+    "SizeMismatch",
     "StrayBytes",
     "StreamError",
     "TensorError",
+    "TransportError",
+    "UnexpectedEntry",
+    "UnknownAlgorithm",
+    "UnknownPayloadType",
     "UnsafePath",
     "UnsupportedEntry",
+    "UnsupportedKeyUri",
+    "UntrustedSigner",
     "UsageError",
+    "VerificationError",
 ]
 
 
@@ -247,3 +317,251 @@ class StreamError(MalformedError):
         super().__init__(f"{message} at byte offset {offset}{where}", offset=offset, unit=unit)
         self.offset = offset
         self.unit = unit
+
+
+class ContainerNotCanonical(ContainerError):
+    """A signed package must be exactly what `ZipWriter` writes: the signature covers entry
+    contents, so header fields it does not cover (times, versions, attributes, extra fields)
+    are pinned by this rule instead (SECURITY.md section 0, rule 1)."""
+
+    code = "container_not_canonical"
+
+
+class EnvelopeMalformed(MalformedError):
+    """The DSSE envelope is not shaped as ARF.md section 6 says; `field` names the member."""
+
+    code = "envelope_malformed"
+
+    def __init__(self, message: str, *, field: str | None = None) -> None:
+        where = f" ({field})" if field else ""
+        super().__init__(f"{message}{where}", field=field)
+        self.field = field
+
+
+class KeyFormatError(MalformedError):
+    """A public or private key (PEM, JWK, did:key, raw bytes) cannot be read as a supported key."""
+
+    code = "key_format"
+
+
+# --- verification (SECURITY.md section 10 A) ---------------------------------------------
+
+
+class VerificationError(ArfError):
+    """The package is well formed but does not verify: refuse it and trust none of it."""
+
+    code = "verification_failed"
+    exit_code = 4
+
+    def __init__(self, message: str, **context: Any) -> None:
+        super().__init__(message, **context)
+
+
+class NotSigned(VerificationError):
+    code = "not_signed"
+
+    def diagnostics(self) -> str:
+        return f"{self.message}. Sign it with `arf sign PKG --key NAME --name OWNER/AVATAR --version X`."
+
+
+class UnknownPayloadType(VerificationError):
+    code = "unknown_payload_type"
+
+
+class UnknownAlgorithm(VerificationError):
+    """The algorithm comes from the key we hold, never from the envelope; this key cannot sign."""
+
+    code = "unknown_algorithm"
+
+    def __init__(self, message: str, *, keyid: str | None = None) -> None:
+        super().__init__(message, keyid=keyid)
+        self.keyid = keyid
+
+
+class SignatureInvalid(VerificationError):
+    code = "signature_invalid"
+
+    def __init__(self, message: str, *, keyid: str | None = None) -> None:
+        super().__init__(message, keyid=keyid)
+        self.keyid = keyid
+
+
+class DuplicateSignature(VerificationError):
+    """One key listed twice must never count twice towards a threshold (TUF spec 1.0.34)."""
+
+    code = "duplicate_signature"
+
+    def __init__(self, message: str, *, keyid: str) -> None:
+        super().__init__(message, keyid=keyid)
+        self.keyid = keyid
+
+
+class ManifestNotCanonical(VerificationError):
+    """One spelling per manifest: the signed bytes must equal their RFC 8785 form."""
+
+    code = "manifest_not_canonical"
+
+
+class ManifestInvalid(VerificationError):
+    code = "manifest_invalid"
+
+    def __init__(self, message: str, *, field: str | None = None) -> None:
+        where = f" ({field})" if field else ""
+        super().__init__(f"{message}{where}", field=field)
+        self.field = field
+
+
+class AvatarMismatch(VerificationError):
+    """The signature is for another avatar: a manifest swapped in from another package."""
+
+    code = "avatar_mismatch"
+
+
+class EntrySetMismatch(VerificationError):
+    """The container's entries are not exactly the manifest's (no missing, no extra)."""
+
+    code = "entry_set_mismatch"
+
+    def __init__(self, message: str, *, entry: str, **context: Any) -> None:
+        super().__init__(f"{message}: {entry!r}", entry=entry, **context)
+        self.entry = entry
+
+
+class MissingEntry(EntrySetMismatch):
+    code = "missing_entry"
+
+
+class UnexpectedEntry(EntrySetMismatch):
+    code = "unexpected_entry"
+
+
+class DuplicateEntry(EntrySetMismatch):
+    code = "duplicate_entry"
+
+
+class SizeMismatch(VerificationError):
+    code = "size_mismatch"
+
+    def __init__(self, message: str, *, entry: str, expected: int, actual: int) -> None:
+        super().__init__(f"{message}: {entry!r} holds {actual} bytes, the manifest says {expected}",
+                         entry=entry, expected=expected, actual=actual)
+        self.entry = entry
+
+
+class HashMismatch(VerificationError):
+    code = "hash_mismatch"
+
+    def __init__(self, message: str, *, entry: str) -> None:
+        super().__init__(f"{message}: {entry!r}", entry=entry)
+        self.entry = entry
+
+
+class FeatureBindingMismatch(VerificationError):
+    """An authenticationFeatures envelope bound to another avatar or field (cut and paste)."""
+
+    code = "feature_binding_mismatch"
+
+
+class UntrustedSigner(VerificationError):
+    """Cryptographically valid, but not signed by enough keys the verifier trusts (C2PA "Valid"
+    is not "Trusted")."""
+
+    code = "untrusted_signer"
+    exit_code = 3
+
+    def diagnostics(self) -> str:
+        return (f"{self.message}. Pass the signer's public key with --trust KEY.pem (or a did:key:/https: "
+                "URI), or put it in the trust store, once you know whose key it is.")
+
+
+class DecryptionError(ArfError):
+    """Decryption failed. Deliberately vague: wrong key, wrong context and tampering look alike."""
+
+    code = "decryption_failed"
+    exit_code = 4
+
+
+# --- keys: resolution, transport, keystore -------------------------------------------------
+
+
+class KeyResolutionError(ArfError):
+    code = "key_resolution"
+
+    def __init__(self, message: str, *, uri: str | None = None, **context: Any) -> None:
+        super().__init__(message, uri=uri, **context)
+        self.uri = uri
+
+
+class UnsupportedKeyUri(KeyResolutionError):
+    code = "unsupported_key_uri"
+
+
+class KeyPinMismatch(KeyResolutionError):
+    """The key served for a URI is not the one pinned on first use: refuse, never update silently."""
+
+    code = "key_pin_mismatch"
+
+    def diagnostics(self) -> str:
+        return (f"{self.message}. If the owner really rotated the key, confirm the new key id out of band, "
+                "then remove the old pin from the pin store.")
+
+
+class TransportError(ArfError):
+    """Fetching something over the network failed (no verdict on the content)."""
+
+    code = "transport"
+
+
+class FetchTimeout(TransportError):
+    code = "fetch_timeout"
+
+
+class FetchFailed(TransportError):
+    code = "fetch_failed"
+
+    def __init__(self, message: str, *, status: int | None = None, **context: Any) -> None:
+        super().__init__(message, status=status, **context)
+        self.status = status
+
+
+class ResponseTooLarge(TransportError):
+    code = "response_too_large"
+
+    def __init__(self, message: str, *, limit: int) -> None:
+        super().__init__(message, limit=limit)
+        self.limit = limit
+
+
+class KeystoreError(ArfError):
+    """The local keystore cannot do what was asked (the user's side, not the input's)."""
+
+    code = "keystore"
+    exit_code = 2
+
+
+class KeyNotFound(KeystoreError):
+    code = "key_not_found"
+
+    def diagnostics(self) -> str:
+        return f"{self.message}. `arf keys list` shows the keys you have."
+
+
+class KeyExists(KeystoreError):
+    code = "key_exists"
+
+
+class BadPassphrase(KeystoreError):
+    code = "bad_passphrase"
+
+
+class PolicyDenied(ArfError):
+    """The policy refused the action; `.rule` decided it and `.reason` says why (exit 5)."""
+
+    code = "policy_denied"
+    exit_code = 5
+
+    def __init__(self, action: str, rule: str, reason: str) -> None:
+        super().__init__(f"{action} denied by rule {rule!r}: {reason}", action=action, rule=rule, reason=reason)
+        self.action = action
+        self.rule = rule
+        self.reason = reason

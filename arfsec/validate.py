@@ -36,6 +36,7 @@ class ValidationReport:
     entries: int = 0
     items_checked: int = 0
     lods_checked: int = 0
+    streams_checked: int = 0
 
     @property
     def ok(self) -> bool:
@@ -49,6 +50,7 @@ class ValidationReport:
             "entries": self.entries,
             "items_checked": self.items_checked,
             "lods_checked": self.lods_checked,
+            "streams_checked": self.streams_checked,
             "errors": [p.to_dict() for p in self.errors],
             "warnings": [p.to_dict() for p in self.warnings],
         }
@@ -132,7 +134,10 @@ def validate_package(
         item_ok = _check_items(pkg, report, limits)
         if item_ok:
             _check_lods(pkg, report, limits)
+        covered = _check_streams(pkg, report, limits)
         for n in pkg.unreferenced_entries():
+            if n in covered:
+                continue
             report.warnings.append(Problem(n, "entry is not a declared data item", "warning", "unreferenced_entry"))
     return report
 
@@ -161,6 +166,22 @@ def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool
             ok = False
         report.items_checked += 1
     return ok
+
+
+def _check_streams(pkg: Package, report: ValidationReport, limits: Limits) -> set[str]:
+    """Every stored stream against the package's sets, then `animations/index.json`.
+
+    Declared `application/mpeg.arf.aau` items and libarf's undeclared `animations/*.bin` are
+    decoded whole; problems name the entry and their messages the byte offset. Returns the
+    entries these checks account for, which are not reported as unreferenced.
+    """
+    from arfsec.tracks import check_stored_streams  # tracks builds on the loader, as _check_lods does
+
+    found = check_stored_streams(pkg, mode=report.mode, limits=limits)
+    report.errors.extend(found.errors)
+    report.warnings.extend(found.warnings)
+    report.streams_checked = found.checked
+    return found.covered
 
 
 def _check_lods(pkg: Package, report: ValidationReport, limits: Limits) -> None:

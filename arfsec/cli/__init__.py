@@ -10,7 +10,7 @@ from __future__ import annotations
 import typer
 
 from arfsec import __version__
-from arfsec.cli import animate_cmds, package_cmds, sample_cmd
+from arfsec.cli import animate_cmds, package_cmds, policy_cmds, sample_cmd, stream_cmds
 
 app = typer.Typer(
     name="arf",
@@ -37,6 +37,8 @@ def _root(
 package_cmds.register(app)
 sample_cmd.register(app)
 animate_cmds.register(app)
+stream_cmds.register(app)
+policy_cmds.register(app)
 
 
 def main() -> None:

@@ -1,0 +1,70 @@
+"""`arf policy`: explain what a policy decides for a requester and an action."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from arfsec.cli._output import emit_json, err, errors_handled, out
+
+policy_app = typer.Typer(help="Evaluate access policies (deny by default).", no_args_is_help=True)
+
+
+@policy_app.command("check")
+def check(
+    package: Path = typer.Argument(..., help="Avatar package (its metadata and licence are the avatar facts)."),
+    claims: Path = typer.Option(..., "--claims", help="JSON file with the requester's claims."),
+    action: str = typer.Option(..., "--action",
+                               help="read-metadata, download, get-key, animate, redistribute, modify."),
+    policy: Path | None = typer.Option(None, "--policy", help="Policy file (.json or .toml); default: arfsec's."),
+    access: str = typer.Option("private", "--access", help="How the package is published: public, private, gated."),
+    owner: str | None = typer.Option(None, "--owner", help="Subject that owns the avatar."),
+    allow: list[str] = typer.Option([], "--allow", help="Subject on the allow list (repeatable)."),
+    as_json: bool = typer.Option(False, "--json", help="Machine-readable decision on stdout."),
+) -> None:
+    """Exit 0 when allowed, 5 when denied; the deciding rule and its reason are printed."""
+    from pydantic import ValidationError
+
+    from arfsec._internal import strictjson
+    from arfsec.errors import MalformedError, UsageError
+    from arfsec.model import parse_document
+    from arfsec.package import Package
+    from arfsec.policy import ACTIONS, AccessSettings, Claims, decide, default_policy, load_policy
+
+    with errors_handled(as_json):
+        if action not in ACTIONS:
+            raise UsageError(f"unknown action {action!r}; known: {', '.join(ACTIONS)}")
+        if not claims.is_file():
+            raise UsageError(f"{claims} not found")
+        try:
+            req = Claims.model_validate(strictjson.loads(claims.read_bytes()))
+            settings = AccessSettings(mode=access, owner=owner, allow=list(allow))  # type: ignore[arg-type]
+        except ValidationError as e:
+            first = e.errors(include_url=False)[0]
+            raise MalformedError(f"{'.'.join(str(x) for x in first['loc'])}: {first['msg']}") from None
+        rules = load_policy(policy) if policy is not None else default_policy()
+        with Package.open(package) as pkg:
+            metadata = parse_document(pkg.document_bytes).document.metadata
+        decision = decide(rules, metadata, settings, req, action)
+    if as_json:
+        emit_json({"ok": True, "policy": rules.name, **decision.to_dict()})
+    else:
+        verdict = "[green]allowed[/]" if decision.allowed else "[red]denied[/]"
+        out.print(f"{action}: {verdict} by rule [bold]{decision.rule}[/] ({rules.name})")
+        out.print(f"  {decision.reason}")
+        if len(decision.matched) > 1:
+            err.print(f"  rules that matched: {', '.join(decision.matched)}")
+    raise typer.Exit(0 if decision.allowed else 5)
+
+
+@policy_app.command("show-default")
+def show_default() -> None:
+    """Print arfsec's default policy (TOML)."""
+    from importlib import resources
+
+    typer.echo(resources.files("arfsec.policy").joinpath("default.toml").read_text(), nl=False)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(policy_app, name="policy")

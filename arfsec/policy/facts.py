@@ -1,0 +1,101 @@
+"""The facts a policy decides on: avatar, licence, access settings, requester claims.
+
+Facts are plain nested data so a policy file can name them (`license.commercialUsage`,
+`requester.adult`). Two rules keep decisions safe:
+- a missing licence field reads as VRM's most restrictive value (VRM 1.0 meta defaults);
+- a missing requester fact reads as the less privileged one (`adult` is false unless an age
+  was verified; `authenticated` is false without a subject). Rules are written on these
+  derived booleans, because a comparison with a missing fact is false (see `engine`).
+Claims come from whoever authenticated the requester (the registry's token check, or a
+local file); the avatar side comes from the document, never from the requester.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from arfsec.model import Metadata
+
+__all__ = ["LICENSE_DEFAULTS", "USES", "AccessSettings", "Claims", "build_facts"]
+
+#: VRM 1.0 meta: every default is the most restrictive choice (ECOSYSTEM.md section 1.1).
+LICENSE_DEFAULTS: dict[str, Any] = {
+    "avatarPermission": "onlyAuthor",
+    "commercialUsage": "personalNonProfit",
+    "allowExcessivelyViolentUsage": False,
+    "allowExcessivelySexualUsage": False,
+    "allowPoliticalOrReligiousUsage": False,
+    "allowAntisocialOrHateUsage": False,
+    "creditNotation": "required",
+    "allowRedistribution": False,
+    "modification": "prohibited",
+}
+
+#: Intended uses a requester may declare; each maps onto one licence permission.
+USES = ("personal", "commercial", "corporate", "violent", "sexual", "political", "antisocial")
+
+
+class Claims(BaseModel):
+    """Who asks, as established by authentication. Unknown members are refused."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    subject: str | None = None
+    roles: list[str] = Field(default_factory=list)
+    verified_age: int | None = Field(default=None, ge=0, le=150)
+    #: Avatar ids (metadata.id) the requester holds a licence for.
+    licenses: list[str] = Field(default_factory=list)
+    intended_use: list[Literal["personal", "commercial", "corporate", "violent", "sexual", "political",
+                               "antisocial"]] = Field(default_factory=list)
+
+
+class AccessSettings(BaseModel):
+    """How the package is published: public, private (owner and allow list), gated (allow list)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    mode: Literal["public", "private", "gated"] = "private"
+    owner: str | None = None
+    allow: list[str] = Field(default_factory=list)
+
+
+def _adult_content(metadata: Metadata, license_: dict[str, Any]) -> bool:
+    rating = (metadata.unknown_members().get("contentRating") or "")
+    return bool(license_["allowExcessivelySexualUsage"] or license_["allowExcessivelyViolentUsage"]
+                or (isinstance(rating, str) and rating.strip() in {"18+", "adult", "mature"}))
+
+
+def build_facts(metadata: Metadata, access: AccessSettings, claims: Claims) -> dict[str, Any]:
+    lic = dict(LICENSE_DEFAULTS)
+    if metadata.license is not None:
+        lic.update({k: v for k, v in metadata.license.model_dump(exclude_none=True).items() if k in LICENSE_DEFAULTS})
+    age = metadata.age
+    avatar_id = str(metadata.id)
+    subject = claims.subject
+    return {
+        "avatar": {
+            "id": avatar_id,
+            "name": metadata.name,
+            "age": age,
+            "owner": access.owner,
+            # Unknown age (-1, libarf) is treated like a minor's: the restrictive reading.
+            "minor": age < 0 or age < 18,
+            "adult_content": _adult_content(metadata, lic),
+        },
+        "license": lic,
+        "access": {"mode": access.mode, "allow": list(access.allow)},
+        "requester": {
+            "subject": subject,
+            "roles": list(claims.roles),
+            "verified_age": claims.verified_age,
+            "licenses": list(claims.licenses),
+            "intended_use": list(claims.intended_use),
+            "authenticated": subject is not None,
+            "adult": claims.verified_age is not None and claims.verified_age >= 18,
+            "is_owner": subject is not None and access.owner is not None and subject == access.owner,
+            "licensed": avatar_id in claims.licenses,
+            "allowed": subject is not None and subject in access.allow,
+        },
+    }
