@@ -240,8 +240,18 @@ class Animator:
             raise UsageError(f"texture set {set_id} is not loaded (Animator(..., textures=True))")
         return blender.image()
 
-    def play(self, stream: bytes | Iterable[Unit], *, strict: bool = True) -> Iterator[Frame]:
-        """One frame per distinct timestamp, after all units of that timestamp are applied."""
+    def play(
+        self, stream: bytes | Iterable[Unit], *, strict: bool = True, window: tuple[int, int] | None = None
+    ) -> Iterator[Frame]:
+        """One frame per distinct timestamp, after all units of that timestamp are applied.
+
+        `window` (inclusive ticks, e.g. a named sequence) limits which frames are deformed;
+        units before it are still applied, so the pose at its start is right.
+        """
+
+        def wanted(ts: int) -> bool:
+            return window is None or window[0] <= ts <= window[1]
+
         if isinstance(stream, bytes | bytearray | memoryview):
             units: Iterable[Unit] = self._decode(bytes(stream), strict)
         else:
@@ -251,11 +261,11 @@ class Animator:
             if isinstance(unit, ConfigUnit | UnknownUnit):
                 self.apply(unit)
                 continue
-            if pending is not None and unit.timestamp != pending:
+            if pending is not None and unit.timestamp != pending and wanted(pending):
                 yield self.frame(pending)
             self.apply(unit)
             pending = unit.timestamp
-        if pending is not None:
+        if pending is not None and wanted(pending):
             yield self.frame(pending)
 
     def _decode(self, data: bytes, strict: bool) -> list[Unit]:

@@ -22,9 +22,9 @@ from arfsec._internal.atomic import atomic_write
 from arfsec.animator import Animator, Gate
 from arfsec.avatar import Avatar
 from arfsec.errors import UsageError
-from arfsec.model import DataType
 from arfsec.package import STREAM_INDEX, Package
 from arfsec.preview import render_png
+from arfsec.tracks import extract_track, read_index, stored_streams
 
 __all__ = ["AnimateRequest", "read_stream", "run_animation"]
 
@@ -45,29 +45,20 @@ class AnimateRequest:
 
 
 def read_stream(pkg: Package, stream: str) -> tuple[bytes, str]:
-    """The stream's bytes and where they came from: a file, a declared track or an entry."""
+    """The stream's bytes and where they came from: an `.aau` file, else a stored track."""
     path = Path(stream)
     if path.suffix in (".aau", ".bin") and path.is_file():
         return path.read_bytes(), str(path)
-    for item in pkg.document.data:
-        if item.type == DataType.AAU and stream in (item.name, item.uri, Path(item.uri).stem):
-            return pkg.read_item(item), item.uri
-    for candidate in (stream, f"animations/{stream}.aau", f"animations/{stream}.bin"):
-        if candidate in pkg.reader:
-            return pkg.read_entry(candidate), candidate
-    raise UsageError(f"{stream!r} is neither an .aau file nor a track of the package")
+    for s in stored_streams(pkg):
+        if stream in (s.name, s.entry) or (s.item is not None and s.item.name == stream):
+            return extract_track(pkg, s.entry), s.entry
+    raise UsageError(f"{stream!r} is neither an .aau file nor a track of the package (`arf tracks list`)")
 
 
 def _sequence_range(pkg: Package, uri: str, name: str) -> tuple[int, int]:
-    from arfsec._internal import strictjson
-
-    if STREAM_INDEX not in pkg.reader:
-        raise UsageError(f"the package has no {STREAM_INDEX}, so no sequence {name!r}")
-    index = strictjson.loads(pkg.read_entry(STREAM_INDEX))
-    entries = index.get("sequences", []) if isinstance(index, dict) else index
-    for s in entries:
-        if isinstance(s, dict) and s.get("name") == name and s.get("uri") == uri:
-            return int(s["start"]), int(s["end"])
+    for s in read_index(pkg):
+        if s.name == name and s.uri == uri:
+            return s.start, s.end
     raise UsageError(f"no sequence {name!r} for {uri} in {STREAM_INDEX}")
 
 
@@ -83,9 +74,7 @@ def run_animation(req: AnimateRequest) -> dict[str, Any]:
     ticks: list[int] = []
     seconds: list[float] = []
     started = time.perf_counter()
-    for frame in animator.play(data, strict=req.strict):
-        if window is not None and not window[0] <= frame.timestamp <= window[1]:
-            continue
+    for frame in animator.play(data, strict=req.strict, window=window):
         positions.append(frame.positions.copy())
         ticks.append(frame.timestamp)
         seconds.append(frame.time)
@@ -115,16 +104,25 @@ def run_animation(req: AnimateRequest) -> dict[str, Any]:
 
 def _previews(req: AnimateRequest, frames: npt.NDArray[np.float32], faces: npt.NDArray[np.uint32],
               ticks: list[int]) -> list[Path]:
+    """Full-body renders of evenly spaced frames, plus close-ups when the motion is local (a face)."""
     assert req.preview is not None
     req.preview.mkdir(parents=True, exist_ok=True)
     lo, hi = frames.min(axis=(0, 1)), frames.max(axis=(0, 1))
+    views = [("", (lo, hi))]
+    moving = np.any(np.abs(frames - frames[:1]).max(axis=0) > 1e-5, axis=1)
+    if moving.any():
+        mlo, mhi = frames[:, moving].min(axis=(0, 1)), frames[:, moving].max(axis=(0, 1))
+        if np.linalg.norm(mhi - mlo) < 0.5 * np.linalg.norm(hi - lo):
+            pad = 0.25 * float(np.max(mhi - mlo)) + 0.01
+            views.append(("_closeup", (mlo - pad, mhi + pad)))
     picks = np.unique(np.linspace(0, len(frames) - 1, min(req.preview_frames, len(frames))).round().astype(int))
     written = []
     for i in picks:
-        path = req.preview / f"frame_{ticks[i]:06d}.png"
-        with atomic_write(path, mode=0o644) as f:
-            f.write(render_png(frames[i], faces, size=512, bounds=(lo, hi)))
-        written.append(path)
+        for suffix, bounds in views:
+            path = req.preview / f"frame_{ticks[i]:06d}{suffix}.png"
+            with atomic_write(path, mode=0o644) as f:
+                f.write(render_png(frames[i], faces, size=512, bounds=bounds))
+            written.append(path)
     return written
 
 

@@ -15,12 +15,15 @@ def sample(
     joints: int = typer.Option(65, "--joints", min=1, max=1000, help="Skeleton joints."),
     blendshapes: int = typer.Option(52, "--blendshapes", min=1, max=52, help="ARKit blendshapes (first K)."),
     seed: int = typer.Option(0, "--seed", help="Random seed; the same options give the same bytes."),
+    with_animation: bool = typer.Option(False, "--with-animation",
+                                        help="Store a smile (face) and a wave and a dance (body) track."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output on stdout."),
 ) -> None:
     """Write a sample humanoid: skinned body, 52 ARKit blendshapes, landmarks, textures, 2 LODs."""
     from arfsec.sample.build import SampleOptions, generate_sample
 
-    opts = SampleOptions(vertices=vertices, joints=joints, blendshapes=blendshapes, seed=seed)
+    opts = SampleOptions(vertices=vertices, joints=joints, blendshapes=blendshapes, seed=seed,
+                         animation=with_animation)
     with errors_handled(as_json), progress("sample", not as_json) as step:
         doc = generate_sample(output, opts, progress=step)
     size = output.stat().st_size

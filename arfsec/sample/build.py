@@ -64,6 +64,8 @@ class SampleOptions:
     seed: int = 0
     name: str = "Sample Avatar"
     low_lod_divisor: int = 8
+    #: Store generated tracks: `face` (sequence "smile") and `body` ("wave", "dance").
+    animation: bool = False
 
 
 class _Items:
@@ -229,4 +231,17 @@ def generate_sample(
     )
     say("writing package")
     build_package(Path(out), doc, items.payload)
+    if options.animation:
+        from arfsec.sample.motion import body_track, face_track
+        from arfsec.tracks import add_track
+
+        say("animation tracks")
+        tracks = [body_track(joints, BODY_URN)] + ([face_track(len(shape_names))] if has_face else [])
+        for track in tracks:
+            seqs = [(q.name, q.start, q.end) for q in track.sequences]
+            add_track(Path(out), track.name, track.data, sequences=seqs, declare_profile=False, mode="strict")
+        from arfsec.package import Package
+
+        with Package.open(Path(out)) as pkg:
+            return pkg.document
     return doc
