@@ -54,3 +54,19 @@ def test_animate_refuses_bad_requests(small_sample, tmp_path):
     assert res.exit_code == 1
     assert json.loads(res.stdout)["error"] == "stream"
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_animate_a_stored_sequence(tmp_path):
+    from arfsec.sample.build import SampleOptions, generate_sample
+
+    pkg = tmp_path / "a.arf"
+    generate_sample(pkg, SampleOptions(vertices=1200, animation=True))
+    res = runner.invoke(app, ["animate", str(pkg), "body", "--sequence", "dance", "-o", str(tmp_path / "d.npz"),
+                              "--json"])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.stdout)
+    assert s["frames"] == 120 and s["stream"] == "animations/body.aau"
+    with np.load(tmp_path / "d.npz") as npz:
+        assert npz["ticks"][0] == 61 and npz["ticks"][-1] == 180
+    res = runner.invoke(app, ["animate", str(pkg), "body", "--sequence", "nope", "-o", str(tmp_path / "e.npz")])
+    assert res.exit_code == 2

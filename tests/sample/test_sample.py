@@ -75,3 +75,16 @@ def test_refuses_impossible_options(tmp_path):
     with pytest.raises(ValueError):
         generate_sample(tmp_path / "x.arf", SampleOptions(vertices=10))
     assert not (tmp_path / "x.arf").exists()
+
+
+def test_with_animation_stores_valid_named_tracks(tmp_path):
+    from arfsec.tracks import list_tracks
+
+    out = tmp_path / "anim.arf"
+    doc = generate_sample(out, SampleOptions(vertices=1200, animation=True))
+    assert sum(1 for d in doc.data if d.type == "application/mpeg.arf.aau") == 2
+    listing = list_tracks(out)
+    names = {t.name: [s.name for s in t.sequences] for t in listing.tracks}
+    assert names == {"body": ["wave", "dance"], "face": ["smile"]}
+    report = validate_package(out, mode="strict")
+    assert report.ok and report.streams_checked == 2
