@@ -92,11 +92,6 @@ _ITEM_CHECKS: dict[str, ItemCheck] = {
 }
 
 
-def register_item_check(data_type: str, check: ItemCheck) -> None:
-    """Let other layers (animation streams) validate their own data types."""
-    _ITEM_CHECKS[data_type] = check
-
-
 def validate_package(
     source: Source, *, mode: Mode = "lenient", limits: Limits = DEFAULT_LIMITS
 ) -> ValidationReport:
