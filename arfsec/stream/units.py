@@ -157,74 +157,57 @@ class ConfigUnit(_UnitEq):
 
 
 @dataclass(frozen=True, eq=False, slots=True, init=False)
-class BlendshapeUnit(_UnitEq):
+class _WeightedUnit(_UnitEq):
+    """Weights for entries of one set: the shared shape of BLENDSHAPE and TEXTURE samples."""
+
+    _confidence_flag: ClassVar[int] = 0
+
+    timestamp: int
+    set_id: int
+    indices: U16Array
+    weights: F32Array
+    confidences: F32Array | None = None
+
+    def __init__(
+        self,
+        timestamp: int,
+        set_id: int,
+        indices: ArrayLike,
+        weights: ArrayLike,
+        confidences: ArrayLike | None = None,
+    ) -> None:
+        _set(self, timestamp=timestamp, set_id=set_id, indices=indices, weights=weights)
+        _set(self, confidences=confidences)
+        _check_weighted(self)
+
+    @property
+    def count(self) -> int:
+        return int(self.indices.shape[0])
+
+    @property
+    def flags(self) -> int:
+        return self._confidence_flag if self.confidences is not None else 0
+
+
+@dataclass(frozen=True, eq=False, slots=True, init=False)
+class BlendshapeUnit(_WeightedUnit):
     """Facial animation sample: weights for shapes of one BlendshapeSet."""
 
     type_code: ClassVar[int] = layout.BLENDSHAPE
     kind: ClassVar[str] = "blendshape"
-
-    timestamp: int
-    set_id: int
-    indices: U16Array
-    weights: F32Array
-    confidences: F32Array | None = None
-
-    def __init__(
-        self,
-        timestamp: int,
-        set_id: int,
-        indices: ArrayLike,
-        weights: ArrayLike,
-        confidences: ArrayLike | None = None,
-    ) -> None:
-        _set(self, timestamp=timestamp, set_id=set_id, indices=indices, weights=weights)
-        _set(self, confidences=confidences)
-        _check_weighted(self)
-
-    @property
-    def count(self) -> int:
-        return int(self.indices.shape[0])
-
-    @property
-    def flags(self) -> int:
-        return layout.BLENDSHAPE_CONFIDENCE if self.confidences is not None else 0
+    _confidence_flag: ClassVar[int] = layout.BLENDSHAPE_CONFIDENCE
 
 
 @dataclass(frozen=True, eq=False, slots=True, init=False)
-class TextureUnit(_UnitEq):
+class TextureUnit(_WeightedUnit):
     """Texture animation sample: weights for the targets of one TextureSet (mirrors blendshape)."""
 
     type_code: ClassVar[int] = layout.TEXTURE
     kind: ClassVar[str] = "texture"
-
-    timestamp: int
-    set_id: int
-    indices: U16Array
-    weights: F32Array
-    confidences: F32Array | None = None
-
-    def __init__(
-        self,
-        timestamp: int,
-        set_id: int,
-        indices: ArrayLike,
-        weights: ArrayLike,
-        confidences: ArrayLike | None = None,
-    ) -> None:
-        _set(self, timestamp=timestamp, set_id=set_id, indices=indices, weights=weights)
-        _set(self, confidences=confidences)
-        _check_weighted(self)
-
-    @property
-    def count(self) -> int:
-        return int(self.indices.shape[0])
-
-    @property
-    def flags(self) -> int:
-        return layout.TEXTURE_CONFIDENCE if self.confidences is not None else 0
+    _confidence_flag: ClassVar[int] = layout.TEXTURE_CONFIDENCE
 
 
-def _check_weighted(u: BlendshapeUnit | TextureUnit) -> None:
+def _check_weighted(u: _WeightedUnit) -> None:
     object.__setattr__(u, "timestamp", _int("timestamp", u.timestamp, layout.MAX_TIMESTAMP))
     object.__setattr__(u, "set_id", _int("set_id", u.set_id, layout.MAX_SET_ID))
     idx = _indices(u.indices)
