@@ -23,7 +23,8 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   ├── GltfError                  glTF / GLB structure and accessors
 │   ├── StreamError                AAU animation stream (.offset)
 │   ├── EnvelopeMalformed          signature envelope not shaped as ARF.md section 6 says (.field)
-│   └── KeyFormatError             a PEM, JWK, did:key or raw key that cannot be read
+│   ├── KeyFormatError             a PEM, JWK, did:key or raw key that cannot be read
+│   └── ProtectedItemMalformed     protected item bytes not shaped as ARF.md section 5 says
 ├── LimitExceeded                a configured bound was hit (.limit, .value, .maximum; exit 1)
 │                                also a MalformedError: outside input asked for too much
 ├── VerificationError            a well-formed package that fails verification (exit 4)
@@ -108,6 +109,7 @@ __all__ = [
     "OverlappingEntries",
     "PolicyDenied",
     "Problem",
+    "ProtectedItemMalformed",
     "ResponseTooLarge",
     "SignatureInvalid",
     "SizeMismatch",
@@ -565,3 +567,14 @@ class PolicyDenied(ArfError):
         self.action = action
         self.rule = rule
         self.reason = reason
+
+
+class ProtectedItemMalformed(MalformedError):
+    """The protected bytes are not shaped as the scheme says (checked before decrypting).
+
+    Structure (magic, segment size, exact total size, record count) is checked in the open,
+    before any key is used, so it may be reported precisely; authentication failures stay
+    the one vague `DecryptionError`.
+    """
+
+    code = "protected_item_malformed"

@@ -10,7 +10,7 @@ from __future__ import annotations
 import typer
 
 from arfsec import __version__
-from arfsec.cli import animate_cmds, package_cmds, policy_cmds, sample_cmd, stream_cmds
+from arfsec.cli import animate_cmds, package_cmds, policy_cmds, sample_cmd, security_cmds, stream_cmds
 
 app = typer.Typer(
     name="arf",
@@ -38,6 +38,7 @@ package_cmds.register(app)
 sample_cmd.register(app)
 animate_cmds.register(app)
 stream_cmds.register(app)
+security_cmds.register(app)
 policy_cmds.register(app)
 
 

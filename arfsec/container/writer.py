@@ -36,11 +36,11 @@ from typing import IO, BinaryIO
 from arfsec._internal.atomic import atomic_write
 from arfsec.container import _format as fmt
 from arfsec.container._names import NameIndex, check_name
-from arfsec.container.reader import EntryInfo
-from arfsec.errors import LimitExceeded, UnsafePath, UsageError
+from arfsec.container.reader import EntryInfo, ZipReader
+from arfsec.errors import ContainerNotCanonical, LimitExceeded, UnsafePath, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
-__all__ = ["EntrySource", "ZipWriter", "canonical_order", "write_package"]
+__all__ = ["EntrySource", "ZipWriter", "canonical_order", "check_canonical_layout", "write_package"]
 
 EntrySource = bytes | bytearray | memoryview | os.PathLike[str] | BinaryIO
 
@@ -165,6 +165,41 @@ class ZipWriter:
                 self._add_stream(name, raw_name, key, src, want_deflate, compress)
         else:
             self._add_stream(name, raw_name, key, data, want_deflate, compress)
+        rec = self._last
+        return EntryInfo(name, offset, rec.csize, rec.size, rec.crc, rec.method, rec.flags, is_dir)
+
+    def add_raw(self, info: EntryInfo, chunks: Iterable[bytes]) -> EntryInfo:
+        """Append an entry copied from another archive: its stored bytes, as they are.
+
+        `info` (from `ZipReader.info`) gives the name, method, CRC-32 and sizes; `chunks`
+        (from `ZipReader.iter_raw`) the stored, possibly compressed, bytes. Nothing is
+        recompressed, so re-writing a package (to add a signature) costs one copy and the
+        copied entry keeps the bytes that were verified; the headers are this writer's
+        canonical ones. The caller vouches for the CRC-32: verify the entry first
+        (`ZipReader.iter_data`). Raises as `add`, and `UsageError` if `chunks` do not add up
+        to `info.compressed_size`.
+        """
+        if self._closed or self._broken:
+            raise ValueError("ZipWriter is closed or broken")
+        if info.method not in (fmt.STORED, fmt.DEFLATED):
+            raise ValueError(f"cannot copy an entry with method {info.method}")
+        name = info.name
+        limits = self._limits
+        is_dir = check_name(name, limits)
+        key = _order_key(name)
+        if len(self._central) + 1 > limits.max_entries:
+            raise LimitExceeded("max_entries", len(self._central) + 1, limits.max_entries)
+        raw_name = name.encode("utf-8")
+        self._names.check(name, is_dir)
+        if self._canonical and self._last_key is not None and key < self._last_key:
+            raise ValueError(f"{name!r} added out of canonical order; sort with canonical_order()")
+        offset = self._offset
+        if is_dir:
+            self._commit(name, raw_name, key, fmt.STORED, 0, 0, 0, b"", None, is_dir=True)
+        else:
+            self._check_size(name, info.size)
+            self._commit(name, raw_name, key, info.method, info.crc32, info.compressed_size,
+                         info.size, None, _ChunkReader(chunks))  # type: ignore[arg-type]
         rec = self._last
         return EntryInfo(name, offset, rec.csize, rec.size, rec.crc, rec.method, rec.flags, is_dir)
 
@@ -433,3 +468,92 @@ def write_package(
         for name in canonical_order(entries):
             writer.add(name, entries[name], compress=overrides.get(name))
         writer.close()
+
+
+# --- copying entries and checking a signed package's layout (used by arfsec.security) ------
+
+
+class _ChunkReader:
+    """`read()` over a chunk iterator, for `_commit`'s copy loop (chunk sizes as they come)."""
+
+    def __init__(self, chunks: Iterable[bytes]) -> None:
+        self._it = iter(chunks)
+
+    def read(self, _n: int = -1) -> bytes:
+        return next(self._it, b"")
+
+
+def _canonical_local_header(raw_name: bytes, method: int, crc: int, csize: int, size: int,
+                            offset: int) -> bytes:
+    """The local header `_commit` writes for these values (name and ZIP64 extra included)."""
+    local_zip64 = size >= _ZIP64_LIMIT or csize >= _ZIP64_LIMIT
+    version = _VERSION_ZIP64 if local_zip64 or offset >= _ZIP64_LIMIT else _VERSION
+    extra = b""
+    lsize, lcsize = size, csize
+    if local_zip64:
+        extra = fmt.EXTRA_ZIP64.to_bytes(2, "little") + (16).to_bytes(2, "little")
+        extra += size.to_bytes(8, "little") + csize.to_bytes(8, "little")
+        lsize = lcsize = fmt.U32_MAX
+    return fmt.LOCAL.pack(fmt.SIG_LOCAL, version, fmt.FLAG_UTF8, method, _DOS_TIME, _DOS_DATE, crc,
+                          lcsize, lsize, len(raw_name), len(extra)) + raw_name + extra
+
+
+def _canonical_end_records(count: int, cd_offset: int, cd_size: int) -> bytes:
+    """The end records `close` writes (ZIP64 record and locator first when needed)."""
+    parts = []
+    if count >= _ZIP64_COUNT_LIMIT or cd_size >= _ZIP64_LIMIT or cd_offset >= _ZIP64_LIMIT:
+        parts.append(fmt.EOCD64.pack(fmt.SIG_EOCD64, fmt.EOCD64.size - 12,
+                                     (fmt.SYSTEM_UNIX << 8) | _VERSION_ZIP64, _VERSION_ZIP64, 0, 0,
+                                     count, count, cd_size, cd_offset))
+        parts.append(fmt.LOCATOR.pack(fmt.SIG_LOCATOR, 0, cd_offset + cd_size, 1))
+        count = min(count, fmt.U16_MAX)
+        cd_size = min(cd_size, fmt.U32_MAX)
+        cd_offset = min(cd_offset, fmt.U32_MAX)
+    parts.append(fmt.EOCD.pack(fmt.SIG_EOCD, 0, 0, count, count, cd_size, cd_offset, 0))
+    return b"".join(parts)
+
+
+def check_canonical_layout(reader: ZipReader) -> None:
+    """Raise `ContainerNotCanonical` unless the archive is byte for byte what `ZipWriter` makes
+    of its entries: canonical order, local headers, central directory and end records.
+
+    A signature over entry contents says nothing about header fields such as times, versions,
+    attributes or extra fields; requiring the canonical layout of a signed package leaves no
+    byte in the file that the signature does not pin (any single-byte change is refused). The
+    entry data itself (and so the DEFLATE stream of a copied entry) is free. Reads every local
+    header and the central directory, no entry data. Call `reader.verify_layout()` first: it
+    proves the entries lie back to back from offset 0.
+    """
+    by_offset = sorted(reader.entries, key=lambda e: e.offset)
+    names = [e.name for e in by_offset]
+    ordered = canonical_order(names)
+    if names != ordered:
+        first = next(a for a, b in zip(names, ordered, strict=True) if a != b)
+        raise ContainerNotCanonical("entries are not in canonical order", entry=first)
+    records: list[bytes] = []
+    for info in by_offset:
+        raw_name = info.name.encode("utf-8")
+        expected = _canonical_local_header(raw_name, info.method, info.crc32,
+                                           info.compressed_size, info.size, info.offset)
+        if reader.data_offset(info.name) != info.offset + len(expected) or reader.raw_range(
+            info.offset, len(expected)
+        ) != expected:
+            raise ContainerNotCanonical(
+                "local header differs from the canonical one (time, version, flags or extra field)",
+                entry=info.name,
+                offset=info.offset,
+            )
+        records.append(_central_record(_Central(raw_name, fmt.FLAG_UTF8, info.method, info.crc32,
+                                                info.compressed_size, info.size, info.offset,
+                                                info.is_dir)))
+    cd_offset, cd_size = reader.central_directory
+    if reader.raw_range(cd_offset, cd_size) != b"".join(records):
+        raise ContainerNotCanonical(
+            "central directory differs from the canonical one (order, attributes, versions or "
+            "extra fields)",
+            offset=cd_offset,
+        )
+    end = cd_offset + cd_size
+    if reader.raw_range(end, reader.file_size - end) != _canonical_end_records(len(records),
+                                                                              cd_offset, cd_size):
+        raise ContainerNotCanonical("end records differ from the canonical ones", offset=end)

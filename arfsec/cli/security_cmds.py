@@ -1,0 +1,387 @@
+"""Security commands: `keys generate|list|export`, `sign`, `verify`, `auth-features set|check`.
+
+Passphrases come from `--passphrase-file`, `$ARFSEC_PASSPHRASE` or a prompt, never from an
+argument. `arf verify` exits 0 when verified and trusted, 3 when valid but untrusted, 4 when
+invalid, 1 when malformed, 2 on a usage error; `auth-features check` exits 0 on a match and
+3 on no match, with the same codes otherwise.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import typer
+
+from arfsec.cli._output import emit_json, err, errors_handled, fail, out, progress
+from arfsec.errors import KeyExists, UsageError
+
+if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
+
+    from arfsec.security.keys import PrivateKey, PublicKey
+    from arfsec.security.trust import TrustPolicy
+
+JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
+PASSPHRASE_OPT = typer.Option(
+    None, "--passphrase-file", help="Read the key passphrase from this file (else $ARFSEC_PASSPHRASE, else a prompt)."
+)
+_URI_PREFIXES = ("did:key:", "file:", "https:", "http:")
+_MAX_NPY = 4 << 20
+
+keys_app = typer.Typer(help="Manage signing (ed25519, p256) and encryption (x25519) keys.", no_args_is_help=True)
+auth_app = typer.Typer(help="Encrypted face/voice features and the user association check.", no_args_is_help=True)
+
+
+# --- helpers -------------------------------------------------------------------------------
+
+
+def _say(message: str) -> None:
+    # emoji=False: "did:key:z6..." must not turn into a key emoji.
+    out.print(message, emoji=False)
+
+
+def _warn(message: str) -> None:
+    err.print(message, emoji=False)
+
+
+def _passphrase(file: Path | None, *, confirm: bool = False) -> bytes:
+    from arfsec.security.keystore import passphrase_from_sources
+
+    value = passphrase_from_sources(file)
+    if value is None:
+        text = typer.prompt("Passphrase", hide_input=True, confirmation_prompt=confirm, err=True)
+        value = text.encode("utf-8")
+        if not value:
+            raise UsageError("empty passphrase: private keys are always encrypted at rest")
+    return value
+
+
+def _private_key(name: str, passphrase_file: Path | None) -> PrivateKey:
+    from arfsec.security.keystore import Keystore
+
+    store = Keystore()
+    store.info(name)  # KeyNotFound before asking for a passphrase
+    return store.private_key(name, _passphrase(passphrase_file))
+
+
+def _public_key_arg(value: str) -> tuple[PublicKey, str | None]:
+    """A key given as a URI (resolved and pinned), a PEM/JWK file, or a keystore name.
+
+    Returns the key and the URI it was named by (None when not given as a URI).
+    """
+    from arfsec.security.keys import load_public_key
+    from arfsec.security.keystore import Keystore
+    from arfsec.security.keyuri import KeyResolver
+
+    if value.startswith(_URI_PREFIXES):
+        return KeyResolver().resolve(value).key, value
+    path = Path(value)
+    if path.is_file():
+        return load_public_key(path.read_bytes()[: 1 << 17]), None
+    if "/" in value or value.endswith((".pem", ".jwk", ".json")):
+        raise UsageError(f"{value} does not exist")
+    return Keystore().public_key(value), None
+
+
+def _trust_policy(trust: list[str], trust_store: Path | None, threshold: int) -> TrustPolicy:
+    from arfsec.security.keystore import arfsec_home
+    from arfsec.security.trust import TrustPolicy
+
+    keys = [_public_key_arg(t)[0] for t in trust]
+    try:
+        if trust_store is not None:
+            return TrustPolicy.from_directory(trust_store, threshold=threshold, extra=keys)
+        default = arfsec_home() / "trust"
+        if not trust and default.is_dir():
+            return TrustPolicy.from_directory(default, threshold=threshold)
+        return TrustPolicy(keys, threshold)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
+def _load_vector(path: Path, what: str) -> npt.NDArray[np.float32]:
+    import numpy as np
+
+    try:
+        if path.stat().st_size > _MAX_NPY:
+            raise UsageError(f"{path} is larger than {_MAX_NPY} bytes: not a feature vector")
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as e:
+        raise UsageError(f"cannot read {what} vector {path}: {e}") from None
+    if not isinstance(arr, np.ndarray) or arr.ndim != 1:
+        raise UsageError(f"{path} must hold a 1-D array (a .npy file), not {getattr(arr, 'shape', '?')}")
+    return arr.astype(np.float32)
+
+
+# --- keys ----------------------------------------------------------------------------------
+
+
+@keys_app.command("generate")
+def keys_generate(
+    name: str = typer.Argument(..., help="Name of the new key."),
+    key_type: str = typer.Option("ed25519", "--type", help="ed25519 (signing, default), p256 (signing) or x25519 "
+                                 "(receiving encrypted features)."),
+    passphrase_file: Path | None = PASSPHRASE_OPT,
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Create a key in the keystore ($ARFSEC_HOME/keys), encrypted under a passphrase."""
+    from arfsec.security.keystore import Keystore
+
+    with errors_handled(as_json):
+        if key_type not in ("ed25519", "p256", "x25519"):
+            raise UsageError(f"--type must be ed25519, p256 or x25519, not {key_type!r}")
+        store = Keystore()
+        if store.exists(name):  # before asking for a passphrase
+            raise KeyExists(f"a key named {name!r} already exists in {store.directory}")
+        info = store.generate(name, key_type, passphrase=_passphrase(passphrase_file, confirm=True))
+    if as_json:
+        emit_json({"ok": True, **info.to_dict(), "directory": str(store.directory)})
+    else:
+        _say(f"generated {info.type} key [bold]{info.name}[/] keyid {info.keyid}")
+
+
+@keys_app.command("list")
+def keys_list(as_json: bool = JSON_OPT) -> None:
+    """List the keys in the keystore (no passphrase needed: public parts only)."""
+    from arfsec.security.keystore import Keystore
+
+    with errors_handled(as_json):
+        store = Keystore()
+        infos = store.list()
+    if as_json:
+        emit_json({"ok": True, "directory": str(store.directory), "keys": [i.to_dict() for i in infos]})
+        return
+    if not infos:
+        _say(f"no keys in {store.directory} (create one with `arf keys generate NAME`)")
+    for i in infos:
+        _say(f"{i.name:<24} {i.type:<8} {i.keyid}  {i.created}")
+
+
+@keys_app.command("export")
+def keys_export(
+    name: str = typer.Argument(..., help="Key to export."),
+    jwk: bool = typer.Option(False, "--jwk", help="Print a JWK instead of PEM."),
+    did: bool = typer.Option(False, "--did", help="Print the did:key URI (Ed25519 and X25519)."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Print a public key (PEM by default) on stdout. Private keys are never exported."""
+    import json
+
+    from arfsec.security.keystore import Keystore
+    from arfsec.security.keyuri import did_key_from_public
+
+    with errors_handled(as_json):
+        key = Keystore().public_key(name)
+        did_uri = did_key_from_public(key) if key.type != "p256" else None
+        if did and did_uri is None:
+            raise UsageError("did:key export is for ed25519 and x25519 keys")
+    if as_json:
+        emit_json({"ok": True, "name": name, "type": key.type, "keyid": key.keyid, "pem": key.to_pem().decode(),
+                   "jwk": key.to_jwk(), "did": did_uri})
+    elif jwk:
+        sys.stdout.write(json.dumps(key.to_jwk(), indent=2) + "\n")
+    elif did:
+        sys.stdout.write(f"{did_uri}\n")
+    else:
+        sys.stdout.write(key.to_pem().decode())
+
+
+# --- sign and verify -----------------------------------------------------------------------
+
+
+def sign(
+    path: Path = typer.Argument(..., help="Package to sign (re-written atomically)."),
+    key: str = typer.Option(..., "--key", help="Keystore key to sign with (ed25519 or p256)."),
+    name: str | None = typer.Option(None, "--name", help="Package name owner/avatar (first signature)."),
+    version: str | None = typer.Option(None, "--version", help="Package version, SemVer (first signature)."),
+    output: Path | None = typer.Option(None, "-o", "--output", help="Write the signed package here instead."),
+    replace: bool = typer.Option(False, "--replace", help="Drop existing signatures and sign afresh."),
+    passphrase_file: Path | None = PASSPHRASE_OPT,
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Sign every entry of a package; signing a signed package adds a countersignature."""
+    from arfsec.errors import VerificationError
+    from arfsec.security.sign import sign_package
+
+    with errors_handled(as_json):
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+        private = _private_key(key, passphrase_file)
+        try:
+            with progress("signing", not as_json):
+                result = sign_package(path, private, name=name, version=version, output=output, replace=replace)
+        except VerificationError as e:
+            if not as_json:
+                _warn("[yellow]the existing signature does not match the package (it changed after "
+                          "signing); check why, then sign afresh with --replace[/]")
+            fail(e, as_json)
+    if as_json:
+        emit_json({"ok": True, **result.to_dict()})
+    else:
+        what = "countersigned" if result.countersigned else "signed"
+        m = result.manifest
+        _say(f"{what} {result.path} as {m.name} {m.version} with {private.type} key {result.keyid} "
+                  f"({result.signatures} signature{'s' if result.signatures != 1 else ''}, "
+                  f"{len(m.entries) + 1} entries)")
+
+
+def verify(
+    path: Path = typer.Argument(..., help="Package to verify."),
+    trust: list[str] = typer.Option([], "--trust", help="Trusted public key: PEM/JWK file, keystore name, or "
+                                    "did:key:/file:/https: URI (pinned). Repeatable."),
+    trust_store: Path | None = typer.Option(None, "--trust-store", help="Directory of trusted public keys "
+                                            "(default $ARFSEC_HOME/trust when no --trust is given)."),
+    threshold: int = typer.Option(1, "--threshold", min=1, help="At least N distinct trusted keys must have signed."),
+    entry: str | None = typer.Option(None, "--entry", help="Verify only this entry (partial access)."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Verify container, signatures, manifest and every entry; report validity and trust apart.
+
+    Exit 0 verified and trusted, 3 valid but untrusted, 4 invalid, 1 malformed, 2 usage.
+    """
+    from arfsec.security.verify import check_package, verify_entry
+
+    with errors_handled(as_json):
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+        policy = _trust_policy(trust, trust_store, threshold)
+        if entry is not None:
+            verified = verify_entry(path, entry, policy=policy)
+            if as_json:
+                emit_json({"ok": True, "status": "trusted", "entry": entry, "size": len(verified.data),
+                           "package": {"name": verified.manifest.name, "version": verified.manifest.version},
+                           "signatures": [s.to_dict() for s in verified.signatures]})
+            else:
+                _say(f"{path}: entry {entry} verified and trusted ({len(verified.data)} bytes)")
+            return
+        with progress("verifying", not as_json):
+            result = check_package(path, policy=policy)
+    if as_json:
+        emit_json({"ok": bool(result), "path": str(path), **result.to_dict()})
+    else:
+        _render_verify(path, result)
+    raise typer.Exit(result.exit_code)
+
+
+def _render_verify(path: Path, result: Any) -> None:
+    label = {"trusted": "[green]verified and trusted[/]", "valid_untrusted": "[yellow]valid but NOT trusted[/]",
+             "invalid": "[red]INVALID[/]", "malformed": "[red]MALFORMED[/]"}[result.status]
+    _say(f"{path}: {label}")
+    m = result.manifest
+    if m is not None:
+        _say(f"  package {m.name} {m.version}, avatar {m.avatar_id}, signed {m.created}")
+    if result.valid:
+        _say(f"  {result.entries_checked} entries match the signed manifest")
+    for s in result.signatures:
+        state = "trusted" if s.trusted else (s.reason or s.status)
+        _say(f"  signature {s.keyid} ({s.key_type or '?'}): {state}")
+    for r in result.reasons:
+        (_warn if not result.valid else _say)(f"  [{'red' if not result.valid else 'yellow'}]{r.code}[/]: "
+                                                 f"{r.message}")
+
+
+# --- authentication features ---------------------------------------------------------------
+
+
+@auth_app.command("set")
+def auth_set(
+    path: Path = typer.Argument(..., help="Package to update (re-written atomically)."),
+    face: Path | None = typer.Option(None, "--face", help="Face feature vector (.npy, 1-D)."),
+    voice: Path | None = typer.Option(None, "--voice", help="Voice feature vector (.npy, 1-D)."),
+    recipient: str = typer.Option(..., "--recipient", help="Verifier's X25519 key: keystore name, PEM/JWK file, "
+                                  "or did:key:/file:/https: URI (recorded as publicKeyUri)."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Seal face/voice templates to the verifier's key with HPKE. Removes an existing
+    signature (arf.json changes): sign the package afterwards."""
+    from arfsec.security.authfeatures import set_auth_features
+    from arfsec.security.keyuri import did_key_from_public
+
+    vectors: list[Any] = []
+    with errors_handled(as_json):
+        if face is None and voice is None:
+            raise UsageError("give --face and/or --voice")
+        key, uri = _public_key_arg(recipient)
+        if key.type != "x25519":
+            raise UsageError(f"--recipient must be an x25519 key (arf keys generate NAME --type x25519), "
+                             f"not {key.type}")
+        face_vec = _load_vector(face, "face") if face else None
+        voice_vec = _load_vector(voice, "voice") if voice else None
+        vectors = [v for v in (face_vec, voice_vec) if v is not None]
+        try:
+            result = set_auth_features(path, recipient=key, public_key_uri=uri or did_key_from_public(key),
+                                       face=face_vec, voice=voice_vec)
+        finally:
+            for v in vectors:
+                v.fill(0)
+    if as_json:
+        emit_json({"ok": True, **result.to_dict()})
+        return
+    _say(f"sealed {', '.join(result.fields)} in {result.path} to {key.keyid} ({result.public_key_uri})")
+    for name in result.dropped:
+        _warn(f"[yellow]warning:[/] {name} was sealed to the previous key and was removed")
+    if result.removed_signature:
+        _warn("[yellow]warning:[/] arf.json changed, so the package signature was removed: sign it again "
+                  f"(arf sign {path} --key NAME --name OWNER/AVATAR --version X.Y.Z)")
+    else:
+        _warn("note: the features are covered only once the package is signed (arf sign ...)")
+
+
+@auth_app.command("check")
+def auth_check(
+    path: Path = typer.Argument(..., help="Package holding the sealed templates."),
+    face: Path | None = typer.Option(None, "--face", help="Live face feature vector (.npy)."),
+    voice: Path | None = typer.Option(None, "--voice", help="Live voice feature vector (.npy)."),
+    key: str = typer.Option(..., "--key", help="Keystore X25519 key the templates are sealed to."),
+    face_threshold: float = typer.Option(0.80, "--face-threshold", help="Cosine similarity needed (face)."),
+    voice_threshold: float = typer.Option(0.75, "--voice-threshold", help="Cosine similarity needed (voice)."),
+    trust: list[str] = typer.Option([], "--trust", help="Verify the package signature first against this key."),
+    trust_store: Path | None = typer.Option(None, "--trust-store", help="Verify against this trust store first."),
+    passphrase_file: Path | None = PASSPHRASE_OPT,
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Does the live person match the avatar's owner? Decrypts in memory only.
+
+    Exit 0 match, 3 no match, 4 decryption or signature failure, 1 malformed, 2 usage.
+    """
+    from arfsec.security.authfeatures import check_user_association
+
+    vectors: list[Any] = []
+    with errors_handled(as_json):
+        if face is None and voice is None:
+            raise UsageError("give --face and/or --voice")
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+        policy = _trust_policy(trust, trust_store, 1) if (trust or trust_store) else None
+        face_vec = _load_vector(face, "face") if face else None
+        voice_vec = _load_vector(voice, "voice") if voice else None
+        vectors = [v for v in (face_vec, voice_vec) if v is not None]
+        private = _private_key(key, passphrase_file)
+        try:
+            result = check_user_association(path, private, face=face_vec, voice=voice_vec, policy=policy,
+                                            thresholds={"face": face_threshold, "voice": voice_threshold})
+        finally:
+            for v in vectors:
+                v.fill(0)
+    if as_json:
+        emit_json({"ok": result.match, "signature_checked": policy is not None, **result.to_dict()})
+    else:
+        verdict = "[green]MATCH[/]" if result.match else "[red]NO MATCH[/]"
+        _say(f"{path}: {verdict}")
+        for m, score in result.scores.items():
+            _say(f"  {m}: cosine {score:.4f} (threshold {result.thresholds[m]:.2f}) "
+                      f"{'match' if result.matches[m] else 'no match'}")
+        if policy is None:
+            _warn("note: the package signature was not checked; pass --trust KEY to check it first")
+    raise typer.Exit(0 if result.match else 3)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(keys_app, name="keys")
+    app.command()(sign)
+    app.command()(verify)
+    app.add_typer(auth_app, name="auth-features")
+

@@ -1,0 +1,64 @@
+"""Authenticity: keys, package signatures, verification and encrypted biometric features.
+
+The only part of arfsec that imports `cryptography.hazmat`; everything else calls the verbs
+re-exported here (STYLE.md 6.10). The design and the attacks each check defends against are
+in `docs/security-model.md`.
+
+Example:
+
+    from arfsec.security import Keystore, TrustPolicy, sign_package, verify_package
+
+    store = Keystore()
+    key = store.private_key("alice", passphrase)
+    sign_package("avatar.arf", key, name="alice/robot", version="1.0.0")
+    manifest = verify_package("avatar.arf", policy=TrustPolicy([key.public_key]))
+"""
+
+from arfsec.security.authfeatures import (
+    AssociationResult,
+    SetFeaturesResult,
+    check_user_association,
+    set_auth_features,
+)
+from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE
+from arfsec.security.keys import KEY_TYPES, PrivateKey, PublicKey, load_public_key
+from arfsec.security.keystore import Keystore, arfsec_home
+from arfsec.security.keyuri import KeyResolver, ResolvedKey, did_key_from_public, public_from_did_key
+from arfsec.security.manifest import Manifest
+from arfsec.security.sign import SignResult, sign_package
+from arfsec.security.trust import TrustPolicy
+from arfsec.security.verify import (
+    VerificationResult,
+    VerifiedEntry,
+    check_package,
+    verify_entry,
+    verify_package,
+)
+
+__all__ = [
+    "ENVELOPE_PATH",
+    "KEY_TYPES",
+    "PAYLOAD_TYPE",
+    "AssociationResult",
+    "KeyResolver",
+    "Keystore",
+    "Manifest",
+    "PrivateKey",
+    "PublicKey",
+    "ResolvedKey",
+    "SetFeaturesResult",
+    "SignResult",
+    "TrustPolicy",
+    "VerificationResult",
+    "VerifiedEntry",
+    "arfsec_home",
+    "check_package",
+    "check_user_association",
+    "did_key_from_public",
+    "load_public_key",
+    "public_from_did_key",
+    "set_auth_features",
+    "sign_package",
+    "verify_entry",
+    "verify_package",
+]

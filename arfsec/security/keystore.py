@@ -1,0 +1,269 @@
+"""The local keystore: named keys under `$ARFSEC_HOME/keys` (default `~/.arfsec/keys`).
+
+Each key is one JSON file, `NAME.key.json`, mode 0600 in a 0700 directory, written atomically
+(temp file, fsync, rename). The public key is stored in clear, so `list` and `export` need no
+passphrase; the 32 private bytes are sealed with AES-256-GCM under a key derived from the
+passphrase with scrypt (N=2**15, r=8, p=1: about 0.1 s and 32 MiB per unlock, which is what
+makes an offline guess expensive). The associated data binds the key type and key id, and an
+unlocked key must reproduce the stored public key, so a file whose public half was swapped
+is refused. A wrong passphrase and a tampered file give the same `BadPassphrase`.
+
+Passphrases come from a prompt, `ARFSEC_PASSPHRASE`, or a file, never from a command-line
+argument (visible in `ps` and shell history); see `passphrase_from_sources`.
+
+Example:
+
+    store = Keystore()                       # honours ARFSEC_HOME
+    store.generate("alice", "ed25519", passphrase=b"correct horse")
+    key = store.private_key("alice", b"correct horse")
+    print(store.public_key("alice").keyid)
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import re
+import stat
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, cast
+
+from cryptography.exceptions import InvalidTag
+from cryptography.hazmat.primitives.ciphers.aead import AESGCM
+from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
+
+from arfsec._internal import strictjson
+from arfsec._internal.atomic import atomic_write
+from arfsec.errors import ArfError, BadPassphrase, KeyExists, KeyNotFound, KeystoreError
+from arfsec.security.keys import KEY_TYPES, KeyType, PrivateKey, PublicKey, b64url_decode, b64url_encode
+
+__all__ = ["PASSPHRASE_ENV", "KeyInfo", "Keystore", "arfsec_home", "passphrase_from_sources"]
+
+HOME_ENV = "ARFSEC_HOME"
+PASSPHRASE_ENV = "ARFSEC_PASSPHRASE"  # noqa: S105 (the variable's name, not a secret)
+_TYPE = "arfsec/key/v1"
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+_SUFFIX = ".key.json"
+# scrypt cost. The default follows the `cryptography` docs' interactive-login guidance; the
+# caps stop a planted key file from asking for gigabytes of memory on unlock.
+DEFAULT_SCRYPT_N = 2**15
+_MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = 2**18, 16, 4
+_MAX_KEY_FILE = 16 * 1024
+
+
+def arfsec_home(environ: Mapping[str, str] | None = None) -> Path:
+    """`$ARFSEC_HOME`, else `~/.arfsec`: the keystore, trust store and key pins live here."""
+    env = os.environ if environ is None else environ
+    value = env.get(HOME_ENV)
+    return Path(value).expanduser() if value else Path.home() / ".arfsec"
+
+
+def passphrase_from_sources(
+    file: Path | None = None, environ: Mapping[str, str] | None = None
+) -> bytes | None:
+    """The passphrase from `file` (one trailing newline stripped), else `$ARFSEC_PASSPHRASE`.
+
+    Returns None when neither is given, so the caller can prompt. An empty passphrase is
+    refused: it would leave the key readable by anyone who copies the file.
+    """
+    env = os.environ if environ is None else environ
+    value: bytes | None = None
+    if file is not None:
+        try:
+            data = file.read_bytes()[:4096]
+        except OSError as e:
+            raise KeystoreError(f"cannot read passphrase file {file}: {e.strerror}") from None
+        value = data[:-1] if data.endswith(b"\n") else data
+        value = value[:-1] if value.endswith(b"\r") else value
+    elif env.get(PASSPHRASE_ENV) is not None:
+        value = env[PASSPHRASE_ENV].encode("utf-8")
+    if value is not None and not value:
+        raise KeystoreError("empty passphrase: private keys are always encrypted at rest")
+    return value
+
+
+@dataclass(frozen=True)
+class KeyInfo:
+    """What the keystore shows about a key without unlocking it."""
+
+    name: str
+    type: KeyType
+    keyid: str
+    created: str
+    public_key: PublicKey
+
+    def to_dict(self) -> dict[str, str]:
+        return {"name": self.name, "type": self.type, "keyid": self.keyid, "created": self.created}
+
+
+class Keystore:
+    """Named keys in one directory. Not a trust store: holding a key does not make it trusted.
+
+    Args:
+        home: the arfsec home; default `arfsec_home()`. Keys live in `home/keys`.
+        scrypt_n: scrypt cost for newly written keys (tests lower it; files record their own).
+    """
+
+    def __init__(self, home: Path | None = None, *, scrypt_n: int = DEFAULT_SCRYPT_N) -> None:
+        self.home = Path(home) if home is not None else arfsec_home()
+        self.directory = self.home / "keys"
+        if not 2 <= scrypt_n <= _MAX_SCRYPT_N or scrypt_n & (scrypt_n - 1):
+            raise ValueError(f"scrypt_n must be a power of two in 2..{_MAX_SCRYPT_N}")
+        self._scrypt_n = scrypt_n
+
+    # --- writing -------------------------------------------------------------------------
+
+    def generate(self, name: str, key_type: str = "ed25519", *, passphrase: bytes,
+                 now: dt.datetime | None = None) -> KeyInfo:
+        """Create a random key named `name`. Raises `KeyExists`, `KeystoreError`."""
+        if key_type not in KEY_TYPES:
+            raise KeystoreError(f"unknown key type {key_type!r} (use one of {', '.join(KEY_TYPES)})")
+        return self.add(name, PrivateKey.generate(key_type), passphrase=passphrase, now=now)
+
+    def add(self, name: str, key: PrivateKey, *, passphrase: bytes, now: dt.datetime | None = None) -> KeyInfo:
+        """Store an existing private key under `name`, encrypted under `passphrase`."""
+        path = self._path(name)
+        if not passphrase:
+            raise KeystoreError("empty passphrase: private keys are always encrypted at rest")
+        if path.exists():
+            raise KeyExists(f"a key named {name!r} already exists in {self.directory}")
+        created = (now or dt.datetime.now(dt.UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
+        salt, nonce = os.urandom(16), os.urandom(12)
+        n, r, p = self._scrypt_n, 8, 1
+        pub = key.public_key
+        secret = bytearray(key.private_bytes_raw())
+        try:
+            kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=p).derive(passphrase))
+            try:
+                ct = AESGCM(bytes(kek)).encrypt(nonce, bytes(secret), _aad(pub))
+            finally:
+                _zero(kek)
+        finally:
+            _zero(secret)
+        record = {
+            "_type": _TYPE, "name": name, "type": pub.type, "keyid": pub.keyid,
+            "public": b64url_encode(pub.raw), "created": created,
+            "kdf": {"alg": "scrypt", "n": n, "r": r, "p": p, "salt": b64url_encode(salt)},
+            "aead": "AES-256-GCM", "nonce": b64url_encode(nonce), "ct": b64url_encode(ct),
+        }
+        self._ensure_directory()
+        with atomic_write(path, mode=0o600) as f:
+            f.write(strictjson.dumps_canonical_form(record))
+        return KeyInfo(name, pub.type, pub.keyid, created, pub)
+
+    # --- reading -------------------------------------------------------------------------
+
+    def list(self) -> list[KeyInfo]:
+        """Every key, sorted by name; unreadable files are reported, not skipped silently."""
+        if not self.directory.is_dir():
+            return []
+        out = []
+        for path in sorted(self.directory.glob(f"*{_SUFFIX}")):
+            out.append(self.info(path.name[: -len(_SUFFIX)]))
+        return out
+
+    def exists(self, name: str) -> bool:
+        return self._path(name).exists()
+
+    def info(self, name: str) -> KeyInfo:
+        record = self._load(name)
+        return _key_info(name, record)
+
+    def public_key(self, name: str) -> PublicKey:
+        return self.info(name).public_key
+
+    def private_key(self, name: str, passphrase: bytes) -> PrivateKey:
+        """Unlock a key. Raises `KeyNotFound`, `BadPassphrase` (wrong or tampered), `KeystoreError`."""
+        path = self._path(name)
+        record = self._load(name)
+        mode = path.stat().st_mode
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise KeystoreError(f"{path} is readable by other users (mode {stat.S_IMODE(mode):o}); "
+                                "run chmod 600 on it")
+        info = _key_info(name, record)
+        try:
+            kdf = record["kdf"]
+            n, r, p = int(kdf["n"]), int(kdf["r"]), int(kdf["p"])
+            if kdf["alg"] != "scrypt" or record["aead"] != "AES-256-GCM":
+                raise ValueError("unsupported algorithm")
+            if not (2 <= n <= _MAX_SCRYPT_N and n & (n - 1) == 0 and 1 <= r <= _MAX_SCRYPT_R
+                    and 1 <= p <= _MAX_SCRYPT_P):
+                raise ValueError("scrypt parameters out of range")
+            salt = b64url_decode(kdf["salt"], what="salt")
+            nonce = b64url_decode(record["nonce"], what="nonce")
+            ct = b64url_decode(record["ct"], what="ct")
+        except (KeyError, TypeError, ValueError) as e:
+            raise KeystoreError(f"key file {path} is malformed ({e})") from None
+        kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=p).derive(passphrase))
+        try:
+            secret = bytearray(AESGCM(bytes(kek)).decrypt(nonce, ct, _aad(info.public_key)))
+        except (InvalidTag, ValueError):
+            raise BadPassphrase(f"cannot unlock key {name!r}: wrong passphrase or the key file was altered") from None
+        finally:
+            _zero(kek)
+        try:
+            key = PrivateKey.from_raw(info.type, bytes(secret))
+        except ArfError:
+            raise BadPassphrase(f"key file for {name!r} is corrupt") from None
+        finally:
+            _zero(secret)
+        if key.public_key != info.public_key:
+            raise BadPassphrase(f"key file for {name!r} holds a private key that does not match its public key")
+        return key
+
+    # --- internals -----------------------------------------------------------------------
+
+    def _path(self, name: str) -> Path:
+        if not isinstance(name, str) or not _NAME.fullmatch(name):
+            raise KeystoreError(f"invalid key name {name!r}: use letters, digits, '.', '_' or '-' "
+                                "(at most 64, starting with a letter or digit)")
+        return self.directory / f"{name}{_SUFFIX}"
+
+    def _load(self, name: str) -> dict[str, Any]:
+        path = self._path(name)
+        try:
+            with open(path, "rb") as f:
+                data = f.read(_MAX_KEY_FILE + 1)
+        except FileNotFoundError:
+            raise KeyNotFound(f"no key named {name!r} in {self.directory}") from None
+        except OSError as e:
+            raise KeystoreError(f"cannot read {path}: {e.strerror}") from None
+        if len(data) > _MAX_KEY_FILE:
+            raise KeystoreError(f"{path} is too large to be a key file")
+        try:
+            record = strictjson.loads(data)
+        except ArfError as e:
+            raise KeystoreError(f"key file {path} is not valid JSON: {e}") from None
+        if not isinstance(record, dict) or record.get("_type") != _TYPE:
+            raise KeystoreError(f"{path} is not an arfsec key file")
+        return cast(dict[str, Any], record)
+
+    def _ensure_directory(self) -> None:
+        for d in (self.home, self.directory):
+            if not d.exists():
+                d.mkdir(mode=0o700, parents=True, exist_ok=True)
+                d.chmod(0o700)  # mkdir's mode is masked by the umask
+
+
+def _key_info(name: str, record: dict[str, Any]) -> KeyInfo:
+    try:
+        pub = PublicKey.from_raw(str(record["type"]), b64url_decode(record["public"], what="public"))
+        created = str(record.get("created", ""))
+    except (KeyError, ValueError) as e:
+        raise KeystoreError(f"key file for {name!r} is malformed ({e})") from None
+    except ArfError as e:
+        raise KeystoreError(f"key file for {name!r} holds an unreadable public key ({e})") from None
+    if record.get("keyid") != pub.keyid or record.get("name") != name:
+        raise KeystoreError(f"key file for {name!r} does not match its name or key id")
+    return KeyInfo(name, pub.type, pub.keyid, created, pub)
+
+
+def _aad(pub: PublicKey) -> bytes:
+    return b"arfsec/key/v1\x00" + pub.type.encode() + b"\x00" + pub.keyid.encode()
+
+
+def _zero(buf: bytearray) -> None:
+    """Overwrite a secret we own (best effort: copies made by libraries are out of reach)."""
+    buf[:] = bytes(len(buf))

@@ -1,0 +1,205 @@
+"""Sign a package: a DSSE envelope over the RFC 8785 manifest of every entry (ARF.md section 6).
+
+Signing reads the package twice and writes it once, in bounded memory whatever its size:
+
+1. open it with the hardened reader and `verify_layout()` (a hostile package is refused
+   before anything is signed), read the document for its `metadata.id`;
+2. stream SHA-256 over every entry (two threads for a file on disk), CRC-32 checked, and
+   build the manifest; or, to countersign, verify the existing envelope and entries fully
+   and reuse its payload bytes, so every signature covers one and the same payload;
+3. sign `PAE(payloadType, payload)` and add the signature, with the public key as an
+   unauthenticated hint (`dsse` module docstring), to the envelope;
+4. write a new container through `atomic_write` (temp file, fsync, rename, fsync of the
+   directory): `arf.json` first, then every name in canonical order, the envelope
+   `META-INF/arfsec/signature.dsse.json` among them, with the writer's canonical headers and
+   **every entry STORED**: STORED entries are copied as they are (`ZipWriter.add_raw`),
+   DEFLATE ones are inflated on the way. A DEFLATE stream has bits no content hash covers
+   (the padding of its last byte; any re-encoding of the same data), so a signed package
+   stores nothing compressed and every byte of the file is pinned by the signature or by
+   the canonical layout. The source must be the same file (device, inode, size, mtime)
+   after the copy as before step 2, or nothing is written.
+
+On any error the original file is untouched and no temporary file is left behind.
+
+Example:
+
+    key = Keystore().private_key("alice", passphrase)
+    sign_package("avatar.arf", key, name="alice/robot", version="1.0.0")
+    sign_package("avatar.arf", registry_key)            # countersignature: keeps alice's
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import BinaryIO
+
+from arfsec._internal.atomic import atomic_write
+from arfsec.container import ZipReader, ZipWriter, canonical_order
+from arfsec.errors import UsageError
+from arfsec.limits import DEFAULT_LIMITS, Limits
+from arfsec.security._hashing import FileIdentity, ReaderPool, default_workers, digest_entries
+from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE, Envelope, Signature, pae
+from arfsec.security.keys import PrivateKey
+from arfsec.security.manifest import DOCUMENT_PATH, EntryDigest, Manifest, validate_package_id
+from arfsec.security.trust import TrustPolicy
+from arfsec.security.verify import _digest_bytes, _document_id, _read_document, _read_envelope, _Verification
+
+__all__ = ["SignResult", "rewrite_package", "sign_package"]
+
+STORED = 0  # zip method: no compression
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SignResult:
+    path: Path
+    manifest: Manifest
+    keyid: str
+    signatures: int
+    countersigned: bool
+
+    def to_dict(self) -> dict[str, object]:
+        m = self.manifest
+        return {"path": str(self.path), "keyid": self.keyid, "signatures": self.signatures,
+                "countersigned": self.countersigned, "package": {"name": m.name, "version": m.version},
+                "avatarId": m.avatar_id, "entries": len(m.entries) + 1, "created": m.created}
+
+
+def sign_package(
+    path: str | os.PathLike[str],
+    key: PrivateKey,
+    *,
+    name: str | None = None,
+    version: str | None = None,
+    output: str | os.PathLike[str] | None = None,
+    replace: bool = False,
+    now: dt.datetime | None = None,
+    limits: Limits = DEFAULT_LIMITS,
+    workers: int | None = None,
+) -> SignResult:
+    """Sign `path` (in place, or into `output`) with `key`.
+
+    Args:
+        name, version: `owner/avatar` and SemVer; required for a first signature. When
+            countersigning they may be omitted, and if given must match the manifest.
+        replace: drop existing signatures and sign afresh (after the package changed).
+        now: the manifest's `created` time (default: the current UTC time).
+
+    Raises:
+        UsageError: missing name/version, a key that cannot sign, or a key that already signed.
+        MalformedError: the package is broken or hostile (nothing is signed).
+        VerificationError: countersigning a package whose existing signature does not verify
+            (re-sign with `replace=True` once you have checked why it changed).
+    """
+    if not key.public_key.can_sign:
+        raise UsageError(f"{key.type} keys cannot sign; use an ed25519 or p256 key")
+    src = Path(path)
+    dst = Path(output) if output is not None else src
+    try:
+        f = open(src, "rb", buffering=0)  # noqa: SIM115 (entered by the with below)
+    except FileNotFoundError:
+        raise UsageError(f"{src} does not exist") from None
+    with f, ZipReader(f, limits=limits) as reader:
+        before = FileIdentity.of(f)
+        reader.verify_layout()
+        workers = workers or default_workers()
+        existing = ENVELOPE_PATH in reader and not replace
+        if existing:
+            envelope, manifest = _countersign_base(reader, src, f, key, name, version, limits, workers)
+        else:
+            if name is None or version is None:
+                raise UsageError("a first signature needs --name owner/avatar and --version X.Y.Z")
+            validate_package_id(name, version)
+            manifest = _build_manifest(reader, src, f, name, version, now, limits, workers)
+            envelope = Envelope(PAYLOAD_TYPE, manifest.to_bytes(), ())
+        signature = Signature(key.keyid, key.sign(pae(envelope.payload_type, envelope.payload)), key.public_key)
+        envelope = envelope.with_signature(signature)
+        rewrite_package(reader, dst, {ENVELOPE_PATH: envelope.to_json()}, drop={ENVELOPE_PATH},
+                        guard=(f, before), store=True, limits=limits)
+    logger.info("signed %s as %s %s with key %s", dst, manifest.name, manifest.version, key.keyid)
+    return SignResult(dst, manifest, key.keyid, len(envelope.signatures), existing)
+
+
+def _build_manifest(reader: ZipReader, path: Path, f: BinaryIO, name: str, version: str, now: dt.datetime | None,
+                    limits: Limits, workers: int) -> Manifest:
+    names = reader.names()
+    if DOCUMENT_PATH not in reader:
+        raise UsageError(f"{path} has no {DOCUMENT_PATH}: not an ARF package")
+    document = _read_document(reader, limits)
+    avatar_id = _document_id(document, names, limits)
+    if not isinstance(avatar_id, str) or not avatar_id:
+        raise UsageError("metadata.id must be a non-empty string to sign (a UUID is canonical)")
+    others = [n for n in names if n not in (DOCUMENT_PATH, ENVELOPE_PATH)]
+    with ReaderPool(reader, path, f, workers, limits) as pool:
+        digests = digest_entries(pool.readers, others)
+    doc_digest = _digest_bytes(document)
+    return Manifest.build(
+        name, version, avatar_id, EntryDigest(DOCUMENT_PATH, doc_digest.size, doc_digest.sha256.hex()),
+        [EntryDigest(n, digests[n].size, digests[n].sha256.hex()) for n in others], now)
+
+
+def _countersign_base(reader: ZipReader, path: Path, f: BinaryIO, key: PrivateKey, name: str | None,
+                      version: str | None, limits: Limits, workers: int) -> tuple[Envelope, Manifest]:
+    """The existing envelope, after verifying it and every entry against it (nobody trusted)."""
+    from arfsec.security.dsse import parse_envelope
+
+    run = _Verification(TrustPolicy(), limits)
+    # A VerificationError here means the package changed since it was signed: the caller
+    # decides (sign with replace=True) after finding out why; nothing is countersigned.
+    run.run(reader, path, f, workers)
+    manifest = run.result.manifest
+    assert manifest is not None
+    if (name is not None and name != manifest.name) or (version is not None and version != manifest.version):
+        raise UsageError(f"the package is signed as {manifest.name} {manifest.version}; a countersignature "
+                         "covers the same manifest (omit --name/--version, or use --replace)")
+    envelope = parse_envelope(_read_envelope(reader, limits), limits=limits)
+    if any(s.keyid == key.keyid for s in envelope.signatures):
+        raise UsageError(f"key {key.keyid} has already signed this package")
+    if len(envelope.signatures) >= limits.max_signatures:
+        raise UsageError(f"the package already has {len(envelope.signatures)} signatures (the limit)")
+    return envelope, manifest
+
+
+def rewrite_package(
+    reader: ZipReader,
+    dst: Path,
+    replacements: dict[str, bytes],
+    *,
+    drop: frozenset[str] | set[str] = frozenset(),
+    guard: tuple[BinaryIO, FileIdentity] | None = None,
+    store: bool = False,
+    limits: Limits = DEFAULT_LIMITS,
+) -> None:
+    """Write `reader`'s entries to `dst` atomically, in canonical order, copying them as stored.
+
+    `replacements` gives new bytes for some names (added if absent); names in `drop` are left
+    out unless replaced. With `guard=(file, identity)`, the source must still have `identity`
+    once everything is copied, or nothing is written (it changed under us). With `store`,
+    every entry is written STORED (DEFLATE entries inflated on the way, CRC-checked), as a
+    signed package requires (see the module docstring).
+
+    @private: shared by `sign` and `authfeatures`.
+    """
+    names = [n for n in reader.names() if n not in drop and n not in replacements]
+    order = canonical_order([*names, *replacements])
+    with atomic_write(dst, mode=0o644) as out:
+        writer = ZipWriter(out, limits=limits)
+        for n in order:
+            if n in replacements:
+                writer.add(n, replacements[n], compress=False if store else None)
+                continue
+            info = reader.info(n)
+            if store and info.method != STORED:
+                # iter_data checks size and CRC-32 at the end; a mismatch breaks the writer
+                # and atomic_write discards the output.
+                writer.add_raw(replace(info, method=STORED, compressed_size=info.size), reader.iter_data(n))
+            else:
+                writer.add_raw(info, reader.iter_raw(n))
+        writer.close()
+        if guard is not None and FileIdentity.of(guard[0]) != guard[1]:
+            raise UsageError("the package changed while it was being rewritten; nothing was written")

@@ -1,0 +1,155 @@
+"""Sign and verify an N MiB package against a hashlib SHA-256 baseline over the same bytes.
+
+    .venv/bin/python benchmarks/bench_sign_verify.py --size-mib 1024
+
+Builds a package in a temporary directory (the sample avatar plus 64 MiB STORED blobs up
+to N MiB), reads it once so every step runs from the page cache, then measures in one run:
+
+- `sha256 baseline`: hashlib over the file in 1 MiB reads, one thread;
+- `sign`: `sign_package` (hash every entry, build and sign the manifest, re-write the
+  whole container atomically with fsync), in a child process;
+- `verify`: `check_package` with the signer trusted, in a child process.
+
+Each child reports its wall time and its own peak RSS (Linux `VmHWM` after resetting it; the
+whole interpreter with its imports, numpy and pydantic included). Targets (issue 5): within
+1.25x of the baseline, peak < 100 MiB. Signing re-writes every byte (the envelope sorts before
+the data), so on a slow disk the write, not the hashing, sets its time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+BLOB = 64 << 20
+
+CHILD = r"""
+import json, re, resource, sys, time
+from pathlib import Path
+
+def peak_kib():
+    # VmHWM after clear_refs "5" (Linux) is this process's own peak; ru_maxrss would include
+    # the parent's pages inherited across fork.
+    try:
+        return int(re.search(r"VmHWM:\s+(\d+)", Path("/proc/self/status").read_text()).group(1))
+    except (OSError, AttributeError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+try:
+    Path("/proc/self/clear_refs").write_text("5")
+except OSError:
+    pass
+import arfsec.model  # imported lazily by verification; a one-off cost, not per byte
+from arfsec.security import TrustPolicy, check_package, sign_package
+from arfsec.security.keys import PrivateKey
+key = PrivateKey.from_seed("ed25519", b"bench")
+op, path, workers = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
+base = peak_kib()
+t = time.perf_counter()
+if op == "sign":
+    sign_package(path, key, name="bench/avatar", version="1.0.0", workers=workers, replace=True)
+    ok = True
+else:
+    ok = bool(check_package(path, policy=TrustPolicy([key.public_key]), workers=workers))
+seconds = time.perf_counter() - t
+peak = peak_kib()
+print(json.dumps({"seconds": seconds, "peak_mib": peak / 1024, "import_mib": base / 1024, "ok": ok}))
+"""
+
+
+def build(path: Path, size_mib: int) -> int:
+    from arfsec.container import ZipReader, ZipWriter, canonical_order
+    from arfsec.sample.build import SampleOptions, generate_sample
+
+    sample = path.with_suffix(".sample.arf")
+    generate_sample(sample, SampleOptions(vertices=3000, seed=1))
+    block = bytearray(os.urandom(BLOB))
+    with ZipReader(sample) as r, path.open("wb") as out:
+        remaining = size_mib * (1 << 20) - sample.stat().st_size
+        blobs = {f"data/blob{i:03d}.bin": i for i in range(max(0, -(-remaining // BLOB)))}
+        w = ZipWriter(out)
+        for name in canonical_order([*r.names(), *blobs]):
+            if name in blobs:
+                block[:8] = blobs[name].to_bytes(8, "little")  # distinct contents, one buffer
+                w.add(name, block)
+            else:
+                w.add_raw(r.info(name), r.iter_raw(name))
+        w.close()
+    sample.unlink()
+    return path.stat().st_size
+
+
+def sha256_file(path: Path) -> float:
+    t = time.perf_counter()
+    h = hashlib.sha256()
+    with path.open("rb", buffering=0) as f:
+        buf = bytearray(1 << 20)
+        view = memoryview(buf)
+        while n := f.readinto(buf):
+            h.update(view[:n])
+    return time.perf_counter() - t
+
+
+def child(op: str, path: Path, workers: int) -> dict[str, float]:
+    proc = subprocess.run([sys.executable, "-c", CHILD, op, str(path), str(workers)], capture_output=True,
+                          text=True, check=True, cwd=ROOT)
+    result: dict[str, float] = json.loads(proc.stdout)
+    if not result["ok"]:
+        raise SystemExit(f"{op} did not succeed")
+    return result
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--size-mib", type=int, default=1024)
+    ap.add_argument("--workers", type=int, default=0, help="hashing threads (default: min(2, CPUs))")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of sign and of verify; the best is shown")
+    ap.add_argument("--dir", type=Path, default=None, help="where to build the package (default: a temp dir)")
+    args = ap.parse_args()
+    workers = args.workers or max(1, min(2, os.cpu_count() or 1))
+    with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
+        pkg = Path(tmp) / "bench.arf"
+        t = time.perf_counter()
+        size = build(pkg, args.size_mib)
+        print(f"built {size / (1 << 20):.0f} MiB package in {time.perf_counter() - t:.1f} s; "
+              f"{workers} hashing thread(s), {os.cpu_count()} CPUs")
+        sha256_file(pkg)  # warm the page cache
+        baseline = min(sha256_file(pkg) for _ in range(2))
+        signs = [child("sign", pkg, workers) for _ in range(args.repeat)]
+        sha256_file(pkg)  # the signed file is new: warm it like the first
+        after = min(sha256_file(pkg) for _ in range(2))
+        verifies = [child("verify", pkg, workers) for _ in range(args.repeat)]
+        base = min(baseline, after)
+    signed = min(signs, key=lambda r: r["seconds"])
+    verified = min(verifies, key=lambda r: r["seconds"])
+    spread = {op: [round(r["seconds"], 2) for r in rs] for op, rs in (("sign", signs), ("verify", verifies))}
+    mib = size / (1 << 20)
+    rows = [
+        ("sha256 baseline (hashlib, 1 thread)", base, None),
+        ("sign (hash + manifest + rewrite + fsync)", signed["seconds"], signed["peak_mib"]),
+        ("verify (container + signature + hashes)", verified["seconds"], verified["peak_mib"]),
+        ("sign then verify", signed["seconds"] + verified["seconds"], max(signed["peak_mib"], verified["peak_mib"])),
+    ]
+    print(f"\n| operation ({mib:.0f} MiB) | seconds | MiB/s | x sha256 | peak RSS MiB |")
+    print("|---|---:|---:|---:|---:|")
+    for label, seconds, peak in rows:
+        peak_s = f"{peak:.0f}" if peak is not None else "-"
+        print(f"| {label} | {seconds:.2f} | {mib / seconds:.0f} | {seconds / base:.2f} | {peak_s} |")
+    print(f"\nbest of {args.repeat} runs; all runs (s): {spread}")
+    print(f"interpreter with imports, before the work: {verified['import_mib']:.0f} MiB RSS")
+    print(f"targets: verify <= 1.25x sha256 ({'met' if verified['seconds'] <= 1.25 * base else 'NOT met'}), "
+          f"peak < 100 MiB ({'met' if max(signed['peak_mib'], verified['peak_mib']) < 100 else 'NOT met'})")
+
+
+if __name__ == "__main__":
+    main()
