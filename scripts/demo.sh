@@ -50,6 +50,59 @@ $arf cat "$out/avatar.arf" arf.json | head -c 200; echo " ..."
 echo "== arf unpack, then pack again: the same bytes"
 $arf unpack "$out/avatar.arf" -o "$out/unpacked"
 $arf pack "$out/unpacked" -o "$out/repacked.arf"
-cmp "$out/avatar.arf" "$out/repacked.arf" && echo "repacked package is byte-identical"
+if cmp -s "$out/avatar.arf" "$out/repacked.arf"; then echo "repacked package is byte-identical"; else
+  echo "unexpected: the repacked package differs"; exit 1; fi
+echo "== keys: an author signing key and a verifier encryption key (demo keystore in $out/home)"
+export ARFSEC_HOME="$out/home"
+export ARFSEC_PASSPHRASE="demo passphrase, not a secret"
+$arf keys generate alice
+$arf keys generate verifier --type x25519
+$arf keys export alice > "$out/alice.pub.pem"
+$arf keys list
+
+echo "== auth-features set: face and voice templates sealed (HPKE) to the verifier, then sign"
+.venv/bin/python - "$out" <<'PY'
+import sys
+import numpy as np
+out = sys.argv[1]
+rng = np.random.default_rng(11)
+face, voice = rng.normal(size=128).astype(np.float32), rng.normal(size=192).astype(np.float32)
+np.save(f"{out}/face.npy", face)
+np.save(f"{out}/voice.npy", voice)
+np.save(f"{out}/live_face.npy", face + 0.2 * rng.normal(size=128).astype(np.float32))   # the owner, on camera
+np.save(f"{out}/live_voice.npy", voice + 0.2 * rng.normal(size=192).astype(np.float32))
+np.save(f"{out}/impostor_face.npy", rng.normal(size=128).astype(np.float32))             # someone else
+PY
+$arf auth-features set "$out/avatar.arf" --face "$out/face.npy" --voice "$out/voice.npy" --recipient verifier
+$arf sign "$out/avatar.arf" --key alice --name alice/sample-avatar --version 1.0.0
+echo "== arf verify: trusted with the author's key (exit 0), valid but untrusted without it (exit 3)"
+$arf verify "$out/avatar.arf" --trust "$out/alice.pub.pem"
+set +e
+$arf verify "$out/avatar.arf"; echo "(exit $?)"
+set -e
+echo "== auth-features check: the owner matches, an impostor does not"
+$arf auth-features check "$out/avatar.arf" --face "$out/live_face.npy" --voice "$out/live_voice.npy" --key verifier \
+  --trust "$out/alice.pub.pem"
+set +e
+$arf auth-features check "$out/avatar.arf" --face "$out/impostor_face.npy" --key verifier; echo "(exit $?)"
+set -e
+echo "== a tampered copy (one byte of the body mesh changed, zip CRCs fixed up) fails verification"
+.venv/bin/python - "$out/avatar.arf" "$out/tampered.arf" <<'PY'
+import sys
+from arfsec.container import ZipReader, write_package
+src, dst = sys.argv[1], sys.argv[2]
+with ZipReader(src) as r:
+    entries = {n: r.read(n) for n in r.names()}
+mesh = bytearray(entries["meshes/body.glb"])
+mesh[1000] ^= 0x01
+entries["meshes/body.glb"] = bytes(mesh)
+write_package(dst, entries, compress={n: False for n in entries})  # signed packages store every entry
+PY
+set +e
+$arf verify "$out/tampered.arf" --trust "$out/alice.pub.pem"; rc=$?
+set -e
+if [ "$rc" -ne 4 ]; then echo "unexpected: the tampered copy gave exit $rc, not 4"; exit 1; fi
+echo "(refused, exit $rc)"
+
 echo "== outputs in $out/:"
 ls "$out" "$out"/preview-*

@@ -10,7 +10,16 @@ from __future__ import annotations
 import typer
 
 from arfsec import __version__
-from arfsec.cli import animate_cmds, package_cmds, policy_cmds, sample_cmd, security_cmds, stream_cmds
+from arfsec.cli import (
+    animate_cmds,
+    exchange_cmds,
+    package_cmds,
+    policy_cmds,
+    protect_cmds,
+    sample_cmd,
+    security_cmds,
+    stream_cmds,
+)
 
 app = typer.Typer(
     name="arf",
@@ -18,6 +27,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Plain help text: rich markup would turn `did:key:` into an emoji.
+    rich_markup_mode=None,
 )
 
 
@@ -40,6 +51,7 @@ animate_cmds.register(app)
 stream_cmds.register(app)
 security_cmds.register(app)
 policy_cmds.register(app)
+protect_cmds.register(app)
 
 
 def main() -> None:
