@@ -6,8 +6,11 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 DEMO   ?= demo-out
+# Project-local tools (not Python): the Khronos glTF validator, run by the exchange tests.
+TOOLS  ?= .tools
+GLTF_VALIDATOR ?= gltf-validator@2.0.0-dev.3.10
 
-.PHONY: demo test test-fast lint bench clean
+.PHONY: demo test test-fast lint bench clean tools
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "arfsec needs Python >= 3.11")'
@@ -23,10 +26,21 @@ lint: $(STAMP)
 	$(BIN)/ruff check arfsec registry tests benchmarks
 	$(BIN)/mypy
 
-test: lint
+# The exchange tests run the Khronos validator with node when it is here; without node or npm
+# (or offline) they skip and say why, so a missing validator never fails the build.
+tools:
+	@if command -v node >/dev/null 2>&1 && command -v npm >/dev/null 2>&1; then \
+	  test -f $(TOOLS)/node_modules/gltf-validator/package.json || \
+	  npm install --prefix $(TOOLS) --no-save --no-audit --no-fund --loglevel=error $(GLTF_VALIDATOR) || \
+	  echo "note: could not install $(GLTF_VALIDATOR); the glTF validator tests will skip"; \
+	else \
+	  echo "note: node/npm not found; the glTF validator tests will skip"; \
+	fi
+
+test: lint tools
 	$(BIN)/python -m pytest -q
 
-test-fast: $(STAMP)
+test-fast: $(STAMP) tools
 	$(BIN)/python -m pytest -q -m 'not slow'
 
 bench: $(STAMP)
@@ -34,4 +48,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_stream_decode.py
 
 clean:
-	rm -rf $(VENV) $(DEMO) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO) $(TOOLS) .pytest_cache .mypy_cache .ruff_cache

@@ -104,7 +104,10 @@ def _scan(text: str, max_depth: int) -> None:
             pos = m.end()
             continue
         if kind == "str" and expect_key:
-            key = json.loads(m.group())
+            try:
+                key = json.loads(m.group())
+            except ValueError as e:  # an invalid escape such as \q
+                raise _fail(text, f"invalid string: {getattr(e, 'msg', e)}", m.start()) from None
             keys = stack[-1][1]
             if key in keys:
                 raise _fail(text, f"duplicate key {key!r}", m.start())

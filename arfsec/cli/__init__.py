@@ -15,7 +15,6 @@ from arfsec.cli import (
     exchange_cmds,
     package_cmds,
     policy_cmds,
-    protect_cmds,
     sample_cmd,
     security_cmds,
     stream_cmds,
@@ -46,12 +45,12 @@ def _root(
 
 
 package_cmds.register(app)
+exchange_cmds.register(app)
 sample_cmd.register(app)
 animate_cmds.register(app)
 stream_cmds.register(app)
 security_cmds.register(app)
 policy_cmds.register(app)
-protect_cmds.register(app)
 
 
 def main() -> None:

@@ -55,7 +55,7 @@ def _summary(pkg: Any) -> dict[str, Any]:
     pre = doc.preamble
     return {
         "metadata": {"name": doc.metadata.name, "id": doc.metadata.id, "age": doc.metadata.age,
-                     "gender": doc.metadata.gender},
+                     "gender": doc.metadata.gender, **doc.metadata.unknown_members()},
         "license": lic.model_dump(mode="json", exclude_none=True) if lic else None,
         "preamble": {
             "signature": pre.signature, "version": pre.version,
@@ -71,8 +71,14 @@ def _summary(pkg: Any) -> dict[str, Any]:
         "skeleton_joints": skel_sizes,
         "blendshape_counts": shape_counts,
         "assets": assets,
+        # What is protected and by what: scheme, kid, who holds a wrapped key (key ids, which
+        # are public), the licence endpoint, and every item under the configuration (in or
+        # outside any LOD: tracks too).
         "protection": [p.model_dump(mode="json", exclude_none=True, exclude={"wrappedKeys"})
-                       | {"recipients": len(p.wrappedKeys or [])} for p in protections.values()],
+                       | {"recipients": len(p.wrappedKeys or []),
+                          "recipient_keyids": [w.recipient for w in p.wrappedKeys or []],
+                          "items": [{"id": d.id, "uri": d.uri} for d in doc.data if d.protection == p.id]}
+                       for p in protections.values()],
         "entries": [{"name": e.name, "size": e.size, "compressed": e.compressed_size,
                      "method": "deflate" if e.method == 8 else "store"} for e in pkg.reader.entries],
         "total_size": sum(e.size for e in pkg.reader.entries),
@@ -93,6 +99,13 @@ def _render_inspect(path: Path, s: dict[str, Any]) -> None:
         af = pre["authenticationFeatures"]
         mods = [m for m in ("face", "voice") if af[m]]
         tree.add(f"authenticationFeatures: {', '.join(mods) or 'none'} → {af['publicKeyUri']}")
+    extra = {k: v for k, v in md.items() if k not in ("name", "id", "age", "gender")}
+    if extra:  # authors, version, source, ... (VRM meta and the importer's provenance)
+        more = tree.add("metadata")
+        for k, v in extra.items():
+            shown = ", ".join(map(str, v)) if isinstance(v, list) else (
+                ", ".join(f"{a}={b}" for a, b in v.items()) if isinstance(v, dict) else v)
+            more.add(f"{k}: {shown}")
     if s["license"]:
         lic = tree.add("license (VRM vocabulary)")
         for k, v in s["license"].items():
@@ -118,8 +131,13 @@ def _render_inspect(path: Path, s: dict[str, Any]) -> None:
                     p = it["protection"]
                     lt.add(f"[yellow]protected[/] {it['uri']} ({p['scheme']}, kid {p['kid']})")
     for p in s["protection"]:
-        tree.add(f"protection {p['id']}: {p['scheme']} kid={p['kid']} recipients={p['recipients']}"
-                 + (f" keyUri={p['keyUri']}" if p.get("keyUri") else ""))
+        pt = tree.add(f"protection {p['id']}: {p['scheme']} kid={p['kid']} recipients={p['recipients']}"
+                      + (f" keyUri={p['keyUri']}" if p.get("keyUri") else ""))
+        for keyid in p["recipient_keyids"]:
+            pt.add(f"wrapped to {keyid}")
+        items = p["items"]
+        shown = ", ".join(it["uri"] for it in items[:4]) + (f", ... ({len(items)} items)" if len(items) > 4 else "")
+        pt.add(f"protects {shown or 'no item'}")
     tree.add(f"{len(s['entries'])} entries, {human_size(s['total_size'])}")
     out.print(f"[bold]{path}[/]")
     out.print(tree)
@@ -163,8 +181,10 @@ def validate(
         for e in report.errors:
             err.print(f"[red]error:[/] {e}")
         status = "[green]valid[/]" if report.ok else f"[red]invalid[/] ({len(report.errors)} problems)"
+        prot = (f", {report.items_protected} protected items and {report.lods_protected} LODs need keys"
+                if report.items_protected else "")
         out.print(f"{path}: {status} ({report.mode}; {report.entries} entries, {report.items_checked} items, "
-                  f"{report.lods_checked} LODs checked, {len(report.warnings)} warnings)")
+                  f"{report.lods_checked} LODs checked{prot}, {len(report.warnings)} warnings)")
     raise typer.Exit(0 if report.ok else 1)
 
 

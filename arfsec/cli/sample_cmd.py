@@ -12,7 +12,7 @@ from arfsec.cli._output import emit_json, errors_handled, human_size, out, progr
 def sample(
     output: Path = typer.Option(..., "-o", "--output", help="Package to write (.arf)."),
     vertices: int = typer.Option(30_000, "--vertices", min=200, max=5_000_000, help="Body vertices (about)."),
-    joints: int = typer.Option(65, "--joints", min=1, max=1000, help="Skeleton joints."),
+    joints: int = typer.Option(65, "--joints", min=2, max=1000, help="Skeleton joints."),
     blendshapes: int = typer.Option(52, "--blendshapes", min=1, max=52, help="ARKit blendshapes (first K)."),
     seed: int = typer.Option(0, "--seed", help="Random seed; the same options give the same bytes."),
     with_animation: bool = typer.Option(False, "--with-animation",

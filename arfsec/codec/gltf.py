@@ -82,6 +82,11 @@ def _loads_strict(text: str, limits: Limits, where: str | None) -> Any:
     except JsonError as e:
         at = f"{where}: " if where else ""
         raise GltfError(f"{at}invalid glTF JSON: {e.message}") from e
+    except ValueError as e:
+        # strictjson's key scan lets json's own error through for a key with an invalid
+        # escape (e.g. "a\q"); it is still malformed input, not a crash.
+        at = f"{where}: " if where else ""
+        raise GltfError(f"{at}invalid glTF JSON: {e}") from e
 
 
 # --- public data -----------------------------------------------------------------------------

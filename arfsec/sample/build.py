@@ -20,6 +20,7 @@ from arfsec.animate.transforms import global_transforms
 from arfsec.codec.glb_writer import ImageData, MeshData, PrimitiveData, write_glb
 from arfsec.codec.png import encode_png
 from arfsec.codec.tensor import encode_tensor
+from arfsec.errors import UsageError
 from arfsec.model import (
     Asset,
     BlendshapeSet,
@@ -136,7 +137,11 @@ def generate_sample(
 ) -> Document:
     """Write a sample package to `out` and return its document."""
     if not 1 <= options.blendshapes <= len(ARKIT_BLENDSHAPES):
-        raise ValueError(f"--blendshapes must be 1..{len(ARKIT_BLENDSHAPES)}")
+        raise UsageError(f"blendshapes must be 1..{len(ARKIT_BLENDSHAPES)}, not {options.blendshapes}")
+    if options.joints < 2:
+        raise UsageError(f"a sample skeleton needs at least 2 joints (a body segment), not {options.joints}")
+    if options.vertices < 200:
+        raise UsageError(f"a sample body needs at least 200 vertices, not {options.vertices}")
     say = progress or (lambda _msg: None)
     rng = np.random.default_rng(options.seed)
     joints = humanoid_joints(options.joints)

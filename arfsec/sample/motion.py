@@ -46,6 +46,10 @@ def face_track(shape_count: int, seconds: float = 2.0) -> SampleTrack:
     want = ["mouthSmileLeft", "mouthSmileRight", "cheekSquintLeft", "cheekSquintRight", "eyeBlinkLeft",
             "eyeBlinkRight", "jawOpen"]
     idx = [names.index(n) for n in want if n in names]
+    # A reduced set (`--blendshapes 5`) may lack the smile's shapes: ease all of them instead.
+    smile_curve_only = not idx
+    if smile_curve_only:
+        idx = list(range(len(names)))
     units: list[Unit] = [ConfigUnit(0, ARKIT_URN, float(FPS))]
     frames = int(seconds * FPS)
     for f in range(frames + 1):
@@ -55,9 +59,8 @@ def face_track(shape_count: int, seconds: float = 2.0) -> SampleTrack:
         values = {"mouthSmileLeft": smile, "mouthSmileRight": smile, "cheekSquintLeft": 0.6 * smile,
                   "cheekSquintRight": 0.6 * smile, "eyeBlinkLeft": blink, "eyeBlinkRight": blink,
                   "jawOpen": 0.25 * smile}
-        w = [values[names[i]] for i in idx]
-        if idx:
-            units.append(BlendshapeUnit(f, 0, idx, np.asarray(w, dtype=np.float32)))
+        w = [smile if smile_curve_only else values[names[i]] for i in idx]
+        units.append(BlendshapeUnit(f, 0, idx, np.asarray(w, dtype=np.float32)))
     return SampleTrack("face", encode_stream(units), (Sequence("smile", 0, frames),))
 
 
@@ -66,14 +69,17 @@ def body_track(joints: list[JointSpec], body_urn: str, seconds: tuple[float, flo
     names = [j.name for j in joints]
     offsets = {j.name: j.offset for j in joints}
 
-    def local(name: str, axis: tuple[float, float, float], angle: float) -> np.ndarray:
+    def local(name: str, axis: tuple[float, float, float], angle: float) -> np.ndarray | None:
+        if name not in offsets:  # a reduced skeleton (`--joints`) may lack the joint
+            return None
         return compose_trs(offsets[name], _quat(axis, angle)).astype(np.float32).reshape(16)
 
     units: list[Unit] = [ConfigUnit(0, body_urn, float(FPS))]
+    emitted: list[int] = []
     wave_frames = int(seconds[0] * FPS)
     dance_frames = int(seconds[1] * FPS)
     for f in range(wave_frames + dance_frames + 1):
-        pose: dict[str, np.ndarray] = {}
+        pose: dict[str, np.ndarray | None] = {}
         if f <= wave_frames:
             t = f / wave_frames
             lift = min(1.0, 3 * t) * (1.0 if t < 0.85 else max(0.0, (1 - t) / 0.15))
@@ -90,9 +96,15 @@ def body_track(joints: list[JointSpec], body_urn: str, seconds: tuple[float, flo
             pose["leftLowerArm"] = local("leftLowerArm", (0, 1, 0), 0.6 + 0.3 * beat)
             pose["rightLowerArm"] = local("rightLowerArm", (0, 1, 0), -0.6 + 0.3 * beat)
             pose["head"] = local("head", (0, 0, 1), 0.15 * beat)
-        present = [(names.index(n), m) for n, m in pose.items() if n in names]
+        present = [(names.index(n), m) for n, m in pose.items() if m is not None]
         if present:
             idx = [i for i, _ in present]
             units.append(JointUnit(f, 0, idx, np.stack([m for _, m in present])))
-    seqs = (Sequence("wave", 0, wave_frames), Sequence("dance", wave_frames + 1, wave_frames + dance_frames))
-    return SampleTrack("body", encode_stream(units), seqs)
+            emitted.append(f)
+    # A reduced skeleton may have no arms to wave with: name only the sequences that have samples.
+    seqs = []
+    for name, lo, hi in (("wave", 0, wave_frames), ("dance", wave_frames + 1, wave_frames + dance_frames)):
+        inside = [f for f in emitted if lo <= f <= hi]
+        if inside:
+            seqs.append(Sequence(name, inside[0], inside[-1]))
+    return SampleTrack("body", encode_stream(units), tuple(seqs))

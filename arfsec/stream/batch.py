@@ -159,8 +159,10 @@ class Track:
     joint: KindTrack
     landmark: KindTrack
     texture: KindTrack
-    #: Stream positions of CONFIG units (all equal to `config`: repeats must match).
+    #: Stream positions of CONFIG units. Repeats match `config` in profile and timescale;
+    #: their timestamps may differ, so each unit is kept as read.
     config_units: list[int]
+    configs: list[ConfigUnit]
     skipped: list[UnknownUnit]
     #: Stream positions of the skipped units.
     skipped_units: list[int]
@@ -186,8 +188,7 @@ class Track:
     def to_units(self, *, keep_unknown: bool = False) -> list[Unit]:
         """Per-unit objects in stream order, as `decode_stream` returns them."""
         placed: list[tuple[int, Unit]] = []
-        if self.config is not None:
-            placed.extend((u, self.config) for u in self.config_units)
+        placed.extend(zip(self.config_units, self.configs, strict=True))
         if keep_unknown:
             placed.extend(zip(self.skipped_units, self.skipped, strict=True))
         for kt in self.kinds().values():
@@ -271,6 +272,7 @@ def decode_track(
         landmark=kinds[layout.LANDMARK],
         texture=kinds[layout.TEXTURE],
         config_units=walk.config_units,
+        configs=walk.configs,
         skipped=reader.skipped,
         skipped_units=walk.skipped_units,
         warnings=check.sorted_warnings(),
@@ -323,6 +325,7 @@ class _Walk:
         self.reader = reader
         self.groups: dict[int, _Group] = {}
         self.config_units: list[int] = []
+        self.configs: list[ConfigUnit] = []
         self.skipped_units: list[int] = []
         self.unit = 0  # units walked; on error, the failing unit's number
 
@@ -402,7 +405,7 @@ class _Walk:
                                 seen.clear()
                 elif code == layout.CONFIG:
                     reader.count = u
-                    reader.config_unit(buf, pos, length, pos)
+                    self.configs.append(reader.config_unit(buf, pos, length, pos))
                     config_seen = True
                     self.config_units.append(u)
                     hist.clear()

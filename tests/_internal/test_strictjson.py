@@ -21,6 +21,8 @@ from arfsec.limits import Limits
         ('{"a": 1} x', "unexpected character", 9),
         ('{"a": "\x01"}', "control character", 6),
         ('{"a" 1}', "Expecting ':'", 5),
+        ('{"a\\q": 1}', "invalid string", 1),
+        ('["a\\q"]', "Invalid \\escape", 3),
     ],
 )
 def test_refused_with_position(text, fragment, position):

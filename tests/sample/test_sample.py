@@ -5,6 +5,7 @@ import pytest
 
 from arfsec.animate.frameworks import ARKIT_URN, FB_FACE2_URN
 from arfsec.avatar import Avatar
+from arfsec.errors import UsageError
 from arfsec.package import Package
 from arfsec.sample.build import SampleOptions, generate_sample
 from arfsec.sample.face import ARKIT_BLENDSHAPES
@@ -58,22 +59,24 @@ def test_sample_avatar_arrays(small_sample):
     assert body.textures[0].images[0][1].startswith(b"\x89PNG")
 
 
-@pytest.mark.parametrize(("joints", "shapes"), [(9, 5), (30, 10), (70, 52)])
-def test_sizes_are_options(tmp_path, joints, shapes):
+@pytest.mark.parametrize(("joints", "shapes", "expected"), [(2, 1, 0), (9, 5, 5), (30, 10, 10), (70, 52, 52)])
+def test_sizes_are_options(tmp_path, joints, shapes, expected):
     out = tmp_path / "s.arf"
-    generate_sample(out, SampleOptions(vertices=800, joints=joints, blendshapes=shapes))
+    generate_sample(out, SampleOptions(vertices=800, joints=joints, blendshapes=shapes, animation=True))
     assert validate_package(out, mode="strict").ok
     avatar = Avatar.load(out)
     assert avatar.skeletons[0].joint_count == joints
-    assert avatar.meshes[0].blendshapes is not None
-    assert len(avatar.meshes[0].blendshapes.names) == shapes
+    bs = avatar.meshes[0].blendshapes
+    assert (len(bs.names) if bs else 0) == expected  # no head below 6 joints, so no face
 
 
 def test_refuses_impossible_options(tmp_path):
-    with pytest.raises(ValueError):
+    with pytest.raises(UsageError, match="blendshapes"):
         generate_sample(tmp_path / "x.arf", SampleOptions(blendshapes=53))
-    with pytest.raises(ValueError):
+    with pytest.raises(UsageError, match="200 vertices"):
         generate_sample(tmp_path / "x.arf", SampleOptions(vertices=10))
+    with pytest.raises(UsageError, match="2 joints"):
+        generate_sample(tmp_path / "x.arf", SampleOptions(joints=1))
     assert not (tmp_path / "x.arf").exists()
 
 
