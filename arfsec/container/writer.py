@@ -121,6 +121,18 @@ class ZipWriter:
             # An incomplete archive must not look complete: no central directory is written.
             self._closed = True
 
+    def _admit(self, name: str) -> tuple[bool, tuple[int, bytes], bytes]:
+        """Name, count and order checks, before any byte is written (a refusal leaves the output usable)."""
+        limits = self._limits
+        is_dir = check_name(name, limits)
+        key = _order_key(name)
+        if len(self._central) + 1 > limits.max_entries:
+            raise LimitExceeded("max_entries", len(self._central) + 1, limits.max_entries)
+        self._names.check(name, is_dir)
+        if self._canonical and self._last_key is not None and key < self._last_key:
+            raise ValueError(f"{name!r} added out of canonical order; sort with canonical_order()")
+        return is_dir, key, name.encode("utf-8")
+
     def add(self, name: str, data: EntrySource, *, compress: bool | None = None) -> EntryInfo:
         """Append one entry (a name ending in `/` is a directory and takes `b""`).
 
@@ -137,15 +149,7 @@ class ZipWriter:
         if isinstance(data, str):
             raise TypeError("pass bytes for content or a pathlib.Path for a file, not str")
         limits = self._limits
-        is_dir = check_name(name, limits)
-        key = _order_key(name)
-        # Checked before any byte is written, so a refused entry leaves the output usable.
-        if len(self._central) + 1 > limits.max_entries:
-            raise LimitExceeded("max_entries", len(self._central) + 1, limits.max_entries)
-        raw_name = name.encode("utf-8")
-        self._names.check(name, is_dir)
-        if self._canonical and self._last_key is not None and key < self._last_key:
-            raise ValueError(f"{name!r} added out of canonical order; sort with canonical_order()")
+        is_dir, key, raw_name = self._admit(name)
         offset = self._offset
         cd_size = self._cd_size + fmt.CENTRAL.size + len(raw_name) + 28
         if cd_size > limits.max_central_directory:
@@ -184,15 +188,7 @@ class ZipWriter:
         if info.method not in (fmt.STORED, fmt.DEFLATED):
             raise ValueError(f"cannot copy an entry with method {info.method}")
         name = info.name
-        limits = self._limits
-        is_dir = check_name(name, limits)
-        key = _order_key(name)
-        if len(self._central) + 1 > limits.max_entries:
-            raise LimitExceeded("max_entries", len(self._central) + 1, limits.max_entries)
-        raw_name = name.encode("utf-8")
-        self._names.check(name, is_dir)
-        if self._canonical and self._last_key is not None and key < self._last_key:
-            raise ValueError(f"{name!r} added out of canonical order; sort with canonical_order()")
+        is_dir, key, raw_name = self._admit(name)
         offset = self._offset
         if is_dir:
             self._commit(name, raw_name, key, fmt.STORED, 0, 0, 0, b"", None, is_dir=True)
