@@ -12,12 +12,22 @@ avatar = Avatar.load("avatar.arf", lod="high_quality")
 body = avatar.meshes[0]
 body.positions.shape, body.skin_joints.shape      # (V, 3), (V, 4)
 ```
+
+Protected items (ARF.md section 5) are decrypted on the fly when `keys` holds their kid
+(a `arfsec.security.contentkeys.KeyRing`, from a grant file or the wrapped keys); without it
+the load stops with `NotLicensed`, naming the item and the kid. The loader only calls
+`keys.open_item(package, item)`, so the crypto layer is imported only for protected items.
+
+```python
+ring = KeyRing.from_document(Package.open("paid.arf").document, my_x25519_key)
+avatar = Avatar.load("paid.arf", lod="high_quality", keys=ring)
+```
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -31,10 +41,20 @@ from arfsec.model import DataItem, DataType, DocumentIndex, LodSelection, Mappin
 from arfsec.model import Skeleton as SkeletonModel
 from arfsec.package import Package, Source
 
-__all__ = ["Avatar", "BlendshapeData", "LandmarkData", "MeshData", "SkeletonData", "TextureData"]
+__all__ = ["Avatar", "BlendshapeData", "ItemKeys", "LandmarkData", "MeshData", "SkeletonData", "TextureData"]
 
 F32 = npt.NDArray[np.float32]
 MatrixOrder = Literal["row", "column"]
+
+
+class ItemKeys(Protocol):
+    """What the loader needs from a key ring: the plaintext of one protected item.
+
+    `arfsec.security.contentkeys.KeyRing` implements it; raising `NotLicensed` when no key
+    for the item's kid is held, and `DecryptionError` when a record does not authenticate.
+    """
+
+    def open_item(self, pkg: Package, item: DataItem) -> bytes: ...
 
 
 @dataclass
@@ -143,6 +163,7 @@ class Avatar:
         matrix_order: MatrixOrder = "row",
         scale: float = 1.0,
         limits: Limits = DEFAULT_LIMITS,
+        keys: ItemKeys | None = None,
     ) -> Avatar:
         """Load one asset's LOD. `influences` is k of the top-k skin weights.
 
@@ -151,14 +172,16 @@ class Avatar:
                 column-major by a non-conforming producer (ARF is row-major).
             scale: multiply every length by this factor; `0.01` converts libarf's
                 centimetres to ARF's metres (a warning says when a mesh looks like cm).
+            keys: content keys (a `KeyRing`) for the LOD's protected items. Deny by default:
+                a protected item whose kid is not held stops the load with `NotLicensed`.
         """
         if not (scale > 0 and np.isfinite(scale)):
             raise ValueError("scale must be a positive finite number")
         if isinstance(package, Package):
-            avatar = _Loader(package, influences, matrix_order, limits).load(asset, lod)
+            avatar = _Loader(package, influences, matrix_order, limits, keys).load(asset, lod)
         else:
             with Package.open(package, limits=limits) as pkg:
-                avatar = _Loader(pkg, influences, matrix_order, limits).load(asset, lod)
+                avatar = _Loader(pkg, influences, matrix_order, limits, keys).load(asset, lod)
         if scale != 1.0:
             avatar._rescale(scale)
         return avatar
@@ -181,7 +204,8 @@ class Avatar:
 
 
 class _Loader:
-    def __init__(self, pkg: Package, influences: int, matrix_order: MatrixOrder, limits: Limits) -> None:
+    def __init__(self, pkg: Package, influences: int, matrix_order: MatrixOrder, limits: Limits,
+                 keys: ItemKeys | None = None) -> None:
         if influences < 1:
             raise ValueError("influences must be at least 1")
         self.pkg = pkg
@@ -191,15 +215,23 @@ class _Loader:
         self.limits = limits
         self.warnings: list[Problem] = list(pkg.warnings)
         self.read: list[str] = []
+        self.keys = keys
 
     def warn(self, path: str, message: str) -> None:
         self.warnings.append(Problem(path, message, "warning", "load"))
 
     def bytes_of(self, item: DataItem) -> bytes:
-        if item.protection is not None:
-            raise MalformedError(f"data item {item.id} ({item.uri}) is protected; unprotect it with its key first")
         if item.uri not in self.read:
             self.read.append(item.uri)
+        if item.protection is not None:
+            keys = self.keys
+            if keys is None:
+                # Only now is the security layer needed: an empty ring refuses with NotLicensed,
+                # naming the item and its kid (deny by default).
+                from arfsec.security.contentkeys import KeyRing
+
+                keys = KeyRing()
+            return keys.open_item(self.pkg, item)
         return self.pkg.read_item(item)
 
     def tensor(self, item: DataItem) -> npt.NDArray[np.generic]:
@@ -491,9 +523,9 @@ class _Loader:
 
     def _check_units(self, meshes: list[MeshData]) -> None:
         for m in meshes:
-            if m.vertex_count and float(np.ptp(m.positions[:, 1])) > 10.0:
+            if m.vertex_count and float(np.ptp(m.positions[:, 1])) > 25.0:
                 self.warn(f"$.components.meshes[?(@.id=={m.mesh_id})]",
-                          "the mesh is over 10 units tall: it looks like centimetres (libarf); ARF uses "
+                          "the mesh is over 25 units tall: it looks like centimetres (libarf); ARF uses "
                           "metres. Load with scale=0.01 to convert")
 
 

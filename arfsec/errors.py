@@ -57,6 +57,7 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   ├── KeyExists                  a key of that name already exists
 │   └── BadPassphrase              wrong passphrase, or a corrupt or tampered key file
 ├── PolicyDenied                 the policy refused the action (.rule, .reason; exit 5)
+├── NotLicensed                  no content key is held for a protected item (.kid; exit 5)
 └── UsageError                   the caller asked for something impossible (exit 2)
 ```
 
@@ -105,6 +106,7 @@ __all__ = [
     "ManifestNotCanonical",
     "MissingEntry",
     "NameCollision",
+    "NotLicensed",
     "NotSigned",
     "OverlappingEntries",
     "PolicyDenied",
@@ -578,3 +580,24 @@ class ProtectedItemMalformed(MalformedError):
     """
 
     code = "protected_item_malformed"
+
+
+class NotLicensed(ArfError):
+    """No key is held for this kid: the item stays closed (SECURITY.md 10 B13).
+
+    Not an input fault and not a decryption failure: the requester simply has no entitlement
+    for this kid. Exit 5, as for a policy refusal. `kid` is public (it is in `arf.json`).
+    """
+
+    code = "not_licensed"
+    exit_code = 5
+
+    def __init__(self, message: str, *, kid: str, item: int | None = None, uri: str | None = None) -> None:
+        super().__init__(message, kid=kid, item=item, uri=uri)
+        self.kid = kid
+        self.item = item
+        self.uri = uri
+
+    def diagnostics(self) -> str:
+        return (f"{self.message}. Load with the keys you hold (a grant file: `arf grant export`, or your "
+                "X25519 key if the package wraps the content key to it), or obtain a licence for this kid.")

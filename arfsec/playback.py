@@ -19,14 +19,16 @@ import numpy as np
 import numpy.typing as npt
 
 from arfsec._internal.atomic import atomic_write
-from arfsec.animator import Animator, Gate
+from arfsec.animator import Animator
 from arfsec.avatar import Avatar
-from arfsec.errors import UsageError
+from arfsec.errors import PolicyDenied, UsageError
+from arfsec.model import Metadata
 from arfsec.package import STREAM_INDEX, Package
+from arfsec.policy import AccessSettings, Claims, Decision, Policy, decide
 from arfsec.preview import render_png
 from arfsec.tracks import extract_track, read_index, stored_streams
 
-__all__ = ["AnimateRequest", "read_stream", "run_animation"]
+__all__ = ["AnimateRequest", "PolicyCheck", "read_stream", "run_animation"]
 
 
 @dataclass(frozen=True)
@@ -41,7 +43,24 @@ class AnimateRequest:
     preview: Path | None = None
     preview_frames: int = 4
     strict: bool = True
-    gate: Gate | None = None
+    #: Content keys for protected items (`arfsec.security.contentkeys.KeyRing`).
+    keys: Any = None
+    policy: PolicyCheck | None = None
+
+
+@dataclass(frozen=True)
+class PolicyCheck:
+    """Who asks and how the package is published: the policy decides before anything is opened."""
+
+    policy: Policy
+    access: AccessSettings
+    claims: Claims
+
+    def require(self, metadata: Metadata, action: str) -> Decision:
+        decision = decide(self.policy, metadata, self.access, self.claims, action)
+        if not decision.allowed:
+            raise PolicyDenied(action, decision.rule, decision.reason)
+        return decision
 
 
 def read_stream(pkg: Package, stream: str) -> tuple[bytes, str]:
@@ -63,13 +82,21 @@ def _sequence_range(pkg: Package, uri: str, name: str) -> tuple[int, int]:
 
 
 def run_animation(req: AnimateRequest) -> dict[str, Any]:
+    decisions: list[dict[str, Any]] = []
     with Package.open(req.package) as pkg:
         data, source = read_stream(pkg, req.stream)
         window = _sequence_range(pkg, source, req.sequence) if req.sequence else None
         lod: str | int | None = int(req.lod) if req.lod is not None and req.lod.isdigit() else req.lod
         asset: str | int | None = int(req.asset) if req.asset is not None and req.asset.isdigit() else req.asset
-        avatar = Avatar.load(pkg, asset=asset, lod=lod)
-    animator = Animator(avatar, mesh=req.mesh, gate=req.gate)
+        if req.policy is not None:
+            # The policy decides before any key is used or any frame deformed (deny by default).
+            metadata = pkg.document.metadata
+            decisions.append(req.policy.require(metadata, "animate").to_dict())
+            sel = pkg.index.select(asset, lod)
+            if any(i.protection is not None for i in pkg.index.lod_data_items(sel)):
+                decisions.append(req.policy.require(metadata, "get-key").to_dict())
+        avatar = Avatar.load(pkg, asset=asset, lod=lod, keys=req.keys)
+    animator = Animator(avatar, mesh=req.mesh)
     positions: list[npt.NDArray[np.float32]] = []
     ticks: list[int] = []
     seconds: list[float] = []
@@ -98,6 +125,7 @@ def run_animation(req: AnimateRequest) -> dict[str, Any]:
         "output": str(req.output), "stream": source, "frames": len(positions), "vertices": int(stack.shape[1]),
         "duration": duration, "fps": len(positions) / compute if compute > 0 else float("inf"),
         "previews": [str(p) for p in previews],
+        "policy": decisions,
         "warnings": [w.to_dict() for w in avatar.warnings],
     }
 

@@ -4,6 +4,12 @@
 should list everything it can: the container first (a hostile container ends the run,
 since nothing inside it can be trusted), then the document, then each data item on its
 own, then each asset/LOD as the loader would assemble it.
+
+Protected items (ARF.md section 5) cannot be decoded without their key, so they are
+reported as protected (`items_protected`, and `protected` lists each with its kid) and only
+their structure is checked: the configuration's scheme, the header (magic, segment size) and
+the exact protected size the header implies, which is what `byteLength` must declare. A LOD
+that needs a protected item is counted in `lods_protected` instead of being loaded.
 """
 
 from __future__ import annotations
@@ -37,6 +43,10 @@ class ValidationReport:
     items_checked: int = 0
     lods_checked: int = 0
     streams_checked: int = 0
+    items_protected: int = 0
+    lods_protected: int = 0
+    #: One row per protected item: {path, id, uri, configuration, scheme, kid}.
+    protected: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -51,6 +61,9 @@ class ValidationReport:
             "items_checked": self.items_checked,
             "lods_checked": self.lods_checked,
             "streams_checked": self.streams_checked,
+            "items_protected": self.items_protected,
+            "lods_protected": self.lods_protected,
+            "protected": self.protected,
             "errors": [p.to_dict() for p in self.errors],
             "warnings": [p.to_dict() for p in self.warnings],
         }
@@ -150,7 +163,9 @@ def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool
             ok = False
             continue
         if item.protection is not None:
-            continue  # encrypted bytes: checked by the protection layer with a key
+            # Encrypted bytes: only their structure can be checked without the key.
+            ok = _check_protected(pkg, item, path, report) and ok
+            continue
         check = _ITEM_CHECKS.get(item.type)
         if check is None:
             continue
@@ -161,6 +176,36 @@ def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool
             ok = False
         report.items_checked += 1
     return ok
+
+
+def _check_protected(pkg: Package, item: DataItem, path: str, report: ValidationReport) -> bool:
+    """Report one protected item; check what needs no key (scheme, header, exact size)."""
+    from arfsec.security.protect import SCHEME, parse_header  # only packages with protected items need it
+
+    config = pkg.index.protections.get(item.protection) if item.protection is not None else None
+    scheme = config.scheme if config is not None else None
+    report.items_protected += 1
+    report.protected.append({"path": path, "id": item.id, "uri": item.uri, "configuration": item.protection,
+                             "scheme": scheme, "kid": config.kid if config is not None else None})
+    if config is None:
+        return False  # a dangling configuration is a document error, already reported
+    if scheme != SCHEME:
+        report.warnings.append(Problem(f"{path}.protection", f"protection scheme {str(scheme)[:64]!r} is not "
+                                       f"{SCHEME}; {item.uri} cannot be checked", "warning", "unknown_scheme"))
+        return True
+    info = pkg.reader.info(item.uri)
+    start = item.offset or 0
+    total = item.byteLength if item.byteLength is not None else info.size - start
+    try:
+        if start + total > info.size:
+            raise ArfError(f"declares bytes {start}..{start + total} of a {info.size}-byte entry")
+        head = (pkg.reader.read_range(item.uri, start, start + min(total, 28)) if info.is_stored
+                else pkg.reader.read(item.uri)[start : start + 28])
+        parse_header(head, total)
+    except ArfError as e:
+        report.errors.append(_problem(f"{path} ({item.uri})", e))
+        return False
+    return True
 
 
 def _check_streams(pkg: Package, report: ValidationReport, limits: Limits) -> set[str]:
@@ -186,6 +231,7 @@ def _check_lods(pkg: Package, report: ValidationReport, limits: Limits) -> None:
         for li, lod in enumerate(asset.lods):
             if any(pkg.index.data_item(d.id) and d.protection is not None for d in pkg.index.lod_data_items(
                     pkg.index.select(asset.id, li))):
+                report.lods_protected += 1  # needs keys to load; its clear items were checked above
                 continue
             try:
                 avatar = Avatar.load(pkg, asset=asset.id, lod=li, limits=limits)

@@ -104,5 +104,33 @@ set -e
 if [ "$rc" -ne 4 ]; then echo "unexpected: the tampered copy gave exit $rc, not 4"; exit 1; fi
 echo "(refused, exit $rc)"
 
+echo "== protection: the full-detail LOD encrypted for one recipient (verifier); the low LOD stays readable"
+$arf keys generate mallory --type x25519
+$arf protect "$out/avatar.arf" --items lod:high_quality --group --recipient verifier -o "$out/protected.arf" | tail -4
+$arf sign "$out/protected.arf" --key alice --name alice/sample-avatar --version 1.0.1
+$arf verify "$out/protected.arf" --trust "$out/alice.pub.pem"
+$arf validate "$out/protected.arf"
+avatar_id=$($arf inspect --json "$out/protected.arf" | .venv/bin/python -c 'import json, sys; print(json.load(sys.stdin)["metadata"]["id"])')
+echo "{\"subject\": \"vera\", \"verified_age\": 29, \"licenses\": [\"$avatar_id\"]}" > "$out/licensee.json"
+echo '{"subject": "mallory", "verified_age": 35}' > "$out/mallory.json"
+echo "== the licensee (holding the verifier key) animates the protected LOD"
+$arf animate "$out/protected.arf" body --sequence wave --key verifier --claims "$out/licensee.json" --access public \
+  -o "$out/wave-protected.npz" --preview "$out/preview-protected" --preview-frames 2
+echo "== another user is refused by the policy before any key is used"
+set +e
+$arf animate "$out/protected.arf" body --sequence wave --key mallory --claims "$out/mallory.json" --access public \
+  -o "$out/mallory.npz"; rc=$?
+set -e
+if [ "$rc" -ne 5 ]; then echo "unexpected: exit $rc, not 5"; exit 1; fi
+echo "(refused, exit $rc)"
+echo "== and, with no policy in the way, that user's key opens nothing (no licence for the kid)"
+set +e
+$arf animate "$out/protected.arf" body --key mallory -o "$out/mallory.npz"; rc=$?
+set -e
+if [ "$rc" -ne 5 ]; then echo "unexpected: exit $rc, not 5"; exit 1; fi
+echo "(refused, exit $rc)"
+echo "== the public low LOD still animates without any key"
+$arf animate "$out/protected.arf" body --lod low_quality --sequence dance -o "$out/dance-low.npz"
+
 echo "== outputs in $out/:"
 ls "$out" "$out"/preview-*

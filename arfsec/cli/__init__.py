@@ -15,6 +15,7 @@ from arfsec.cli import (
     exchange_cmds,
     package_cmds,
     policy_cmds,
+    protect_cmds,
     sample_cmd,
     security_cmds,
     stream_cmds,
@@ -51,6 +52,7 @@ animate_cmds.register(app)
 stream_cmds.register(app)
 security_cmds.register(app)
 policy_cmds.register(app)
+protect_cmds.register(app)
 
 
 def main() -> None:

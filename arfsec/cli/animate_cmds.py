@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -21,17 +22,37 @@ def animate(
     preview: Path | None = typer.Option(None, "--preview", help="Directory for PNG renders of chosen frames."),
     preview_frames: int = typer.Option(4, "--preview-frames", min=1, max=64, help="How many frames to render."),
     lenient: bool = typer.Option(False, "--lenient", help="Warn about out-of-range indices instead of refusing."),
+    key: str | None = typer.Option(None, "--key", help="Your keystore X25519 key, to open protected items."),
+    grant: Path | None = typer.Option(None, "--grant", help="A grant file holding content keys."),
+    passphrase_file: Path | None = typer.Option(None, "--passphrase-file", help="Passphrase of --key or --grant "
+                                                "(else $ARFSEC_PASSPHRASE, else a prompt)."),
+    claims: Path | None = typer.Option(None, "--claims", help="Requester claims (JSON): the policy decides first."),
+    access: str = typer.Option("private", "--access", help="With --claims: public, private or gated."),
+    owner: str | None = typer.Option(None, "--owner", help="With --claims: the subject owning the avatar."),
+    allow: list[str] = typer.Option([], "--allow", help="With --claims: a subject on the allow list."),
+    policy: Path | None = typer.Option(None, "--policy", help="With --claims: a policy file (default: arfsec's)."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable summary on stdout."),
 ) -> None:
-    """Decode the stream, deform the mesh frame by frame, write the frames and a summary."""
+    """Decode the stream, deform the mesh frame by frame, write the frames and a summary.
+
+    With --claims, the policy must allow `animate` (and `get-key` when the LOD is protected)
+    before anything is decrypted or deformed; a refusal exits 5 with the deciding rule.
+    """
     from arfsec.playback import AnimateRequest, run_animation
 
     if output.suffix.lower() not in (".npz", ".glb"):
         err.print("[bold red]error:[/] --output must end in .npz or .glb")
         raise typer.Exit(2)
-    req = AnimateRequest(package=package, stream=stream, output=output, asset=asset, lod=lod, mesh=mesh,
-                         sequence=sequence, preview=preview, preview_frames=preview_frames, strict=not lenient)
     with errors_handled(as_json), progress("animating", not as_json):
+        keys = None
+        if key is not None or grant is not None:
+            from arfsec.cli.protect_cmds import _keys_held
+
+            keys, _ = _keys_held(package, key, grant, passphrase_file)
+        policy_check = _policy(claims, access, owner, allow, policy) if claims is not None else None
+        req = AnimateRequest(package=package, stream=stream, output=output, asset=asset, lod=lod, mesh=mesh,
+                             sequence=sequence, preview=preview, preview_frames=preview_frames, strict=not lenient,
+                             keys=keys, policy=policy_check)
         started = time.perf_counter()
         summary = run_animation(req)
         summary["wall_seconds"] = round(time.perf_counter() - started, 3)
@@ -42,6 +63,25 @@ def animate(
               f"deformed at {summary['fps']:.0f} fps ({summary['vertices']} vertices) -> {output}")
     for p in summary["previews"]:
         out.print(f"preview: {p}")
+
+
+def _policy(claims: Path, access: str, owner: str | None, allow: list[str], policy: Path | None) -> Any:
+    from pydantic import ValidationError
+
+    from arfsec._internal import strictjson
+    from arfsec.errors import MalformedError, UsageError
+    from arfsec.playback import PolicyCheck
+    from arfsec.policy import AccessSettings, Claims, default_policy, load_policy
+
+    if not claims.is_file():
+        raise UsageError(f"{claims} not found")
+    try:
+        req = Claims.model_validate(strictjson.loads(claims.read_bytes()))
+        settings = AccessSettings(mode=access, owner=owner, allow=list(allow))  # type: ignore[arg-type]
+    except ValidationError as e:
+        first = e.errors(include_url=False)[0]
+        raise MalformedError(f"{'.'.join(str(x) for x in first['loc'])}: {first['msg']}") from None
+    return PolicyCheck(load_policy(policy) if policy is not None else default_policy(), settings, req)
 
 
 def register(app: typer.Typer) -> None:

@@ -1,4 +1,5 @@
-"""Authenticity: keys, package signatures, verification and encrypted biometric features.
+"""Authenticity and protection: keys, package signatures, verification, encrypted biometric
+features, and encrypted components with their content keys.
 
 The only part of arfsec that imports `cryptography.hazmat`; everything else calls the verbs
 re-exported here (STYLE.md 6.10). The design and the attacks each check defends against are
@@ -20,11 +21,20 @@ from arfsec.security.authfeatures import (
     check_user_association,
     set_auth_features,
 )
+from arfsec.security.contentkeys import ContentKey, KeyRing, read_grant, write_grant
 from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE
 from arfsec.security.keys import KEY_TYPES, PrivateKey, PublicKey, load_public_key
 from arfsec.security.keystore import Keystore, arfsec_home
 from arfsec.security.keyuri import KeyResolver, ResolvedKey, did_key_from_public, public_from_did_key
 from arfsec.security.manifest import Manifest
+from arfsec.security.package_protect import (
+    ProtectResult,
+    open_protected_item,
+    protect_package,
+    select_items,
+    unprotect_package,
+)
+from arfsec.security.protect import SCHEME
 from arfsec.security.sign import SignResult, sign_package
 from arfsec.security.trust import TrustPolicy
 from arfsec.security.verify import (
@@ -39,11 +49,15 @@ __all__ = [
     "ENVELOPE_PATH",
     "KEY_TYPES",
     "PAYLOAD_TYPE",
+    "SCHEME",
     "AssociationResult",
+    "ContentKey",
     "KeyResolver",
+    "KeyRing",
     "Keystore",
     "Manifest",
     "PrivateKey",
+    "ProtectResult",
     "PublicKey",
     "ResolvedKey",
     "SetFeaturesResult",
@@ -56,9 +70,15 @@ __all__ = [
     "check_user_association",
     "did_key_from_public",
     "load_public_key",
+    "open_protected_item",
+    "protect_package",
     "public_from_did_key",
+    "read_grant",
+    "select_items",
     "set_auth_features",
     "sign_package",
+    "unprotect_package",
     "verify_entry",
     "verify_package",
+    "write_grant",
 ]

@@ -16,6 +16,9 @@ def test_security_all_is_pinned() -> None:
         "VerificationResult", "VerifiedEntry", "arfsec_home", "check_package", "check_user_association",
         "did_key_from_public", "load_public_key", "public_from_did_key", "set_auth_features", "sign_package",
         "verify_entry", "verify_package",
+        # protection (issue 6)
+        "SCHEME", "ContentKey", "KeyRing", "ProtectResult", "open_protected_item", "protect_package", "read_grant",
+        "select_items", "unprotect_package", "write_grant",
     ])
     for name in security.__all__:
         assert hasattr(security, name), name

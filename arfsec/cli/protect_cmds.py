@@ -1,0 +1,260 @@
+"""Protection commands: `protect`, `unprotect`, `grant export|show`.
+
+`arf protect PKG --items SELECTOR --recipient KEY...` encrypts data items (ARF.md section 5)
+and wraps their content keys to each recipient's X25519 key; KEY is a keystore name or a
+PEM/JWK public key file. The package signature, if any, is removed (it covered the clear
+bytes): sign afterwards, so the signature covers the encrypted bytes. `arf unprotect` and
+`arf grant export` take the keys you hold: your keystore X25519 key (`--key`, unwrapping the
+package's `wrappedKeys`) or a grant file (`--grant`). Passphrases come from
+`--passphrase-file`, `$ARFSEC_PASSPHRASE` or a prompt, never from an argument. Keys are
+never printed; kids (public) are.
+
+Exit codes: 0 done, 1 malformed input, 2 usage or keystore problem, 4 a record or wrapped key
+that does not decrypt, 5 no key held for a protected item (`NotLicensed`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import typer
+
+from arfsec.cli._output import emit_json, err, errors_handled, out, progress
+from arfsec.errors import UsageError
+
+if TYPE_CHECKING:
+    from arfsec.model import Document
+    from arfsec.security.contentkeys import KeyRing
+    from arfsec.security.keys import PublicKey
+
+JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
+PASSPHRASE_OPT = typer.Option(
+    None, "--passphrase-file",
+    help="Read the passphrase (of --key, or of the grant file) from this file "
+         "(else $ARFSEC_PASSPHRASE, else a prompt).",
+)
+
+grant_app = typer.Typer(help="Grant files: the content keys you hold, encrypted at rest.", no_args_is_help=True)
+
+
+def _say(message: str) -> None:
+    out.print(message, emoji=False)
+
+
+def _warn(message: str) -> None:
+    err.print(message, emoji=False)
+
+
+def _passphrase(file: Path | None, *, prompt: str = "Passphrase", confirm: bool = False) -> bytes:
+    from arfsec.security.keystore import passphrase_from_sources
+
+    value = passphrase_from_sources(file)
+    if value is None:
+        value = typer.prompt(prompt, hide_input=True, confirmation_prompt=confirm, err=True).encode("utf-8")
+        if not value:
+            raise UsageError("empty passphrase: keys are always encrypted at rest")
+    return value
+
+
+def _recipient(value: str) -> PublicKey:
+    """A keystore name, or a PEM/JWK public key file; it must be X25519."""
+    from arfsec.security.keys import load_public_key
+    from arfsec.security.keystore import Keystore
+
+    path = Path(value)
+    if path.is_file():
+        key = load_public_key(path.read_bytes()[: 1 << 17])
+    elif "/" in value or value.endswith((".pem", ".jwk", ".json")):
+        raise UsageError(f"{value} does not exist")
+    else:
+        key = Keystore().public_key(value)
+    if key.type != "x25519":
+        raise UsageError(f"--recipient {value} is a {key.type} key; content keys are wrapped to X25519 keys "
+                         "(arf keys generate NAME --type x25519)")
+    return key
+
+
+def _keys_held(path: Path, key: str | None, grant: Path | None,
+               passphrase_file: Path | None) -> tuple[KeyRing, Document]:
+    """The content keys of `path` you hold (unwrapped with a keystore X25519 key, or from a
+    grant), and the package's document."""
+    from arfsec.package import Package
+    from arfsec.security.contentkeys import KeyRing, read_grant
+    from arfsec.security.keystore import Keystore
+
+    if (key is None) == (grant is None):
+        raise UsageError("give exactly one of --key NAME (your X25519 key) or --grant FILE")
+    if not path.exists():
+        raise UsageError(f"{path} does not exist")
+    with Package.open(path) as pkg:
+        document = pkg.document
+    if grant is not None:
+        return read_grant(grant, _passphrase(passphrase_file, prompt="Grant passphrase")), document
+    assert key is not None
+    store = Keystore()
+    info = store.info(key)  # KeyNotFound before asking for a passphrase
+    if info.type != "x25519":
+        raise UsageError(f"--key {key} is a {info.type} key; wrapped content keys open with an X25519 key")
+    private = store.private_key(key, _passphrase(passphrase_file))
+    return KeyRing.from_document(document, private), document
+
+
+# --- protect and unprotect -----------------------------------------------------------------
+
+
+def protect(
+    path: Path = typer.Argument(..., help="Package to protect."),
+    items: str = typer.Option(..., "--items", help="What to encrypt: data ids (12), uri globs (meshes/*.glb), "
+                              "components (mesh:0, skin:0, skeleton:0, blendshapeSet:0, landmarkSet:0, "
+                              "textureSet:0) or a LOD (lod:high_quality = its items no other LOD uses); "
+                              "comma-separated terms are a union."),
+    recipient: list[str] = typer.Option([], "--recipient", help="X25519 public key to wrap the content keys to: "
+                                        "keystore name or PEM/JWK file. Repeatable."),
+    key_uri: str | None = typer.Option(None, "--key-uri", help="https:// licence endpoint that releases the keys "
+                                       "online (recorded as keyUri)."),
+    group: bool = typer.Option(False, "--group", help="One content key for all selected items (default: one each)."),
+    seg_size: int = typer.Option(65536, "--segment-size", help="Plaintext bytes per encrypted record "
+                                 "(4096 .. 16777216)."),
+    output: Path | None = typer.Option(None, "-o", "--output", help="Write here (default: re-write PKG in place)."),
+    grant_out: Path | None = typer.Option(None, "--grant-out", help="Also keep the content keys in this encrypted "
+                                          "grant file (to deposit with the key service later)."),
+    passphrase_file: Path | None = PASSPHRASE_OPT,
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Encrypt data items in place of their bytes and wrap their keys to recipients."""
+    from arfsec.security.contentkeys import write_grant
+    from arfsec.security.package_protect import protect_package
+
+    with errors_handled(as_json):
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+        if not recipient and grant_out is None:
+            raise UsageError("give at least one --recipient (X25519 key) or --grant-out FILE: the content keys "
+                             "would otherwise exist nowhere and nobody could ever decrypt")
+        if grant_out is not None and grant_out.exists():
+            raise UsageError(f"{grant_out} exists; choose another name (a grant is never overwritten)")
+        keys = [_recipient(r) for r in recipient]
+        grant_pass = _passphrase(passphrase_file, prompt="Grant passphrase", confirm=True) if grant_out else None
+        with progress("protecting", not as_json):
+            result = protect_package(path, output, items, recipients=keys, key_uri=key_uri, group=group,
+                                     seg_size=seg_size)
+        try:
+            if grant_out is not None:
+                assert grant_pass is not None
+                write_grant(grant_out, result.keys, passphrase=grant_pass, avatar_id=result.avatar_id)
+        finally:
+            result.keys.wipe()
+    if as_json:
+        emit_json({"ok": True, **result.to_dict(), "grant": str(grant_out) if grant_out else None})
+        return
+    kids = {i.kid for i in result.items}
+    _say(f"protected {len(result.items)} item(s) of {path} into {result.path} under {len(kids)} content key(s) "
+         f"({'one group key' if group else 'one key per item'}; {result.seg_size}-byte records)")
+    for i in result.items:
+        _say(f"  {i.id:>4} {i.uri}  kid {i.kid}  {i.size} -> {i.protected_size} bytes")
+    for keyid in result.recipients:
+        _say(f"  wrapped to {keyid}")
+    if key_uri:
+        _say(f"  keyUri {key_uri}")
+    if grant_out:
+        _say(f"  content keys kept in {grant_out} (encrypted)")
+    if result.removed_signature:
+        _warn("[yellow]warning:[/] the package signature covered the clear bytes and was removed: sign it again "
+              f"(arf sign {result.path} --key NAME --name OWNER/AVATAR --version X.Y.Z)")
+    else:
+        _warn(f"note: sign the protected package now, so the signature covers the encrypted bytes "
+              f"(arf sign {result.path} ...)")
+
+
+def unprotect(
+    path: Path = typer.Argument(..., help="Protected package."),
+    key: str | None = typer.Option(None, "--key", help="Your keystore X25519 key (unwraps wrappedKeys)."),
+    grant: Path | None = typer.Option(None, "--grant", help="A grant file holding the content keys."),
+    output: Path = typer.Option(..., "-o", "--output", help="Clear package to write."),
+    partial: bool = typer.Option(False, "--partial", help="Leave items whose key you do not hold protected "
+                                 "(default: refuse)."),
+    passphrase_file: Path | None = PASSPHRASE_OPT,
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Decrypt protected items with the keys you hold and write a clear package."""
+    from arfsec.security.package_protect import unprotect_package
+
+    with errors_handled(as_json):
+        ring, _doc = _keys_held(path, key, grant, passphrase_file)
+        try:
+            with progress("unprotecting", not as_json):
+                result = unprotect_package(path, output, ring, partial=partial)
+        finally:
+            ring.wipe()
+    if as_json:
+        emit_json({"ok": True, **result.to_dict()})
+        return
+    _say(f"unprotected {len(result.items)} item(s) of {path} into {result.path}")
+    if result.kept:
+        _warn(f"[yellow]note:[/] {len(result.kept)} item(s) stay protected (no key held): {result.kept}")
+    if result.removed_signature:
+        _warn("[yellow]warning:[/] the package signature no longer matches and was removed")
+
+
+# --- grants --------------------------------------------------------------------------------
+
+
+@grant_app.command("export")
+def grant_export(
+    path: Path = typer.Argument(..., help="Protected package whose wrapped keys name your key."),
+    key: str = typer.Option(..., "--key", help="Your keystore X25519 key."),
+    output: Path = typer.Option(..., "-o", "--output", help="Grant file to write (mode 0600)."),
+    grant_passphrase_file: Path | None = typer.Option(
+        None, "--grant-passphrase-file", help="Passphrase for the new grant (else $ARFSEC_PASSPHRASE, else a prompt)."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing grant file."),
+    passphrase_file: Path | None = PASSPHRASE_OPT,
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Unwrap the package's content keys for your key into an encrypted grant file."""
+    from arfsec.security.contentkeys import NotLicensed, write_grant
+
+    with errors_handled(as_json):
+        if output.exists() and not force:
+            raise UsageError(f"{output} exists; pass --force to replace it")
+        ring, doc = _keys_held(path, key, None, passphrase_file)
+        try:
+            configs = doc.structure.protectionConfigurations or []
+            if not configs:
+                raise UsageError(f"{path} has no protected items")
+            if not len(ring):
+                raise NotLicensed(f"{path} wraps no content key to your key {key!r}", kid=configs[0].kid)
+            avatar_id = doc.metadata.id
+            info = write_grant(output, ring, passphrase=_passphrase(grant_passphrase_file, prompt="Grant passphrase",
+                                                                    confirm=True),
+                               avatar_id=avatar_id if isinstance(avatar_id, str) else None, overwrite=force)
+        finally:
+            ring.wipe()
+    if as_json:
+        emit_json({"ok": True, **info.to_dict()})
+    else:
+        _say(f"wrote grant {info.path} with {len(info.kids)} content key(s) for avatar {info.avatar_id}")
+
+
+@grant_app.command("show")
+def grant_show(
+    grant: Path = typer.Argument(..., help="Grant file."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """List a grant's avatar and kids (no passphrase: the keys stay encrypted)."""
+    from arfsec.security.contentkeys import grant_info
+
+    with errors_handled(as_json):
+        info = grant_info(grant)
+    if as_json:
+        emit_json({"ok": True, **info.to_dict()})
+        return
+    _say(f"{info.path}: avatar {info.avatar_id}, created {info.created}, {len(info.kids)} key(s)")
+    for kid in info.kids:
+        _say(f"  kid {kid}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(protect)
+    app.command()(unprotect)
+    app.add_typer(grant_app, name="grant")
