@@ -70,3 +70,33 @@ def test_animate_a_stored_sequence(tmp_path):
         assert npz["ticks"][0] == 61 and npz["ticks"][-1] == 180
     res = runner.invoke(app, ["animate", str(pkg), "body", "--sequence", "nope", "-o", str(tmp_path / "e.npz")])
     assert res.exit_code == 2
+
+
+def test_animate_protected_lod_needs_policy_and_key(tmp_path, monkeypatch):
+    from arfsec.sample.build import SampleOptions, generate_sample
+    from arfsec.security.keystore import Keystore
+    from arfsec.security.package_protect import protect_package
+
+    monkeypatch.setenv("ARFSEC_HOME", str(tmp_path / "home"))
+    monkeypatch.setenv("ARFSEC_PASSPHRASE", "test passphrase")
+    store = Keystore(scrypt_n=2**4)
+    store.generate("vera", "x25519", passphrase=b"test passphrase")
+    store.generate("mallory", "x25519", passphrase=b"test passphrase")
+    pkg = tmp_path / "a.arf"
+    doc = generate_sample(pkg, SampleOptions(vertices=1200, animation=True))
+    protect_package(pkg, tmp_path / "p.arf", "lod:high_quality", recipients=[store.public_key("vera")], group=True)
+    licensee = tmp_path / "vera.json"
+    licensee.write_text(json.dumps({"subject": "vera", "verified_age": 29, "licenses": [doc.metadata.id]}))
+    other = tmp_path / "mallory.json"
+    other.write_text(json.dumps({"subject": "mallory", "verified_age": 35}))
+    base = ["animate", str(tmp_path / "p.arf"), "body", "--sequence", "wave", "--access", "public", "--json"]
+    ok = runner.invoke(app, [*base, "--key", "vera", "--claims", str(licensee), "-o", str(tmp_path / "v.npz")])
+    assert ok.exit_code == 0, ok.output
+    decided = [d["action"] for d in json.loads(ok.stdout)["policy"]]
+    assert decided == ["animate", "get-key"]
+    denied = runner.invoke(app, [*base, "--key", "mallory", "--claims", str(other), "-o", str(tmp_path / "m.npz")])
+    assert denied.exit_code == 5
+    assert json.loads(denied.stdout)["rule"] == "default-deny"
+    no_key = runner.invoke(app, [*base, "--claims", str(licensee), "-o", str(tmp_path / "n.npz")])
+    assert no_key.exit_code == 5 and json.loads(no_key.stdout)["error"] == "not_licensed"
+    assert not (tmp_path / "m.npz").exists() and not (tmp_path / "n.npz").exists()
