@@ -51,7 +51,7 @@ from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
 from arfsec.errors import ArfError, BadPassphrase, DecryptionError, KeystoreError, NotLicensed, UsageError
 from arfsec.security.keys import PrivateKey, PublicKey, b64url_decode, b64url_encode
-from arfsec.security.keystore import DEFAULT_SCRYPT_N
+from arfsec.security.keystore import DEFAULT_SCRYPT_N, read_record
 
 if TYPE_CHECKING:
     from arfsec.model import DataItem, Document, ProtectionConfiguration
@@ -402,22 +402,8 @@ def write_grant(
 
 
 def _load_grant(path: Path) -> dict[str, Any]:
-    try:
-        with open(path, "rb") as f:
-            data = f.read(_MAX_GRANT_FILE + 1)
-    except FileNotFoundError:
-        raise UsageError(f"{path} does not exist") from None
-    except OSError as e:
-        raise KeystoreError(f"cannot read {path}: {e.strerror}") from None
-    if len(data) > _MAX_GRANT_FILE:
-        raise KeystoreError(f"{path} is too large to be a grant file")
-    try:
-        record = strictjson.loads(data)
-    except ArfError as e:
-        raise KeystoreError(f"grant file {path} is not valid JSON: {e}") from None
-    if not isinstance(record, dict) or record.get("_type") != GRANT_TYPE:
-        raise KeystoreError(f"{path} is not an arfsec grant file")
-    return cast(dict[str, Any], record)
+    return read_record(path, record_type=GRANT_TYPE, what="grant file", max_size=_MAX_GRANT_FILE,
+                       missing=UsageError(f"{path} does not exist"))
 
 
 def _info_of(path: Path, record: dict[str, Any]) -> GrantInfo:

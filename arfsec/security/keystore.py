@@ -222,29 +222,38 @@ class Keystore:
         return self.directory / f"{name}{_SUFFIX}"
 
     def _load(self, name: str) -> dict[str, Any]:
-        path = self._path(name)
-        try:
-            with open(path, "rb") as f:
-                data = f.read(_MAX_KEY_FILE + 1)
-        except FileNotFoundError:
-            raise KeyNotFound(f"no key named {name!r} in {self.directory}") from None
-        except OSError as e:
-            raise KeystoreError(f"cannot read {path}: {e.strerror}") from None
-        if len(data) > _MAX_KEY_FILE:
-            raise KeystoreError(f"{path} is too large to be a key file")
-        try:
-            record = strictjson.loads(data)
-        except ArfError as e:
-            raise KeystoreError(f"key file {path} is not valid JSON: {e}") from None
-        if not isinstance(record, dict) or record.get("_type") != _TYPE:
-            raise KeystoreError(f"{path} is not an arfsec key file")
-        return cast(dict[str, Any], record)
+        return read_record(self._path(name), record_type=_TYPE, what="key file", max_size=_MAX_KEY_FILE,
+                           missing=KeyNotFound(f"no key named {name!r} in {self.directory}"))
 
     def _ensure_directory(self) -> None:
         for d in (self.home, self.directory):
             if not d.exists():
                 d.mkdir(mode=0o700, parents=True, exist_ok=True)
                 d.chmod(0o700)  # mkdir's mode is masked by the umask
+
+
+def read_record(path: Path, *, record_type: str, what: str, max_size: int, missing: ArfError) -> dict[str, Any]:
+    """A bounded, strict-JSON record file of one `_type` (key files, grant files).
+
+    Raises `missing` when the file does not exist, `KeystoreError` when it is unreadable,
+    too large, not strict JSON, or of another type.
+    """
+    try:
+        with open(path, "rb") as f:
+            data = f.read(max_size + 1)
+    except FileNotFoundError:
+        raise missing from None
+    except OSError as e:
+        raise KeystoreError(f"cannot read {path}: {e.strerror}") from None
+    if len(data) > max_size:
+        raise KeystoreError(f"{path} is too large to be a {what}")
+    try:
+        record = strictjson.loads(data)
+    except ArfError as e:
+        raise KeystoreError(f"{what} {path} is not valid JSON: {e}") from None
+    if not isinstance(record, dict) or record.get("_type") != record_type:
+        raise KeystoreError(f"{path} is not an arfsec {what}")
+    return cast(dict[str, Any], record)
 
 
 def _key_info(name: str, record: dict[str, Any]) -> KeyInfo:
