@@ -66,22 +66,10 @@ def animate(
 
 
 def _policy(claims: Path, access: str, owner: str | None, allow: list[str], policy: Path | None) -> Any:
-    from pydantic import ValidationError
-
-    from arfsec._internal import strictjson
-    from arfsec.errors import MalformedError, UsageError
     from arfsec.playback import PolicyCheck
-    from arfsec.policy import AccessSettings, Claims, default_policy, load_policy
+    from arfsec.policy import load_request
 
-    if not claims.is_file():
-        raise UsageError(f"{claims} not found")
-    try:
-        req = Claims.model_validate(strictjson.loads(claims.read_bytes()))
-        settings = AccessSettings(mode=access, owner=owner, allow=list(allow))  # type: ignore[arg-type]
-    except ValidationError as e:
-        first = e.errors(include_url=False)[0]
-        raise MalformedError(f"{'.'.join(str(x) for x in first['loc'])}: {first['msg']}") from None
-    return PolicyCheck(load_policy(policy) if policy is not None else default_policy(), settings, req)
+    return PolicyCheck(*load_request(claims, access, owner, allow, policy))
 
 
 def register(app: typer.Typer) -> None:

@@ -24,28 +24,16 @@ def check(
     as_json: bool = typer.Option(False, "--json", help="Machine-readable decision on stdout."),
 ) -> None:
     """Exit 0 when allowed, 5 when denied; the deciding rule and its reason are printed."""
-    from pydantic import ValidationError
-
-    from arfsec._internal import strictjson
-    from arfsec.errors import MalformedError, UsageError
-    from arfsec.model import parse_document
+    from arfsec.errors import UsageError
     from arfsec.package import Package
-    from arfsec.policy import ACTIONS, AccessSettings, Claims, decide, default_policy, load_policy
+    from arfsec.policy import ACTIONS, decide, load_request
 
     with errors_handled(as_json):
         if action not in ACTIONS:
             raise UsageError(f"unknown action {action!r}; known: {', '.join(ACTIONS)}")
-        if not claims.is_file():
-            raise UsageError(f"{claims} not found")
-        try:
-            req = Claims.model_validate(strictjson.loads(claims.read_bytes()))
-            settings = AccessSettings(mode=access, owner=owner, allow=list(allow))  # type: ignore[arg-type]
-        except ValidationError as e:
-            first = e.errors(include_url=False)[0]
-            raise MalformedError(f"{'.'.join(str(x) for x in first['loc'])}: {first['msg']}") from None
-        rules = load_policy(policy) if policy is not None else default_policy()
+        rules, settings, req = load_request(claims, access, owner, allow, policy)
         with Package.open(package) as pkg:
-            metadata = parse_document(pkg.document_bytes).document.metadata
+            metadata = pkg.document.metadata
         decision = decide(rules, metadata, settings, req, action)
     if as_json:
         emit_json({"ok": True, "policy": rules.name, **decision.to_dict()})

@@ -14,9 +14,15 @@ decision out: no I/O, no clock.
 
 from __future__ import annotations
 
+import os
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
-from arfsec.errors import PolicyDenied
+from pydantic import ValidationError
+
+from arfsec._internal import strictjson
+from arfsec.errors import MalformedError, PolicyDenied, UsageError
 from arfsec.model import Metadata
 from arfsec.policy.engine import Decision, default_policy, evaluate, load_policy, parse_policy
 from arfsec.policy.facts import LICENSE_DEFAULTS, USES, AccessSettings, Claims, build_facts
@@ -38,8 +44,33 @@ __all__ = [
     "default_policy",
     "evaluate",
     "load_policy",
+    "load_request",
     "parse_policy",
 ]
+
+
+def load_request(
+    claims: str | os.PathLike[str],
+    access: str = "private",
+    owner: str | None = None,
+    allow: Sequence[str] = (),
+    policy: str | os.PathLike[str] | None = None,
+) -> tuple[Policy, AccessSettings, Claims]:
+    """The policy (default: arfsec's), the access settings and the claims file of one request.
+
+    Raises `UsageError` for a missing claims file and `MalformedError` naming the member
+    that is wrong (claims refuse unknown members: a client cannot add facts).
+    """
+    path = Path(claims)
+    if not path.is_file():
+        raise UsageError(f"{path} not found")
+    try:
+        req = Claims.model_validate(strictjson.loads(path.read_bytes()))
+        settings = AccessSettings.model_validate({"mode": access, "owner": owner, "allow": list(allow)})
+    except ValidationError as e:
+        first = e.errors(include_url=False)[0]
+        raise MalformedError(f"{'.'.join(str(x) for x in first['loc'])}: {first['msg']}") from None
+    return (load_policy(Path(policy)) if policy is not None else default_policy()), settings, req
 
 
 def decide(policy: Policy, metadata: Metadata, access: AccessSettings, claims: Claims, action: str) -> Decision:
