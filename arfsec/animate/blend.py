@@ -41,7 +41,6 @@ class BlendshapeKernel:
             self.table = np.ascontiguousarray(deltas.reshape(self.shape_count, -1), dtype=np.float32)
         self._acc = np.empty(self.table.shape[1], dtype=np.float32)
         self._row = np.empty_like(self._acc)
-        self._w = np.zeros(self.shape_count, dtype=np.float32)
 
     def apply(self, weights: npt.ArrayLike, out: F32) -> F32:
         """Write the blended positions for `weights` [K] into `out` [V, 3]."""

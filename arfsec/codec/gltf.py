@@ -343,7 +343,6 @@ class GltfAsset:
         self.json = doc
         self.buffers = buffers
         self._accessors = accessors
-        self._where = where
         self._limits = limits
         self._warn = warn
         self._f = _Fields(where)

@@ -104,13 +104,6 @@ class SupportedAnimations(ArfModel):
     landmarkAnimations: list[str] | None = None
     textureAnimations: list[str] | None = None
 
-    def all_urns(self) -> list[str]:
-        out: list[str] = []
-        for group in (self.faceAnimations, self.bodyAnimations, self.handAnimations,
-                      self.landmarkAnimations, self.textureAnimations):
-            out.extend(group or [])
-        return out
-
 
 class Preamble(ArfModel):
     signature: str
