@@ -18,6 +18,7 @@ __all__ = [
     "quat_to_matrix",
 ]
 
+
 def quat_to_matrix(q: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Rotation matrices [..., 3, 3] from quaternions [..., 4] ([x, y, z, w]); normalises."""
     q = np.asarray(q, dtype=np.float64)
