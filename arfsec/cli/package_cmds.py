@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -86,7 +88,7 @@ def _summary(pkg: Any) -> dict[str, Any]:
     }
 
 
-def _render_inspect(path: Path, s: dict[str, Any]) -> None:
+def _render_inspect(path: str | Path, s: dict[str, Any]) -> None:
     md = s["metadata"]
     tree = Tree(f"[bold]{md['name']}[/]  id={md['id']}  age={md['age']}  gender={md['gender']}")
     pre = s["preamble"]
@@ -145,14 +147,27 @@ def _render_inspect(path: Path, s: dict[str, Any]) -> None:
         err.print(f"[yellow]warning:[/] {w['path']}: {w['message']}")
 
 
-def inspect(path: Path = typer.Argument(..., help="Package to inspect."), as_json: bool = JSON_OPT) -> None:
+@contextmanager
+def _source(arg: str) -> Iterator[Any]:
+    """A local path, or an http(s) URL read by Range requests (only the bytes needed)."""
+    if arg.startswith(("https://", "http://")):
+        from arfsec.client import HttpRangeFile
+
+        with HttpRangeFile(arg) as f:
+            yield f
+    else:
+        yield Path(arg)
+
+
+def inspect(path: str = typer.Argument(..., help="Package to inspect: a path or an http(s) URL."),
+            as_json: bool = JSON_OPT) -> None:
     """Show assets, LODs, components, sizes, protection and warnings (reads only the index)."""
     from arfsec.package import Package
 
-    with errors_handled(as_json), Package.open(path) as pkg:
+    with errors_handled(as_json), _source(path) as source, Package.open(source) as pkg:
         s = _summary(pkg)
     if as_json:
-        emit_json({"ok": True, "path": str(path), **s})
+        emit_json({"ok": True, "path": path, **s})
     else:
         _render_inspect(path, s)
 
@@ -225,13 +240,13 @@ def unpack(
 
 
 def cat(
-    path: Path = typer.Argument(..., help="Package."),
+    path: str = typer.Argument(..., help="Package: a path or an http(s) URL."),
     entry: str = typer.Argument(..., help="Entry name, e.g. arf.json or meshes/body.glb."),
 ) -> None:
     """Write one entry's bytes to stdout, reading nothing else of the package."""
     from arfsec.container import ZipReader
 
-    with errors_handled(False), ZipReader(path) as reader, reader.open(entry) as f:
+    with errors_handled(False), _source(path) as source, ZipReader(source) as reader, reader.open(entry) as f:
         stdout = sys.stdout.buffer
         while chunk := f.read(1 << 20):
             stdout.write(chunk)

@@ -1,0 +1,144 @@
+"""A read-only, seekable file over HTTP Range requests, so `ZipReader` works on a URL.
+
+Partial transport is an ARF requirement: a client reads the central directory, then
+`arf.json`, then only the entries of the LOD it wants. `ZipReader` needs nothing but
+`seek`, `tell` and `read`, so this class is all it takes:
+
+```python
+from arfsec.client import HttpRangeFile
+from arfsec.package import Package
+with HttpRangeFile("https://registry.example/avatars/alice.arf") as f, Package.open(f) as pkg:
+    glb = pkg.read_entry("meshes/body_low.glb")      # two or three Range requests in all
+```
+
+Safety: every response must be `206` with a `Content-Range` that matches the request and
+the size first seen; the entity tag (or Last-Modified) must not change between requests,
+so a package replaced mid-read is refused instead of mixed; reads are capped; a server
+that ignores Range (answering 200 with the whole body) is refused rather than streamed.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from types import TracebackType
+
+import httpx
+
+from arfsec.errors import FetchTimeout, LimitExceeded, TransportError, UsageError
+
+__all__ = ["HttpRangeFile"]
+
+_CONTENT_RANGE = re.compile(r"bytes (\d+)-(\d+)/(\d+)$")
+#: One read is at most this much; `ZipReader` reads entries in chunks far below it.
+MAX_READ = 64 * 1024 * 1024
+
+
+class HttpRangeFile(io.RawIOBase):
+    def __init__(
+        self,
+        url: str,
+        *,
+        client: httpx.Client | None = None,
+        timeout: float = 10.0,
+        max_read: int = MAX_READ,
+    ) -> None:
+        if not url.startswith(("https://", "http://")):
+            raise UsageError(f"{url!r} is not an http(s) URL")
+        super().__init__()
+        self.url = url
+        self._own = client is None
+        self._client = client or httpx.Client(timeout=timeout, follow_redirects=False)
+        self._max_read = max_read
+        self._pos = 0
+        self._validator: str | None = None
+        self.requests = 0
+        self.bytes_fetched = 0
+        self.size = self._probe()
+
+    # -- io.RawIOBase -----------------------------------------------------------------------
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def tell(self) -> int:
+        return self._pos
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        base = {io.SEEK_SET: 0, io.SEEK_CUR: self._pos, io.SEEK_END: self.size}[whence]
+        pos = base + offset
+        if pos < 0:
+            raise ValueError("negative seek position")
+        self._pos = pos
+        return pos
+
+    def readinto(self, buffer: memoryview | bytearray) -> int:  # type: ignore[override]
+        want = min(len(buffer), self.size - self._pos)
+        if want <= 0:
+            return 0
+        if want > self._max_read:
+            raise LimitExceeded("max_http_read", want, self._max_read, self.url)
+        data = self._range(self._pos, self._pos + want - 1)
+        buffer[: len(data)] = data
+        self._pos += len(data)
+        return len(data)
+
+    def close(self) -> None:
+        if self._own and not self.closed:
+            self._client.close()
+        super().close()
+
+    def __enter__(self) -> HttpRangeFile:
+        return self
+
+    def __exit__(self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+    # -- HTTP ---------------------------------------------------------------------------------
+
+    def _probe(self) -> int:
+        """The total size, from a one-byte Range request (HEAD is not always allowed)."""
+        resp = self._get(0, 0)
+        total = self._check(resp, 0, 0, None)
+        etag = resp.headers.get("etag")
+        self._validator = etag if etag and not etag.startswith("W/") else resp.headers.get("last-modified")
+        return total
+
+    def _get(self, first: int, last: int) -> httpx.Response:
+        headers = {"Range": f"bytes={first}-{last}", "Accept-Encoding": "identity"}
+        if self._validator is not None:
+            headers["If-Range"] = self._validator
+        try:
+            resp = self._client.get(self.url, headers=headers)
+        except httpx.TimeoutException as e:
+            raise FetchTimeout(f"{self.url}: timed out ({e})") from None
+        except httpx.HTTPError as e:
+            raise TransportError(f"{self.url}: {e}") from None
+        self.requests += 1
+        return resp
+
+    def _check(self, resp: httpx.Response, first: int, last: int, total: int | None) -> int:
+        if resp.status_code == 200:
+            raise TransportError(f"{self.url}: the server ignored the Range request (200, not 206)"
+                                 + (" or the package changed since it was opened" if total is not None else ""))
+        if resp.status_code != 206:
+            raise TransportError(f"{self.url}: HTTP {resp.status_code} for bytes {first}-{last}")
+        m = _CONTENT_RANGE.match(resp.headers.get("content-range", ""))
+        if m is None:
+            raise TransportError(f"{self.url}: 206 without a valid Content-Range")
+        a, b, size = (int(x) for x in m.groups())
+        if (a, b) != (first, min(last, size - 1)) or (total is not None and size != total):
+            raise TransportError(f"{self.url}: Content-Range {a}-{b}/{size} does not answer bytes {first}-{last}"
+                                 + (f" of {total}" if total is not None else ""))
+        if len(resp.content) != b - a + 1:
+            raise TransportError(f"{self.url}: {len(resp.content)} bytes for a {b - a + 1}-byte range")
+        self.bytes_fetched += len(resp.content)
+        return size
+
+    def _range(self, first: int, last: int) -> bytes:
+        resp = self._get(first, last)
+        self._check(resp, first, last, self.size)
+        return resp.content
