@@ -7,7 +7,9 @@ exists has in-bounds accessors, a tree-shaped node graph and resolved buffers; d
 accessor can then only fail on its data (sparse indices, primitive index bounds).
 
 Layout: the data classes live in `_gltf_model`, every load-time check in
-`_gltf_validate`; this module holds the asset and its decoders. The reader stops at arrays: nodes, skins, animations and extensions (VRMC_vrm, ...) stay in
+`_gltf_validate`; this module holds the asset and its decoders.
+
+The reader stops at arrays: nodes, skins, animations and extensions (VRMC_vrm, ...) stay in
 `GltfAsset.json` for the importer, which decodes any accessor by index (inverse bind
 matrices, animation samplers) with `GltfAsset.accessor`.
 
