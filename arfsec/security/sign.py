@@ -42,11 +42,12 @@ from arfsec.container import ZipReader, ZipWriter, canonical_order
 from arfsec.errors import UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security._hashing import FileIdentity, ReaderPool, default_workers, digest_entries
+from arfsec.security._package_io import digest_bytes, document_id, read_document, read_envelope
 from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE, Envelope, Signature, pae
 from arfsec.security.keys import PrivateKey
 from arfsec.security.manifest import DOCUMENT_PATH, EntryDigest, Manifest, validate_package_id
 from arfsec.security.trust import TrustPolicy
-from arfsec.security.verify import _digest_bytes, _document_id, _read_document, _read_envelope, _Verification
+from arfsec.security.verify import _Verification
 
 __all__ = ["SignResult", "rewrite_package", "sign_package"]
 
@@ -130,14 +131,14 @@ def _build_manifest(reader: ZipReader, path: Path, f: BinaryIO, name: str, versi
     names = reader.names()
     if DOCUMENT_PATH not in reader:
         raise UsageError(f"{path} has no {DOCUMENT_PATH}: not an ARF package")
-    document = _read_document(reader, limits)
-    avatar_id = _document_id(document, names, limits)
+    document = read_document(reader, limits)
+    avatar_id = document_id(document, names, limits)
     if not isinstance(avatar_id, str) or not avatar_id:
         raise UsageError("metadata.id must be a non-empty string to sign (a UUID is canonical)")
     others = [n for n in names if n not in (DOCUMENT_PATH, ENVELOPE_PATH)]
     with ReaderPool(reader, path, f, workers, limits) as pool:
         digests = digest_entries(pool.readers, others)
-    doc_digest = _digest_bytes(document)
+    doc_digest = digest_bytes(document)
     return Manifest.build(
         name, version, avatar_id, EntryDigest(DOCUMENT_PATH, doc_digest.size, doc_digest.sha256.hex()),
         [EntryDigest(n, digests[n].size, digests[n].sha256.hex()) for n in others], now)
@@ -157,7 +158,7 @@ def _countersign_base(reader: ZipReader, path: Path, f: BinaryIO, key: PrivateKe
     if (name is not None and name != manifest.name) or (version is not None and version != manifest.version):
         raise UsageError(f"the package is signed as {manifest.name} {manifest.version}; a countersignature "
                          "covers the same manifest (omit --name/--version, or use --replace)")
-    envelope = parse_envelope(_read_envelope(reader, limits), limits=limits)
+    envelope = parse_envelope(read_envelope(reader, limits), limits=limits)
     if any(s.keyid == key.keyid for s in envelope.signatures):
         raise UsageError(f"key {key.keyid} has already signed this package")
     if len(envelope.signatures) >= limits.max_signatures:

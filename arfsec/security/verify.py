@@ -58,7 +58,6 @@ from arfsec.errors import (
     ContainerNotCanonical,
     DuplicateEntry,
     HashMismatch,
-    LimitExceeded,
     MalformedError,
     MissingEntry,
     NotSigned,
@@ -73,6 +72,7 @@ from arfsec.errors import (
 )
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security._hashing import Digest, ReaderPool, default_workers, digest_entries
+from arfsec.security._package_io import digest_bytes, document_id, read_document, read_envelope
 from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE, Envelope, pae, parse_envelope
 from arfsec.security.manifest import DOCUMENT_PATH, EntryDigest, Manifest, parse_manifest
 from arfsec.security.trust import TrustPolicy
@@ -329,35 +329,6 @@ def _opened(source: Source, limits: Limits) -> Iterator[tuple[ZipReader, Path | 
             yield reader, None, None
 
 
-def _read_envelope(reader: ZipReader, limits: Limits) -> bytes:
-    if ENVELOPE_PATH not in reader:
-        raise NotSigned(f"the package has no signature ({ENVELOPE_PATH})")
-    size = reader.info(ENVELOPE_PATH).size
-    if size > limits.max_envelope_size:  # refused before a byte is inflated
-        raise LimitExceeded("max_envelope_size", size, limits.max_envelope_size, ENVELOPE_PATH)
-    return reader.read(ENVELOPE_PATH)
-
-
-def _read_document(reader: ZipReader, limits: Limits) -> bytes:
-    size = reader.info(DOCUMENT_PATH).size
-    if size > limits.max_json_size:
-        raise LimitExceeded("max_json_size", size, limits.max_json_size, DOCUMENT_PATH)
-    return reader.read(DOCUMENT_PATH)
-
-
-def _document_id(raw: bytes, names: list[str], limits: Limits) -> object:
-    """The document's metadata.id, read the way every consumer reads the document."""
-    from arfsec.model import parse_document
-
-    return parse_document(raw, mode="lenient", entry_names=set(names), limits=limits).document.metadata.id
-
-
-def _digest_bytes(data: bytes) -> Digest:
-    import hashlib
-
-    return Digest(len(data), hashlib.sha256(data).digest())
-
-
 class _Verification:
     """One run of the steps; keeps what was learnt so a failure still reports it."""
 
@@ -375,7 +346,7 @@ class _Verification:
         check_canonical_layout(reader)
         check_all_stored(reader)
         # Steps 2-6: envelope, payload type, signatures, canonical form, _type.
-        verified = verify_envelope_bytes(_read_envelope(reader, limits), self.policy, limits=limits)
+        verified = verify_envelope_bytes(read_envelope(reader, limits), self.policy, limits=limits)
         manifest = verified.manifest
         self.result.manifest = manifest
         self.result.signatures = list(verified.signatures)
@@ -388,15 +359,15 @@ class _Verification:
             if declared != e.size:
                 raise SizeMismatch("entry size differs from the signed manifest", entry=e.path,
                                    expected=e.size, actual=declared)
-        document = _read_document(reader, limits)
-        check_digest(manifest.document, _digest_bytes(document))
+        document = read_document(reader, limits)
+        check_digest(manifest.document, digest_bytes(document))
         with ReaderPool(reader, path, fileobj, workers, limits) as pool:
             digests = digest_entries(pool.readers, [e.path for e in manifest.entries])
         for e in manifest.entries:
             check_digest(e, digests[e.path])
         self.result.entries_checked = len(manifest.entries) + 1
         # Step 9: this avatar's signature (parsed only now that its bytes are the signed ones).
-        check_avatar(manifest, _document_id(document, names, limits))
+        check_avatar(manifest, document_id(document, names, limits))
         # Step 10: trust.
         self.result.valid = True
         self._evaluate_trust()
@@ -461,7 +432,7 @@ def verify_entry(source: Source, name: str, *, policy: TrustPolicy, limits: Limi
     Raises as `verify_package`, and `EntryNotFound` when the package has no such entry.
     """
     with _opened(source, limits) as (reader, _path, _f):
-        verified = verify_envelope_bytes(_read_envelope(reader, limits), policy, limits=limits)
+        verified = verify_envelope_bytes(read_envelope(reader, limits), policy, limits=limits)
         manifest = verified.manifest
         check_entry_set(manifest, reader.names())
         expected = manifest.entry(name)
@@ -470,10 +441,10 @@ def verify_entry(source: Source, name: str, *, policy: TrustPolicy, limits: Limi
         if reader.info(name).size != expected.size:
             raise SizeMismatch("entry size differs from the signed manifest", entry=name,
                                expected=expected.size, actual=reader.info(name).size)
-        data = _read_document(reader, limits) if name == DOCUMENT_PATH else reader.read(name)
-        check_digest(expected, _digest_bytes(data))
+        data = read_document(reader, limits) if name == DOCUMENT_PATH else reader.read(name)
+        check_digest(expected, digest_bytes(data))
         if name == DOCUMENT_PATH:
-            check_avatar(manifest, _document_id(data, reader.names(), limits))
+            check_avatar(manifest, document_id(data, reader.names(), limits))
     result = VerificationResult(threshold=policy.threshold, manifest=manifest, signatures=list(verified.signatures),
                                 valid=True, entries_checked=1)
     run = _Verification(policy, limits)

@@ -1,0 +1,41 @@
+"""Reading the signed parts of a package, bounded: shared by signing and verification."""
+
+from __future__ import annotations
+
+from arfsec.container import ZipReader
+from arfsec.errors import LimitExceeded, NotSigned
+from arfsec.limits import Limits
+from arfsec.security._hashing import Digest
+from arfsec.security.dsse import ENVELOPE_PATH
+from arfsec.security.manifest import DOCUMENT_PATH
+
+__all__ = ["digest_bytes", "document_id", "read_document", "read_envelope"]
+
+
+def read_envelope(reader: ZipReader, limits: Limits) -> bytes:
+    if ENVELOPE_PATH not in reader:
+        raise NotSigned(f"the package has no signature ({ENVELOPE_PATH})")
+    size = reader.info(ENVELOPE_PATH).size
+    if size > limits.max_envelope_size:  # refused before a byte is inflated
+        raise LimitExceeded("max_envelope_size", size, limits.max_envelope_size, ENVELOPE_PATH)
+    return reader.read(ENVELOPE_PATH)
+
+
+def read_document(reader: ZipReader, limits: Limits) -> bytes:
+    size = reader.info(DOCUMENT_PATH).size
+    if size > limits.max_json_size:
+        raise LimitExceeded("max_json_size", size, limits.max_json_size, DOCUMENT_PATH)
+    return reader.read(DOCUMENT_PATH)
+
+
+def document_id(raw: bytes, names: list[str], limits: Limits) -> object:
+    """The document's metadata.id, read the way every consumer reads the document."""
+    from arfsec.model import parse_document
+
+    return parse_document(raw, mode="lenient", entry_names=set(names), limits=limits).document.metadata.id
+
+
+def digest_bytes(data: bytes) -> Digest:
+    import hashlib
+
+    return Digest(len(data), hashlib.sha256(data).digest())
