@@ -208,7 +208,7 @@ def main() -> None:
                   f"{raw_s / rec_s:.2f}", f"{len(ct):,}", f"{n:,}")
     table.add_row("decrypt_stream into reused buffer (from memory)", f"{mem_s * 1e3:.0f} ms", f"{gbps(mem_s):.2f}",
                   f"[bold]{raw_s / mem_s:.2f}[/]", f"{len(ct):,}", f"{n:,}")
-    table.add_row("ProtectedItemReader.read_all (package file, read_range)", f"{file_s * 1e3:.0f} ms",
+    table.add_row("ProtectedItemReader.read_all (package file, read_range_into)", f"{file_s * 1e3:.0f} ms",
                   f"{gbps(file_s):.2f}", f"{raw_s / file_s:.2f}", f"{len(ct):,}", f"{n:,}")
     table.add_row("random access: 1 MiB from the middle", f"{ra_s * 1e3:.2f} ms", f"{MiB / ra_s / 1e9:.2f}", "",
                   f"{ra_bytes:,}", f"{ra_records} (covering: {covering})")

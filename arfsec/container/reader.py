@@ -290,6 +290,35 @@ class ZipReader:
             return b""
         return self._read_at(span.data_offset + start, end - start, entry=name)
 
+    def read_range_into(self, name: str, start: int, buf: bytearray | memoryview) -> None:
+        """Fill `buf` with bytes `[start, start + len(buf))` of a STORED entry, with no new allocation.
+
+        The zero-copy twin of `read_range`, for hot loops that reuse one buffer (decrypting a
+        protected item record batch by batch): a fresh megabyte per read costs more in page
+        faults than the read itself on this kind of machine (PERF.md section 1).
+        """
+        mv = memoryview(buf).cast("B")
+        info = self.info(name)
+        if info.method != fmt.STORED:
+            raise UnsupportedEntry(
+                "random access needs a STORED entry; this one is DEFLATE-compressed", entry=name, offset=info.offset
+            )
+        end = start + len(mv)
+        if not 0 <= start <= end <= info.size:
+            raise ValueError(f"range [{start}, {end}) is not inside 0..{info.size} of {name!r}")
+        offset = self._span(info).data_offset + start
+        if offset + len(mv) > self._size:
+            raise ContainerError(f"truncated: needs {len(mv)} bytes at offset {offset} of a {self._size}-byte file",
+                                 entry=name, offset=offset)
+        self._fp.seek(offset)
+        got = 0
+        while got < len(mv):
+            n = self._fp.readinto(mv[got:])  # type: ignore[attr-defined]
+            if not n:
+                raise ContainerError(f"file ended after {got} of {len(mv)} bytes (changed while open?)",
+                                     entry=name, offset=offset + got)
+            got += n
+
     def verify_layout(self) -> None:
         """Read every local header and require entries back to back from 0 to the CD.
 

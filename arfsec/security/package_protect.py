@@ -558,18 +558,26 @@ class ProtectedItemReader:
         self.total_size = total
         self.records_decrypted = 0
         self.bytes_fetched = 0
+        # Fetched bytes are views valid until the next fetch: `decrypt_stream` and
+        # `decrypt_range` use each batch before asking for the next, so one buffer serves all.
+        scratch = bytearray()
         if info.is_stored:
-            def fetch(offset: int, size: int) -> bytes:
+            def fetch(offset: int, size: int) -> memoryview:
+                nonlocal scratch
                 if offset < 0 or offset + size > total:
                     raise ProtectedItemMalformed(f"{item.uri}: read past the end of the protected item")
                 self.bytes_fetched += size
-                return reader.read_range(item.uri, base + offset, base + offset + size)
+                if len(scratch) < size:
+                    scratch = bytearray(size)
+                view = memoryview(scratch)[:size]
+                reader.read_range_into(item.uri, base + offset, view)
+                return view
         else:
             whole = memoryview(reader.read(item.uri))[base : base + total]
 
-            def fetch(offset: int, size: int) -> bytes:
+            def fetch(offset: int, size: int) -> memoryview:
                 self.bytes_fetched += size
-                return bytes(whole[offset : offset + size])
+                return whole[offset : offset + size]
         self._fetch = fetch
         self.header: SegmentHeader = parse_header(fetch(0, HEADER_SIZE), total)
 

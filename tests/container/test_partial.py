@@ -1,3 +1,4 @@
+
 """Partial access: opening reads only the end records and the central directory, and reading
 one entry reads only that entry (PERF.md section 6, target 6: bytes read <= 1.2 x (member + CD))."""
 
@@ -6,6 +7,8 @@ from __future__ import annotations
 import io
 import os
 import random
+
+import pytest
 
 from arfsec.container import ZipReader, ZipWriter
 from arfsec.limits import MiB
@@ -128,3 +131,17 @@ def test_short_reads_are_retried():
         zr.verify()
         assert zr.read("data/item02.bin") == entries["data/item02.bin"]
         assert zr.read_range("data/item02.bin", 5, 5000) == entries["data/item02.bin"][5:5000]
+
+
+def test_read_range_into_fills_a_reused_buffer_with_the_same_bytes(tmp_path) -> None:
+    from arfsec.container import write_package
+
+    data = bytes(range(256)) * 64
+    path = tmp_path / "p.arf"
+    write_package(path, {"arf.json": b"{}", "data/x.bin": data})
+    with ZipReader(path) as r:
+        scratch = bytearray(1000)
+        r.read_range_into("data/x.bin", 300, scratch)
+        assert bytes(scratch) == r.read_range("data/x.bin", 300, 1300) == data[300:1300]
+        with pytest.raises(ValueError, match="not inside"):
+            r.read_range_into("data/x.bin", len(data) - 10, bytearray(11))
