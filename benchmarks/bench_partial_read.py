@@ -18,7 +18,6 @@ posix_fadvise(DONTNEED) before each run, where the platform allows). Targets: <=
 from __future__ import annotations
 
 import argparse
-import io
 import os
 import random
 import statistics
@@ -29,50 +28,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from _counting import CountingRaw  # benchmarks run as scripts from this directory
 from rich.console import Console
 from rich.table import Table
 
 from arfsec.container import ZipReader, ZipWriter
 from arfsec.limits import MiB
-
-
-class CountingRaw(io.RawIOBase):
-    """Unbuffered file that counts the bytes, reads and seeks its user asks for."""
-
-    def __init__(self, path: Path) -> None:
-        self._f = open(path, "rb", buffering=0)  # noqa: SIM115
-        self.bytes_read = 0
-        self.reads = 0
-        self.seeks = 0
-
-    def readable(self) -> bool:
-        return True
-
-    def seekable(self) -> bool:
-        return True
-
-    def read(self, n: int = -1) -> bytes:
-        data = self._f.read(n)
-        self.reads += 1
-        self.bytes_read += len(data)
-        return data
-
-    def readinto(self, b) -> int:  # type: ignore[no-untyped-def]
-        n = self._f.readinto(b) or 0
-        self.reads += 1
-        self.bytes_read += n
-        return n
-
-    def seek(self, offset: int, whence: int = 0) -> int:
-        self.seeks += 1
-        return self._f.seek(offset, whence)
-
-    def tell(self) -> int:
-        return self._f.tell()
-
-    def close(self) -> None:
-        self._f.close()
-        super().close()
 
 
 @dataclass

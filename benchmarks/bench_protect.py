@@ -21,7 +21,6 @@ before timing, so first-touch page faults (PERF.md section 1) do not count again
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import statistics
@@ -34,6 +33,7 @@ from pathlib import Path
 from typing import BinaryIO, cast
 
 import numpy as np
+from _counting import CountingRaw  # benchmarks run as scripts from this directory
 from cryptography.hazmat.primitives.ciphers.aead import AESGCM
 from rich.console import Console
 from rich.table import Table
@@ -48,37 +48,6 @@ from arfsec.security.protect import HEADER_SIZE, TAG_SIZE, decrypt_stream
 
 ROOT = Path(__file__).resolve().parent.parent
 URI = "data/blob.bin"
-
-
-class CountingRaw(io.RawIOBase):
-    """Unbuffered file that counts the bytes and reads its user asks for."""
-
-    def __init__(self, path: Path) -> None:
-        self._f = open(path, "rb", buffering=0)  # noqa: SIM115
-        self.bytes_read = 0
-        self.reads = 0
-
-    def readable(self) -> bool:
-        return True
-
-    def seekable(self) -> bool:
-        return True
-
-    def readinto(self, b) -> int:  # type: ignore[no-untyped-def]
-        n = self._f.readinto(b) or 0
-        self.reads += 1
-        self.bytes_read += n
-        return n
-
-    def seek(self, offset: int, whence: int = 0) -> int:
-        return self._f.seek(offset, whence)
-
-    def tell(self) -> int:
-        return self._f.tell()
-
-    def close(self) -> None:
-        self._f.close()
-        super().close()
 
 
 def document() -> bytes:

@@ -53,6 +53,7 @@ class CountingFile(io.RawIOBase):
         self._buf = io.BytesIO(data)
         self.bytes_read = 0
         self.reads = 0
+        self.seeks = 0
 
     def readable(self) -> bool:
         return True
@@ -61,6 +62,7 @@ class CountingFile(io.RawIOBase):
         return True
 
     def seek(self, offset: int, whence: int = 0) -> int:
+        self.seeks += 1
         return self._buf.seek(offset, whence)
 
     def tell(self) -> int:

@@ -28,7 +28,7 @@ def test_valid_triangle_loads_both_ways() -> None:
         assert prim.normals is None and prim.uvs is None and prim.material is None
 
 
-def refuse(data: bytes, match: str,
+def assert_refused(data: bytes, match: str,
            error: type[Exception] | tuple[type[Exception], ...] = GltfError, **kw: Any) -> None:
     with pytest.raises(error, match=match):
         load_gltf(data, **kw)
@@ -39,20 +39,20 @@ def refuse(data: bytes, match: str,
 
 def test_wrong_magic() -> None:
     doc, bin_data = triangle()
-    refuse(glb(doc, bin_data, magic=b"glTX"), r"neither GLB \(magic b'glTX', expected b'glTF'\)")
+    assert_refused(glb(doc, bin_data, magic=b"glTX"), r"neither GLB \(magic b'glTX', expected b'glTF'\)")
 
 
 def test_wrong_version() -> None:
     doc, bin_data = triangle()
-    refuse(glb(doc, bin_data, version=1), r"GLB: version 1 at byte offset 4")
+    assert_refused(glb(doc, bin_data, version=1), r"GLB: version 1 at byte offset 4")
 
 
 def test_header_length_differs_from_the_data() -> None:
     doc, bin_data = triangle()
     data = glb(doc, bin_data)
-    refuse(data + b"\0" * 4, rf"header declares {len(data)} bytes at byte offset 8 but the data "
+    assert_refused(data + b"\0" * 4, rf"header declares {len(data)} bytes at byte offset 8 but the data "
                              rf"has {len(data) + 4}")
-    refuse(data[:-4], r"header declares")
+    assert_refused(data[:-4], r"header declares")
 
 
 def test_chunk_length_past_the_end() -> None:
@@ -61,27 +61,27 @@ def test_chunk_length_past_the_end() -> None:
     json_len = struct.unpack_from("<I", data, 12)[0]
     bin_header = 12 + 8 + json_len
     struct.pack_into("<I", data, bin_header, 10_000)
-    refuse(bytes(data), rf"chunk 1 at byte offset {bin_header} declares 10000 bytes but only "
+    assert_refused(bytes(data), rf"chunk 1 at byte offset {bin_header} declares 10000 bytes but only "
                         r"\d+ remain")
     struct.pack_into("<I", data, 12, 2**32 - 4)
-    refuse(bytes(data), r"chunk 0 at byte offset 12 declares 4294967292 bytes")
+    assert_refused(bytes(data), r"chunk 0 at byte offset 12 declares 4294967292 bytes")
 
 
 def test_truncated_glb_and_chunk_headers() -> None:
-    refuse(b"glTF\x02\x00\x00\x00", r"header truncated: 8 bytes where 12")
+    assert_refused(b"glTF\x02\x00\x00\x00", r"header truncated: 8 bytes where 12")
     doc, _ = triangle()
     data = glb(doc, None) + b"\0\0\0\0"
     data = data[:8] + struct.pack("<I", len(data)) + data[12:]
-    refuse(data, r"chunk 1 header at byte offset \d+ is truncated")
+    assert_refused(data, r"chunk 1 header at byte offset \d+ is truncated")
 
 
 def test_unpadded_chunk_and_wrong_first_chunk() -> None:
     js = b'{"asset":{"version":"2.0"}}'  # 27 bytes
     body = struct.pack("<II", len(js), 0x4E4F534A) + js
-    refuse(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body, r"not a multiple of 4")
+    assert_refused(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body, r"not a multiple of 4")
     js += b" "
     body = struct.pack("<II", len(js), 0x004E4942) + js
-    refuse(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body, r"first chunk .* not JSON")
+    assert_refused(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body, r"first chunk .* not JSON")
 
 
 def test_unknown_chunks_are_skipped() -> None:
@@ -93,7 +93,7 @@ def test_unknown_chunks_are_skipped() -> None:
 
 def test_glb_size_limit() -> None:
     doc, bin_data = triangle()
-    refuse(glb(doc, bin_data), "max_glb_size", LimitExceeded,
+    assert_refused(glb(doc, bin_data), "max_glb_size", LimitExceeded,
            limits=DEFAULT_LIMITS.with_(max_glb_size=64))
 
 
@@ -115,21 +115,21 @@ def test_glb_size_limit() -> None:
     ],
 )
 def test_strict_json(raw: bytes, match: str) -> None:
-    refuse(glb({}, None, raw_json=raw), match)
+    assert_refused(glb({}, None, raw_json=raw), match)
     if raw.startswith(b"{"):
-        refuse(raw, match)
+        assert_refused(raw, match)
 
 
 def test_text_that_is_not_a_json_object() -> None:
-    refuse(b"[1]", r"neither GLB \(magic b'\[1\]', expected b'glTF'\) nor glTF JSON text")
-    refuse(b"", r"neither GLB")
+    assert_refused(b"[1]", r"neither GLB \(magic b'\[1\]', expected b'glTF'\) nor glTF JSON text")
+    assert_refused(b"", r"neither GLB")
 
 
 def test_deep_nesting_is_refused() -> None:
     deep = b'{"asset":{"version":"2.0"},"extras":' + b"[" * 100 + b"]" * 100 + b"}"
-    refuse(deep, "max_json_depth", LimitExceeded)
+    assert_refused(deep, "max_json_depth", LimitExceeded)
     very_deep = b'{"asset":{"version":"2.0"},"extras":' + b"[" * 100_000 + b"]" * 100_000 + b"}"
-    refuse(very_deep, "nested too deeply|max_json_depth", (GltfError, LimitExceeded))
+    assert_refused(very_deep, "nested too deeply|max_json_depth", (GltfError, LimitExceeded))
 
 
 def test_bom_is_tolerated() -> None:
@@ -143,14 +143,14 @@ def test_bom_is_tolerated() -> None:
 def test_glb_buffer_shorter_than_declared() -> None:
     doc, bin_data = triangle()
     doc["buffers"][0]["byteLength"] = 100
-    refuse(glb(doc, bin_data), r"buffers\[0\]: GLB BIN chunk holds 44 bytes, shorter than the "
+    assert_refused(glb(doc, bin_data), r"buffers\[0\]: GLB BIN chunk holds 44 bytes, shorter than the "
                                r"declared byteLength 100")
 
 
 def test_data_uri_shorter_than_declared() -> None:
     doc, bin_data = triangle()
     doc["buffers"][0]["byteLength"] = 48
-    refuse(embedded(doc, bin_data), r"data: URI holds 44 bytes, shorter than .* 48")
+    assert_refused(embedded(doc, bin_data), r"data: URI holds 44 bytes, shorter than .* 48")
 
 
 def test_data_uri_longer_than_declared_is_a_warning() -> None:
@@ -166,20 +166,20 @@ def test_data_uri_longer_than_declared_is_a_warning() -> None:
 def test_data_uri_must_be_strict_base64(payload: str) -> None:
     doc, _ = triangle()
     doc["buffers"][0]["uri"] = f"data:application/octet-stream;base64,{payload}"
-    refuse(json.dumps(doc).encode(), r"buffers\[0\].uri: data: URI is not valid base64")
+    assert_refused(json.dumps(doc).encode(), r"buffers\[0\].uri: data: URI is not valid base64")
 
 
 def test_data_uri_must_be_base64_at_all() -> None:
     doc, _ = triangle()
     doc["buffers"][0]["uri"] = "data:application/octet-stream,AAAA"
-    refuse(json.dumps(doc).encode(), r"data: URI is not base64")
+    assert_refused(json.dumps(doc).encode(), r"data: URI is not base64")
 
 
 def test_external_buffer_needs_a_resolver() -> None:
     doc, bin_data = triangle()
     doc["buffers"][0]["uri"] = "triangle.bin"
     data = json.dumps(doc).encode()
-    refuse(data, r"buffers\[0\].uri: refers to external 'triangle.bin' and no resolver")
+    assert_refused(data, r"buffers\[0\].uri: refers to external 'triangle.bin' and no resolver")
     asked: list[str] = []
 
     def resolve(uri: str) -> bytes:
@@ -192,13 +192,13 @@ def test_external_buffer_needs_a_resolver() -> None:
 
 def test_buffer_without_uri_outside_glb() -> None:
     doc, _ = triangle()
-    refuse(json.dumps(doc).encode(), r"buffers\[0\]: has no uri and there is no GLB BIN chunk")
+    assert_refused(json.dumps(doc).encode(), r"buffers\[0\]: has no uri and there is no GLB BIN chunk")
 
 
 def test_absurd_buffer_length_is_a_limit() -> None:
     doc, bin_data = triangle()
     doc["buffers"][0]["byteLength"] = 2**40
-    refuse(glb(doc, bin_data), "max_glb_size", LimitExceeded)
+    assert_refused(glb(doc, bin_data), "max_glb_size", LimitExceeded)
 
 
 # --- buffer views and accessors ---------------------------------------------------------------
@@ -207,24 +207,24 @@ def test_absurd_buffer_length_is_a_limit() -> None:
 def test_buffer_view_past_the_buffer() -> None:
     doc, bin_data = triangle()
     doc["bufferViews"][1]["byteLength"] = 60
-    refuse(glb(doc, bin_data), r"bufferViews\[1\]: bytes 36..96 lie past the end of buffers\[0\]")
+    assert_refused(glb(doc, bin_data), r"bufferViews\[1\]: bytes 36..96 lie past the end of buffers\[0\]")
 
 
 def test_accessor_past_the_buffer_view_end() -> None:
     doc, bin_data = triangle()
     doc["accessors"][0]["count"] = 4
-    refuse(glb(doc, bin_data), r"accessors\[0\]: count 4 x stride 12 from byteOffset 0 needs 48 "
+    assert_refused(glb(doc, bin_data), r"accessors\[0\]: count 4 x stride 12 from byteOffset 0 needs 48 "
                                r"bytes, past the end of bufferViews\[0\] \(36 bytes\)")
     doc, bin_data = triangle()
     doc["accessors"][0]["byteOffset"] = 4
-    refuse(glb(doc, bin_data), r"needs 40 bytes, past the end")
+    assert_refused(glb(doc, bin_data), r"needs 40 bytes, past the end")
 
 
 def test_byte_stride_smaller_than_the_element() -> None:
     doc, bin_data = triangle()
     doc["bufferViews"][0]["byteStride"] = 8
     doc["accessors"][0]["count"] = 2
-    refuse(glb(doc, bin_data), r"accessors\[0\]: bufferViews\[0\].byteStride 8 is smaller than "
+    assert_refused(glb(doc, bin_data), r"accessors\[0\]: bufferViews\[0\].byteStride 8 is smaller than "
                                r"the VEC3 element size 12")
 
 
@@ -232,7 +232,7 @@ def test_byte_stride_smaller_than_the_element() -> None:
 def test_byte_stride_out_of_spec(stride: int) -> None:
     doc, bin_data = triangle()
     doc["bufferViews"][0]["byteStride"] = stride
-    refuse(glb(doc, bin_data), r"bufferViews\[0\].byteStride")
+    assert_refused(glb(doc, bin_data), r"bufferViews\[0\].byteStride")
 
 
 def test_absurd_count_is_a_limit_not_a_memory_error() -> None:
@@ -248,7 +248,7 @@ def test_zero_filled_accessor_cannot_amplify() -> None:
     # No bufferView: the zeros are backed by no input, so the decoded size is the bound.
     doc, bin_data = triangle()
     add_accessor(doc, componentType=5126, count=2**25, type="MAT4")
-    refuse(glb(doc, bin_data), "max_gltf_accessor_bytes", LimitExceeded)
+    assert_refused(glb(doc, bin_data), "max_gltf_accessor_bytes", LimitExceeded)
 
 
 @pytest.mark.parametrize(
@@ -269,12 +269,12 @@ def test_zero_filled_accessor_cannot_amplify() -> None:
 def test_accessor_fields(field: str, value: Any, match: str) -> None:
     doc, bin_data = triangle()
     doc["accessors"][0][field] = value
-    refuse(glb(doc, bin_data), match)
+    assert_refused(glb(doc, bin_data), match)
 
 
 def test_collection_count_limit() -> None:
     doc, bin_data = triangle()
-    refuse(glb(doc, bin_data), "max_collection_items", LimitExceeded,
+    assert_refused(glb(doc, bin_data), "max_collection_items", LimitExceeded,
            limits=DEFAULT_LIMITS.with_(max_collection_items=1))
 
 
@@ -321,19 +321,19 @@ def test_position_must_be_vec3_and_present() -> None:
 def test_mesh_references_are_checked_at_load() -> None:
     doc, bin_data = triangle()
     doc["meshes"][0]["primitives"][0]["indices"] = 9
-    refuse(glb(doc, bin_data), r"meshes\[0\].primitives\[0\].indices: index 9 is outside")
+    assert_refused(glb(doc, bin_data), r"meshes\[0\].primitives\[0\].indices: index 9 is outside")
     doc, bin_data = triangle()
     doc["meshes"][0]["primitives"][0]["material"] = 0
-    refuse(glb(doc, bin_data), r"material: index 0 but there are no materials")
+    assert_refused(glb(doc, bin_data), r"material: index 0 but there are no materials")
     doc, bin_data = triangle()
     doc["meshes"][0]["primitives"] = []
-    refuse(glb(doc, bin_data), r"primitives: must not be empty")
+    assert_refused(glb(doc, bin_data), r"primitives: must not be empty")
 
 
 def test_required_compression_extensions_are_refused() -> None:
     doc, bin_data = triangle()
     doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
-    refuse(glb(doc, bin_data), r"extensionsRequired: needs KHR_draco_mesh_compression")
+    assert_refused(glb(doc, bin_data), r"extensionsRequired: needs KHR_draco_mesh_compression")
 
 
 def test_other_required_extensions_are_reported() -> None:
@@ -350,23 +350,23 @@ def test_other_required_extensions_are_reported() -> None:
 def test_cyclic_nodes() -> None:
     doc, bin_data = triangle()
     doc["nodes"] = [{"mesh": 0}, {"children": [2]}, {"children": [1]}]
-    refuse(glb(doc, bin_data), r"nodes\[1\]: is part of a cycle in the node graph")
+    assert_refused(glb(doc, bin_data), r"nodes\[1\]: is part of a cycle in the node graph")
 
 
 def test_self_parent_and_second_parent() -> None:
     doc, bin_data = triangle()
     doc["nodes"] = [{"children": [0]}]
     doc["scenes"] = [{"nodes": []}]
-    refuse(glb(doc, bin_data), r"nodes\[0\].children\[0\]: node 0 has a second parent \(itself\)")
+    assert_refused(glb(doc, bin_data), r"nodes\[0\].children\[0\]: node 0 has a second parent \(itself\)")
     doc["nodes"] = [{"children": [2]}, {"children": [2]}, {}]
-    refuse(glb(doc, bin_data), r"nodes\[1\].children\[0\]: node 2 has a second parent \(also "
+    assert_refused(glb(doc, bin_data), r"nodes\[1\].children\[0\]: node 2 has a second parent \(also "
                                r"nodes\[0\]\)")
 
 
 def test_node_count_limit() -> None:
     doc, bin_data = triangle()
     doc["nodes"] = [{} for _ in range(11)]
-    refuse(glb(doc, bin_data), "max_gltf_nodes", LimitExceeded,
+    assert_refused(glb(doc, bin_data), "max_gltf_nodes", LimitExceeded,
            limits=DEFAULT_LIMITS.with_(max_gltf_nodes=10))
 
 
@@ -374,12 +374,12 @@ def test_scene_roots_and_node_fields() -> None:
     doc, bin_data = triangle()
     doc["nodes"] = [{"children": [1]}, {"mesh": 0}]
     doc["scenes"] = [{"nodes": [1]}]
-    refuse(glb(doc, bin_data), r"scenes\[0\].nodes\[0\]: node 1 is not a root")
+    assert_refused(glb(doc, bin_data), r"scenes\[0\].nodes\[0\]: node 1 is not a root")
     doc, bin_data = triangle()
     doc["nodes"][0]["matrix"] = [1, 0, 0]
-    refuse(glb(doc, bin_data), r"nodes\[0\].matrix: must be 16 numbers")
+    assert_refused(glb(doc, bin_data), r"nodes\[0\].matrix: must be 16 numbers")
     doc["nodes"][0] = {"mesh": 3}
-    refuse(glb(doc, bin_data), r"nodes\[0\].mesh: index 3 is outside meshes")
+    assert_refused(glb(doc, bin_data), r"nodes\[0\].mesh: index 3 is outside meshes")
 
 
 def test_skin_checks() -> None:
@@ -387,11 +387,11 @@ def test_skin_checks() -> None:
     doc["nodes"] = [{"mesh": 0, "skin": 0}, {}]
     doc["scenes"] = [{"nodes": [0, 1]}]
     doc["skins"] = [{"joints": [1, 1]}]
-    refuse(glb(doc, bin_data), r"skins\[0\].joints: repeats a node")
+    assert_refused(glb(doc, bin_data), r"skins\[0\].joints: repeats a node")
     doc["skins"] = [{"joints": [1], "inverseBindMatrices": 0}]
-    refuse(glb(doc, bin_data), r"inverseBindMatrices: accessor 0 must be float MAT4")
+    assert_refused(glb(doc, bin_data), r"inverseBindMatrices: accessor 0 must be float MAT4")
     doc["skins"] = [{"joints": []}]
-    refuse(glb(doc, bin_data), r"skins\[0\].joints: must not be empty")
+    assert_refused(glb(doc, bin_data), r"skins\[0\].joints: must not be empty")
 
 
 # --- sparse accessors -------------------------------------------------------------------------
@@ -422,9 +422,9 @@ def test_sparse_structure_is_checked_at_load() -> None:
     add_accessor(doc, componentType=5126, count=3, type="VEC3", sparse={
         "count": 4, "indices": {"bufferView": iv, "componentType": 5123},
         "values": {"bufferView": 0}})
-    refuse(glb(doc, bin_data), r"sparse.count: 4 exceeds the accessor's count 3")
+    assert_refused(glb(doc, bin_data), r"sparse.count: 4 exceeds the accessor's count 3")
     doc["accessors"][-1]["sparse"]["count"] = 2
-    refuse(glb(doc, bin_data), r"sparse.indices: 2 elements of 2 bytes .* past the end")
+    assert_refused(glb(doc, bin_data), r"sparse.indices: 2 elements of 2 bytes .* past the end")
     doc["accessors"][-1]["sparse"]["count"] = 1
     doc["accessors"][-1]["sparse"]["indices"]["componentType"] = 5126
-    refuse(glb(doc, bin_data), r"sparse.indices.componentType: 5126 is not")
+    assert_refused(glb(doc, bin_data), r"sparse.indices.componentType: 5126 is not")

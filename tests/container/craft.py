@@ -8,7 +8,6 @@ end records, with hooks to corrupt any of them.
 
 from __future__ import annotations
 
-import io
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -347,37 +346,3 @@ def fifield_overlap(n: int = 3, kernel_size: int = 1 << 20) -> bytes:
         for i in range(n)
     )
     return body + cd + eocd(n, len(cd), len(body))
-
-
-class CountingFile(io.RawIOBase):
-    """Seekable read-only file over bytes that counts what the reader asks for."""
-
-    def __init__(self, data: bytes) -> None:
-        self._inner = io.BytesIO(data)
-        self.bytes_read = 0
-        self.reads = 0
-        self.seeks = 0
-
-    def readable(self) -> bool:
-        return True
-
-    def seekable(self) -> bool:
-        return True
-
-    def seek(self, offset: int, whence: int = 0) -> int:
-        self.seeks += 1
-        return self._inner.seek(offset, whence)
-
-    def tell(self) -> int:
-        return self._inner.tell()
-
-    def read(self, n: int = -1) -> bytes:
-        data = self._inner.read(n)
-        self.reads += 1
-        self.bytes_read += len(data)
-        return data
-
-    def readinto(self, b) -> int:  # type: ignore[no-untyped-def]
-        data = self.read(len(b))
-        b[: len(data)] = data
-        return len(data)

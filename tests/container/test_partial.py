@@ -12,7 +12,7 @@ import pytest
 
 from arfsec.container import ZipReader, ZipWriter
 from arfsec.limits import MiB
-from tests.container.craft import CountingFile
+from tests.conftest import CountingFile
 
 N_ENTRIES = 8
 CONSTANT = 512  # end records (22 + 20 + 56) plus one local header, generously

@@ -29,6 +29,7 @@ from arfsec.errors import (
     UnsupportedEntry,
 )
 from arfsec.limits import DEFAULT_LIMITS, MiB
+from tests.conftest import CountingFile
 from tests.container import craft
 from tests.container.craft import Member, build, build_full
 
@@ -258,7 +259,7 @@ def test_entry_on_another_disk_is_refused():
 def test_c8_a_million_declared_entries_fail_fast_before_parsing():
     # A count over 65,535 needs the ZIP64 end record.
     data = build([Member("a", b"1")], zip64=True, eocd64_kwargs={"count": 1_000_000})
-    f = craft.CountingFile(data)
+    f = CountingFile(data)
     start = time.perf_counter()
     with pytest.raises(LimitExceeded) as err:
         ZipReader(f)
@@ -280,7 +281,7 @@ def test_c8_central_directory_claiming_more_entries_than_fit_is_refused():
 
 def test_c8_central_directory_larger_than_the_limit_is_not_read():
     data = build([Member("a", b"1")], cd_size=100 * MiB)
-    f = craft.CountingFile(data)
+    f = CountingFile(data)
     with pytest.raises(LimitExceeded, match="max_central_directory"):
         ZipReader(f)
     assert f.bytes_read <= 64
