@@ -59,12 +59,13 @@ from typing import Any, BinaryIO, cast
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
 from arfsec.container import EntryInfo, ZipReader, ZipWriter, canonical_order
-from arfsec.errors import CorruptEntry, LimitExceeded, ProtectedItemMalformed, UsageError
+from arfsec.errors import CorruptEntry, ProtectedItemMalformed, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, DataItem, Document, DocumentIndex, Lod, LodSelection, parse_document
 from arfsec.model.index import IdMap
 from arfsec.package import SECURITY_PREFIX, Package
 from arfsec.security._hashing import FileIdentity
+from arfsec.security._package_io import read_document
 from arfsec.security.contentkeys import ContentKey, KeyRing, NotLicensed, wrap_key
 from arfsec.security.keys import PublicKey
 from arfsec.security.protect import (
@@ -305,15 +306,6 @@ def _recipients(recipients: Sequence[PublicKey]) -> list[PublicKey]:
     return list(out.values())
 
 
-def _read_document(reader: ZipReader, limits: Limits) -> bytes:
-    if DOCUMENT_ENTRY not in reader:
-        raise UsageError(f"no {DOCUMENT_ENTRY}: not an ARF package")
-    size = reader.info(DOCUMENT_ENTRY).size
-    if size > limits.max_json_size:
-        raise LimitExceeded("max_json_size", size, limits.max_json_size, DOCUMENT_ENTRY)
-    return reader.read(DOCUMENT_ENTRY)
-
-
 def _avatar_id(doc: Document) -> str:
     avatar_id = doc.metadata.id
     if not isinstance(avatar_id, str) or not avatar_id or "\x00" in avatar_id:
@@ -415,7 +407,7 @@ def protect_package(
         before = FileIdentity.of(f)
         # Step 1: container and document, read as every consumer reads them.
         reader.verify_layout()
-        raw = _read_document(reader, limits)
+        raw = read_document(reader, limits)
         names = reader.names()
         parsed = parse_document(raw, mode="lenient", entry_names=set(names), limits=limits)
         doc = parsed.document
@@ -674,7 +666,7 @@ def unprotect_package(
     with f, ZipReader(f, limits=limits) as reader:
         before = FileIdentity.of(f)
         reader.verify_layout()
-        raw = _read_document(reader, limits)
+        raw = read_document(reader, limits)
         names = reader.names()
         doc = parse_document(raw, mode="lenient", entry_names=set(names), limits=limits).document
         pkg = Package(reader, doc, raw, [], "lenient")
