@@ -16,28 +16,9 @@ from typing import Any
 import numpy as np
 
 from arfsec.codec.gltf import GltfAsset, load_gltf
+from tests.animate.reference import matmul, quat_matrix, trs
 
-
-def quat_matrix(q: list[float]) -> list[list[float]]:
-    x, y, z, w = q
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-
-
-def trs_matrix(t: list[float], r: list[float], s: list[float]) -> list[list[float]]:
-    rm = quat_matrix(r)
-    m = [[rm[i][j] * s[j] for j in range(3)] + [t[i]] for i in range(3)]
-    m.append([0.0, 0.0, 0.0, 1.0])
-    return m
-
-
-def matmul(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
-    return [[sum(a[i][k] * b[k][j] for k in range(4)) for j in range(4)] for i in range(4)]
+__all__ = ["Reference", "matmul", "quat_matrix", "slerp", "trs"]
 
 
 def apply(m: list[list[float]], p: list[float]) -> list[float]:
@@ -138,7 +119,7 @@ class Reference:
         t = ov.get((i, "translation"), n.get("translation", [0.0, 0.0, 0.0]))
         r = ov.get((i, "rotation"), n.get("rotation", [0.0, 0.0, 0.0, 1.0]))
         s = ov.get((i, "scale"), n.get("scale", [1.0, 1.0, 1.0]))
-        return trs_matrix(t, r, s)
+        return trs(t, r, s)
 
     def world(self, i: int, ov: dict[tuple[int, str], list[float]]) -> list[list[float]]:
         m = self.local(i, ov)
