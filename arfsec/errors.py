@@ -18,7 +18,8 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   │   ├── UnsupportedEntry         method, encryption flag, symlink or device entry
 │   │   ├── CorruptEntry             CRC or size mismatch while reading
 │   │   ├── EntryNotFound            a name the container does not hold
-│   │   └── ContainerNotCanonical    signed package whose zip headers are not the writer's
+│   │   ├── ContainerNotCanonical    signed package whose zip headers are not the writer's
+│   │   └── InterruptedWrite         an in-place write left a rollback journal (`arf recover`)
 │   ├── TensorError                dense/sparse tensor payloads
 │   ├── GltfError                  glTF / GLB structure and accessors
 │   ├── StreamError                AAU animation stream (.offset)
@@ -59,6 +60,7 @@ ArfError                         root; .diagnostics() gives advice for humans
 ├── PolicyDenied                 the policy refused the action (.rule, .reason; exit 5)
 ├── NotLicensed                  no content key is held for a protected item (.kid; exit 5)
 └── UsageError                   the caller asked for something impossible (exit 2)
+    └── PackageBusy                  another process is writing the package (its lock is held)
 ```
 
 API misuse (wrong argument types) raises the built-in `TypeError`/`ValueError`.
@@ -93,6 +95,7 @@ __all__ = [
     "GltfError",
     "HashMismatch",
     "HeaderMismatch",
+    "InterruptedWrite",
     "JsonError",
     "KeyExists",
     "KeyFormatError",
@@ -109,6 +112,7 @@ __all__ = [
     "NotLicensed",
     "NotSigned",
     "OverlappingEntries",
+    "PackageBusy",
     "PolicyDenied",
     "Problem",
     "ProtectedItemMalformed",
@@ -166,6 +170,13 @@ class UsageError(ArfError):
 
     code = "usage"
     exit_code = 2
+
+
+class PackageBusy(UsageError):
+    """Another process holds the package's write lock (it is signing it in place): try again
+    when it has finished, rather than race it."""
+
+    code = "package_busy"
 
 
 class LimitExceeded(MalformedError):
@@ -329,6 +340,14 @@ class ContainerNotCanonical(ContainerError):
     are pinned by this rule instead (SECURITY.md section 0, rule 1)."""
 
     code = "container_not_canonical"
+
+
+class InterruptedWrite(ContainerError):
+    """An in-place write of the package (signing) was interrupted, or is under way in another
+    process: its rollback journal is still there, so the tail of the file may be half new.
+    Nothing reads the package until `arf recover` has put the last complete state back."""
+
+    code = "interrupted_write"
 
 
 class EnvelopeMalformed(MalformedError):

@@ -23,7 +23,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO
 
-from arfsec.container import ZipReader, write_package
+from arfsec.container import SECURITY_PREFIX, ZipReader, write_package
 from arfsec.errors import EntryNotFound, Problem, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import (
@@ -38,8 +38,6 @@ from arfsec.model import (
 
 __all__ = ["SECURITY_PREFIX", "STREAM_INDEX", "Package", "build_package", "pack_directory"]
 
-#: arfsec's own entries (signatures); not ARF data items (ARF.md section 4).
-SECURITY_PREFIX = "META-INF/arfsec/"
 #: Named sequences of stored animation tracks (ARF.md section 4).
 STREAM_INDEX = "animations/index.json"
 
@@ -162,11 +160,14 @@ def pack_directory(
     *,
     mode: Mode = "lenient",
     limits: Limits = DEFAULT_LIMITS,
+    store: bool = False,
 ) -> list[Problem]:
     """Pack a directory holding `arf.json` and its files; returns the document warnings.
 
     `arf.json` is stored byte for byte as found (it may carry members we do not know),
-    after the same checks `Package.open` applies, so a packed file always opens.
+    after the same checks `Package.open` applies, so a packed file always opens. With
+    `store`, no entry is compressed (`arf.json` is otherwise DEFLATEd): that is a signed
+    package's form (S1), so signing it writes only the envelope and never copies the file.
     """
     root = Path(directory)
     doc_path = root / DOCUMENT_ENTRY
@@ -178,5 +179,5 @@ def pack_directory(
     parsed = parse_document(doc_path.read_bytes(), mode=mode, entry_names=set(files), limits=limits)
     entries: dict[str, bytes | Path] = {DOCUMENT_ENTRY: parsed.raw or b""}
     entries.update({k: v for k, v in files.items() if k != DOCUMENT_ENTRY})
-    write_package(out_path, entries)
+    write_package(out_path, entries, compress=dict.fromkeys(entries, False) if store else None)
     return parsed.warnings

@@ -2,18 +2,21 @@
 
     .venv/bin/python benchmarks/bench_sign_verify.py --size-mib 1024
 
-Builds a package in a temporary directory (the sample avatar plus 64 MiB STORED blobs up
-to N MiB), reads it once so every step runs from the page cache, then measures in one run:
+Builds a package in a temporary directory (the sample avatar plus 64 MiB blobs up to N MiB,
+every entry STORED, as `arf pack --store` writes it), reads it once so every step runs from
+the page cache, then measures in one run:
 
 - `sha256 baseline`: hashlib over the file in 1 MiB reads, one thread;
-- `sign`: `sign_package` (hash every entry, build and sign the manifest, re-write the
-  whole container atomically with fsync), in a child process;
-- `verify`: `check_package` with the signer trusted, in a child process.
+- `sign`: `sign_package` (hash every entry, build and sign the manifest, write the envelope
+  over the tail under a rollback journal, fsync), in a child process;
+- `verify`: `check_package` with the signer trusted, in a child process;
+- `countersign`: a second key signs (verify everything, then write the envelope in place);
+- `sign by copy`: `sign_package(rewrite=True)`, the whole file re-written and fsynced, as
+  for a package whose `arf.json` is DEFLATEd (`arf pack` without `--store`).
 
 Each child reports its wall time and its own peak RSS (Linux `VmHWM` after resetting it; the
-whole interpreter with its imports, numpy and pydantic included). Targets (issue 5): within
-1.25x of the baseline, peak < 100 MiB. Signing re-writes every byte (the envelope sorts before
-the data), so on a slow disk the write, not the hashing, sets its time.
+whole interpreter with its imports, numpy and pydantic included). Targets (issue 5): sign then
+verify within 1.25x of the baseline, peak < 100 MiB.
 """
 
 from __future__ import annotations
@@ -56,9 +59,11 @@ key = PrivateKey.from_seed("ed25519", b"bench")
 op, path, workers = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
 base = peak_kib()
 t = time.perf_counter()
-if op == "sign":
-    sign_package(path, key, name="bench/avatar", version="1.0.0", workers=workers, replace=True)
-    ok = True
+if op in ("sign", "copy"):
+    ok = sign_package(path, key, name="bench/avatar", version="1.0.0", workers=workers, replace=True,
+                      rewrite=op == "copy").in_place == (op == "sign")
+elif op == "countersign":
+    ok = sign_package(path, PrivateKey.from_seed("ed25519", b"registry"), workers=workers).in_place
 else:
     ok = bool(check_package(path, policy=TrustPolicy([key.public_key]), workers=workers))
 seconds = time.perf_counter() - t
@@ -83,8 +88,10 @@ def build(path: Path, size_mib: int) -> int:
                 block[:8] = blobs[name].to_bytes(8, "little")  # distinct contents, one buffer
                 w.add(name, block)
             else:
-                w.add_raw(r.info(name), r.iter_raw(name))
+                w.add(name, r.read(name), compress=False)
         w.close()
+        out.flush()
+        os.fsync(out.fileno())  # a package written earlier: signing's fsync must not pay for the build
     sample.unlink()
     return path.stat().st_size
 
@@ -122,33 +129,49 @@ def main() -> None:
         t = time.perf_counter()
         size = build(pkg, args.size_mib)
         print(f"built {size / (1 << 20):.0f} MiB package in {time.perf_counter() - t:.1f} s; "
-              f"{workers} hashing thread(s), {os.cpu_count()} CPUs")
+              f"{workers} hashing thread(s), {os.cpu_count()} CPUs, CRC-32 by {crc_implementation()}")
         sha256_file(pkg)  # warm the page cache
-        baseline = min(sha256_file(pkg) for _ in range(2))
-        signs = [child("sign", pkg, workers) for _ in range(args.repeat)]
-        sha256_file(pkg)  # the signed file is new: warm it like the first
-        after = min(sha256_file(pkg) for _ in range(2))
-        verifies = [child("verify", pkg, workers) for _ in range(args.repeat)]
-        base = min(baseline, after)
-    signed = min(signs, key=lambda r: r["seconds"])
-    verified = min(verifies, key=lambda r: r["seconds"])
-    spread = {op: [round(r["seconds"], 2) for r in rs] for op, rs in (("sign", signs), ("verify", verifies))}
+        bases = [sha256_file(pkg) for _ in range(2)]
+        runs: dict[str, list[dict[str, float]]] = {"sign": [], "verify": [], "countersign": [], "copy": []}
+        for _ in range(args.repeat):  # interleaved, so a noisy moment hits every operation alike
+            runs["sign"].append(child("sign", pkg, workers))
+            runs["verify"].append(child("verify", pkg, workers))
+            runs["countersign"].append(child("countersign", pkg, workers))
+            bases.append(sha256_file(pkg))
+        for _ in range(max(1, args.repeat // 2)):
+            runs["copy"].append(child("copy", pkg, workers))
+            sha256_file(pkg)  # the copy is a new file: warm it before the next copy
+        base = min(bases)
+    best = {op: min(rs, key=lambda r: r["seconds"]) for op, rs in runs.items()}
+    spread = {op: [round(r["seconds"], 2) for r in rs] for op, rs in runs.items()}
     mib = size / (1 << 20)
+    sign_verify = best["sign"]["seconds"] + best["verify"]["seconds"]
+    peak = max(r["peak_mib"] for r in best.values())
     rows = [
         ("sha256 baseline (hashlib, 1 thread)", base, None),
-        ("sign (hash + manifest + rewrite + fsync)", signed["seconds"], signed["peak_mib"]),
-        ("verify (container + signature + hashes)", verified["seconds"], verified["peak_mib"]),
-        ("sign then verify", signed["seconds"] + verified["seconds"], max(signed["peak_mib"], verified["peak_mib"])),
+        ("sign (hash + manifest + envelope in place + fsync)", best["sign"]["seconds"], best["sign"]["peak_mib"]),
+        ("verify (container + signature + hashes)", best["verify"]["seconds"], best["verify"]["peak_mib"]),
+        ("**sign then verify**", sign_verify, max(best["sign"]["peak_mib"], best["verify"]["peak_mib"])),
+        ("countersign (verify all + envelope in place)", best["countersign"]["seconds"],
+         best["countersign"]["peak_mib"]),
+        ("sign by copy (--rewrite: whole file + fsync)", best["copy"]["seconds"], best["copy"]["peak_mib"]),
     ]
     print(f"\n| operation ({mib:.0f} MiB) | seconds | MiB/s | x sha256 | peak RSS MiB |")
     print("|---|---:|---:|---:|---:|")
-    for label, seconds, peak in rows:
-        peak_s = f"{peak:.0f}" if peak is not None else "-"
-        print(f"| {label} | {seconds:.2f} | {mib / seconds:.0f} | {seconds / base:.2f} | {peak_s} |")
-    print(f"\nbest of {args.repeat} runs; all runs (s): {spread}")
-    print(f"interpreter with imports, before the work: {verified['import_mib']:.0f} MiB RSS")
-    print(f"targets: verify <= 1.25x sha256 ({'met' if verified['seconds'] <= 1.25 * base else 'NOT met'}), "
-          f"peak < 100 MiB ({'met' if max(signed['peak_mib'], verified['peak_mib']) < 100 else 'NOT met'})")
+    for label, seconds, rss in rows:
+        rss_s = f"{rss:.0f}" if rss is not None else "-"
+        print(f"| {label} | {seconds:.2f} | {mib / seconds:.0f} | {seconds / base:.2f} | {rss_s} |")
+    print(f"\nbest of {args.repeat} runs (copy: {len(runs['copy'])}); all runs (s): {spread}; "
+          f"baselines (s): {[round(b, 2) for b in bases]}")
+    print(f"interpreter with imports, before the work: {best['verify']['import_mib']:.0f} MiB RSS")
+    print(f"targets: sign then verify <= 1.25x sha256 ({'met' if sign_verify <= 1.25 * base else 'NOT met'}: "
+          f"{sign_verify / base:.2f}x), peak < 100 MiB ({'met' if peak < 100 else 'NOT met'}: {peak:.0f})")
+
+
+def crc_implementation() -> str:
+    from arfsec._internal.crc import IMPLEMENTATION
+
+    return IMPLEMENTATION
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Package commands: inspect, validate, pack, unpack, cat, schema."""
+"""Package commands: inspect, validate, pack, unpack, cat, recover, schema."""
 
 from __future__ import annotations
 
@@ -207,13 +207,15 @@ def pack(
     directory: Path = typer.Argument(..., help="Directory holding arf.json and its files."),
     output: Path = typer.Option(..., "-o", "--output", help="Package to write (.arf)."),
     strict: bool = typer.Option(False, "--strict", help="Validate the document strictly."),
+    store: bool = typer.Option(False, "--store", help="Store every entry uncompressed, arf.json included: the "
+                               "form a signed package has, so `arf sign` adds its signature in place."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Pack a directory into a canonical, deterministic package (written atomically)."""
     from arfsec.package import pack_directory
 
     with errors_handled(as_json), progress("packing", not as_json):
-        warnings = pack_directory(directory, output, mode="strict" if strict else "lenient")
+        warnings = pack_directory(directory, output, mode="strict" if strict else "lenient", store=store)
     size = output.stat().st_size
     if as_json:
         emit_json({"ok": True, "output": str(output), "size": size, "warnings": [w.to_dict() for w in warnings]})
@@ -253,6 +255,29 @@ def cat(
         stdout.flush()
 
 
+def recover(
+    path: Path = typer.Argument(..., help="Package whose in-place write (signing) was interrupted."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Restore the last complete state of a package from the rollback journal an interrupted
+    in-place signing left next to it (a no-op when there is none)."""
+    from arfsec.container import recover as recover_package
+    from arfsec.errors import UsageError
+
+    with errors_handled(as_json):
+        if not path.is_file():
+            raise UsageError(f"{path} does not exist")
+        result = recover_package(path)
+    if as_json:
+        emit_json({"ok": True, **result.to_dict()})
+    elif result.action == "rolled_back":
+        out.print(f"{path}: restored the last complete state ({result.restored_bytes} bytes of its tail)")
+    elif result.action == "discarded":
+        out.print(f"{path}: the write had not begun; removed its incomplete journal")
+    else:
+        out.print(f"{path}: nothing to recover")
+
+
 def schema() -> None:
     """Print the JSON Schema of the canonical ARF document."""
     from arfsec.model import document_json_schema
@@ -261,5 +286,5 @@ def schema() -> None:
 
 
 def register(app: typer.Typer) -> None:
-    for fn in (inspect, validate, pack, unpack, cat, schema):
+    for fn in (inspect, validate, pack, unpack, cat, recover, schema):
         app.command()(fn)

@@ -193,12 +193,16 @@ def keys_export(
 
 
 def sign(
-    path: Path = typer.Argument(..., help="Package to sign (re-written atomically)."),
+    path: Path = typer.Argument(..., help="Package to sign: the signature is written in place when the package is "
+                                "stored and canonical (as `arf pack --store` and signing make it), else the "
+                                "package is re-written atomically."),
     key: str = typer.Option(..., "--key", help="Keystore key to sign with (ed25519 or p256)."),
     name: str | None = typer.Option(None, "--name", help="Package name owner/avatar (first signature)."),
     version: str | None = typer.Option(None, "--version", help="Package version, SemVer (first signature)."),
     output: Path | None = typer.Option(None, "-o", "--output", help="Write the signed package here instead."),
     replace: bool = typer.Option(False, "--replace", help="Drop existing signatures and sign afresh."),
+    rewrite: bool = typer.Option(False, "--rewrite", help="Copy the whole package to a new file and rename it "
+                                 "over the old one even when the signature could be written in place."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -212,7 +216,8 @@ def sign(
         private = _private_key(key, passphrase_file)
         try:
             with progress("signing", not as_json):
-                result = sign_package(path, private, name=name, version=version, output=output, replace=replace)
+                result = sign_package(path, private, name=name, version=version, output=output, replace=replace,
+                                      rewrite=rewrite)
         except VerificationError as e:
             if not as_json:
                 _warn("[yellow]the existing signature does not match the package (it changed after "
@@ -225,7 +230,7 @@ def sign(
         m = result.manifest
         _say(f"{what} {result.path} as {m.name} {m.version} with {private.type} key {result.keyid} "
                   f"({result.signatures} signature{'s' if result.signatures != 1 else ''}, "
-                  f"{len(m.entries) + 1} entries)")
+                  f"{len(m.entries) + 1} entries, {'in place' if result.in_place else 'by copy'})")
 
 
 def verify(

@@ -1,7 +1,8 @@
 """Hardened zip container for ARF packages: a validating lazy reader, a deterministic writer
 and a safe extractor (ARF.md section 4, SECURITY.md section 7).
 
-The implementation lives in `reader`, `writer` and `extract`; this module is the stable surface.
+The implementation lives in `reader`, `writer`, `extract` and `inplace` (tail rewrites under a
+rollback journal); this module is the stable surface.
 
 Example:
 
@@ -13,14 +14,18 @@ Example:
 """
 
 from arfsec.container.extract import safe_extract
+from arfsec.container.inplace import Recovery, recover
 from arfsec.container.reader import EntryInfo, ZipReader
-from arfsec.container.writer import ZipWriter, canonical_order, write_package
+from arfsec.container.writer import SECURITY_PREFIX, ZipWriter, canonical_order, write_package
 
 __all__ = [
+    "SECURITY_PREFIX",
     "EntryInfo",
+    "Recovery",
     "ZipReader",
     "ZipWriter",
     "canonical_order",
+    "recover",
     "safe_extract",
     "write_package",
 ]

@@ -63,10 +63,12 @@ import os
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, BinaryIO, NamedTuple
+from typing import TYPE_CHECKING, BinaryIO, NamedTuple, TypeVar
 
+from arfsec._internal.crc import crc32
 from arfsec.container import _format as fmt
 from arfsec.container._names import NameIndex, check_name, decode_name
+from arfsec.container.inplace import check_no_journal
 from arfsec.errors import (
     ContainerError,
     CorruptEntry,
@@ -99,6 +101,7 @@ _UNIX_SYSTEMS = (fmt.SYSTEM_UNIX, fmt.SYSTEM_DARWIN)
 # Flags we accept: DEFLATE options (bits 1-2, informational), data descriptor, UTF-8. Any
 # other bit is encryption, patch data or unknown: refused.
 _REFUSED_FLAGS = 0xFFFF & ~(0x0006 | fmt.FLAG_DATA_DESCRIPTOR | fmt.FLAG_UTF8)
+_Chunk = TypeVar("_Chunk", bytes, bytes | memoryview)
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,7 +150,8 @@ class ZipReader:
         limits: bounds for counts, sizes and ratios.
 
     Raises:
-        ContainerError: any subclass, naming the entry and byte offset at fault.
+        ContainerError: any subclass, naming the entry and byte offset at fault;
+            `InterruptedWrite` for a file with a rollback journal (`arfsec.container.inplace`).
         LimitExceeded: a declared count or size is over `limits`.
     """
 
@@ -165,6 +169,10 @@ class ZipReader:
         self._by_offset: list[str] = []
         self._layout: list[tuple[int, int, str]] = []
         try:
+            # A package on disk with a rollback journal may have a half-written tail.
+            path = source if isinstance(source, str | os.PathLike) else getattr(self._fp, "name", None)
+            if isinstance(path, str | os.PathLike):
+                check_no_journal(path, self._fp)
             self._fp.seek(0, os.SEEK_END)
             self._size = self._fp.tell()
             self._parse()
@@ -247,6 +255,18 @@ class ZipReader:
         the data is verified only once the iterator is exhausted without raising.
         """
         return self._iter_data(self.info(name))
+
+    def iter_data_into(self, name: str, buffer: bytearray) -> Iterator[bytes | memoryview]:
+        """`iter_data`, but a STORED entry is read into `buffer`, `len(buffer)` bytes at a time,
+        each chunk a view of it that is valid until the next one.
+
+        No allocation per chunk: for hashing gigabytes that saves the page faults of a fresh
+        megabyte per read (PERF.md section 1). DEFLATE entries yield fresh chunks as `iter_data`.
+        """
+        info = self.info(name)
+        if info.method != fmt.STORED or not buffer:
+            return self._iter_data(info)
+        return self._checked(info, self._iter_stored_into(info, self._span(info).data_offset, memoryview(buffer)))
 
     def iter_raw(self, name: str) -> Iterator[bytes]:
         """The entry's stored bytes (compressed, for DEFLATE) as chunks, after the header checks.
@@ -820,10 +840,13 @@ class ZipReader:
             chunks = self._iter_stored(info, span.data_offset)
         else:
             chunks = self._iter_inflated(info, span.data_offset)
+        return self._checked(info, chunks)
+
+    def _checked(self, info: EntryInfo, chunks: Iterator[_Chunk]) -> Iterator[_Chunk]:
         crc = 0
         produced = 0
         for chunk in chunks:
-            crc = zlib.crc32(chunk, crc)
+            crc = crc32(chunk, crc)
             produced += len(chunk)
             yield chunk
         if produced != info.size:
@@ -846,6 +869,23 @@ class ZipReader:
             yield self._read_at(pos, n, entry=info.name)
             pos += n
             remaining -= n
+
+    def _iter_stored_into(self, info: EntryInfo, pos: int, buffer: memoryview) -> Iterator[memoryview]:
+        remaining = info.compressed_size
+        fp = self._fp
+        while remaining:
+            view = buffer[: min(len(buffer), remaining)]
+            fp.seek(pos)  # other readers of this reader may have moved the position in between
+            got = 0
+            while got < len(view):
+                n = fp.readinto(view[got:])  # type: ignore[attr-defined]
+                if not n:
+                    raise ContainerError(f"file ended after {got} of {len(view)} bytes (changed while open?)",
+                                         entry=info.name, offset=pos + got)
+                got += n
+            yield view
+            pos += got
+            remaining -= got
 
     def _iter_inflated(self, info: EntryInfo, pos: int) -> Iterator[bytes]:
         # Never trust the declared size: ask zlib for at most one byte more than is left, so

@@ -34,17 +34,26 @@ from dataclasses import dataclass
 from typing import IO, BinaryIO
 
 from arfsec._internal.atomic import atomic_write
+from arfsec._internal.crc import crc32
 from arfsec.container import _format as fmt
 from arfsec.container._names import NameIndex, check_name
 from arfsec.container.reader import EntryInfo, ZipReader
 from arfsec.errors import ContainerNotCanonical, LimitExceeded, UnsafePath, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
-__all__ = ["EntrySource", "ZipWriter", "canonical_order", "check_canonical_layout", "write_package"]
+__all__ = [
+    "SECURITY_PREFIX",
+    "EntrySource",
+    "ZipWriter",
+    "canonical_order",
+    "check_canonical_layout",
+    "write_package",
+]
 
 EntrySource = bytes | bytearray | memoryview | os.PathLike[str] | BinaryIO
 
 DOCUMENT_NAME = "arf.json"
+SECURITY_PREFIX = "META-INF/arfsec/"  # arfsec's own entries (ARF.md section 4)
 _DOS_TIME = 0  # 00:00:00
 _DOS_DATE = (0 << 9) | (1 << 5) | 1  # 1980-01-01
 _VERSION = 20  # 2.0: DEFLATE and directories
@@ -62,12 +71,20 @@ _ZIP64_COUNT_LIMIT = fmt.U16_MAX
 
 def canonical_order(names: Iterable[str]) -> list[str]:
     """`arf.json` first, then every other name by its UTF-8 bytes (not by code points
-    after locale collation, which differs between machines)."""
+    after locale collation, which differs between machines), and arfsec's own entries
+    (`META-INF/arfsec/`) last.
+
+    The signature envelope covers everything before it; kept last, it can be added or
+    replaced by rewriting only the tail of the file (`arfsec.container.inplace`), so signing
+    a large package does not copy it (format decision S4).
+    """
     return sorted(names, key=_order_key)
 
 
 def _order_key(name: str) -> tuple[int, bytes]:
-    return (0, b"") if name == DOCUMENT_NAME else (1, name.encode("utf-8"))
+    if name == DOCUMENT_NAME:
+        return (0, b"")
+    return (2 if name.startswith(SECURITY_PREFIX) else 1, name.encode("utf-8"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,6 +216,36 @@ class ZipWriter:
         rec = self._last
         return EntryInfo(name, offset, rec.csize, rec.size, rec.crc, rec.method, rec.flags, is_dir)
 
+    @classmethod
+    def continuing(cls, fileobj: BinaryIO, reader: ZipReader, keep: int, *,
+                   limits: Limits = DEFAULT_LIMITS) -> ZipWriter:
+        """A writer that carries on after the first `keep` entries of `reader`'s archive.
+
+        Nothing of those entries is written again: `fileobj` receives only what is added
+        next, then the central directory (theirs included) and end records, all as if one
+        writer had made the whole archive, with offsets counted from the end of the kept
+        entries. That is the tail `arfsec.container.inplace` swaps in. The archive must be
+        in canonical layout (`check_canonical_layout`), which this relies on for the
+        length of each kept local header.
+        """
+        writer = cls(fileobj, limits=limits)
+        for info in sorted(reader.entries, key=lambda e: e.offset)[:keep]:
+            if info.offset != writer._offset:
+                raise ValueError(f"{info.name!r} does not follow the entry before it (canonical layout needed)")
+            is_dir, key, raw_name = writer._admit(info.name)
+            header = _canonical_local_header(raw_name, info.method, info.crc32, info.compressed_size, info.size,
+                                             info.offset)
+            writer._offset += len(header) + info.compressed_size
+            writer._total += info.size
+            writer._register(_Central(raw_name, fmt.FLAG_UTF8, info.method, info.crc32, info.compressed_size,
+                                      info.size, info.offset, is_dir), key, info.name)
+        return writer
+
+    @property
+    def offset(self) -> int:
+        """Where the next local header goes (the size of the archive so far)."""
+        return self._offset
+
     def close(self) -> None:
         """Write the central directory and end records (ZIP64 ones when needed)."""
         if self._closed:
@@ -250,7 +297,7 @@ class ZipWriter:
     ) -> None:
         size = len(data)
         self._check_size(name, size)
-        crc = zlib.crc32(data)
+        crc = crc32(data)
         payload: bytes | memoryview = data
         method = fmt.STORED
         if want_deflate:
@@ -281,7 +328,7 @@ class ZipWriter:
                 co = zlib.compressobj(_LEVEL, zlib.DEFLATED, -zlib.MAX_WBITS)
                 crc = size = csize = 0
                 while chunk := src.read(_CHUNK):
-                    crc = zlib.crc32(chunk, crc)
+                    crc = crc32(chunk, crc)
                     size += len(chunk)
                     self._check_size(name, size)
                     if want_deflate:
@@ -370,7 +417,7 @@ class ZipWriter:
                 check = 0
                 got = 0
                 while chunk := stream.read(_CHUNK):
-                    check = zlib.crc32(chunk, check) if verify else 0
+                    check = crc32(chunk, check) if verify else 0
                     got += len(chunk)
                     if got > csize:
                         break
@@ -383,10 +430,13 @@ class ZipWriter:
             raise
         self._offset += written
         self._total += size
+        self._register(_Central(raw_name, flags, method, crc, csize, size, offset, is_dir), key, name)
+
+    def _register(self, rec: _Central, key: tuple[int, bytes], name: str) -> None:
         self._last_key = key
-        self._names.add(name, is_dir)
-        self._last = _Central(raw_name, flags, method, crc, csize, size, offset, is_dir)
-        record = _central_record(self._last)
+        self._names.add(name, rec.is_dir)
+        self._last = rec
+        record = _central_record(rec)
         self._central.append(record)
         self._cd_size += len(record)
 

@@ -27,6 +27,8 @@ from arfsec.limits import Limits
 
 __all__ = ["Digest", "FileIdentity", "ReaderPool", "digest_entries"]
 
+_CHUNK = 1 << 20
+
 
 @dataclass(frozen=True)
 class Digest:
@@ -93,13 +95,14 @@ def digest_entries(readers: Sequence[ZipReader], names: Sequence[str]) -> dict[s
     failed = threading.Event()
 
     def work(reader: ZipReader) -> None:
+        buffer = bytearray(_CHUNK)  # one per thread, reused for every entry
         while not failed.is_set():
             with lock:
                 if not queue:
                     return
                 name = queue.pop(0)
             try:
-                results[name] = _digest_one(reader, name)
+                results[name] = _digest_one(reader, name, buffer)
             except BaseException as e:  # re-raised below in the caller's thread
                 errors[name] = e
                 failed.set()
@@ -119,10 +122,10 @@ def digest_entries(readers: Sequence[ZipReader], names: Sequence[str]) -> dict[s
     return results
 
 
-def _digest_one(reader: ZipReader, name: str) -> Digest:
+def _digest_one(reader: ZipReader, name: str, buffer: bytearray) -> Digest:
     h = hashlib.sha256()
     size = 0
-    for chunk in reader.iter_data(name):
+    for chunk in reader.iter_data_into(name, buffer):
         h.update(chunk)
         size += len(chunk)
     return Digest(size, h.digest())

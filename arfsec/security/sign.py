@@ -1,25 +1,32 @@
 """Sign a package: a DSSE envelope over the RFC 8785 manifest of every entry (ARF.md section 6).
 
-Signing reads the package twice and writes it once, in bounded memory whatever its size:
+Signing reads the package once and writes only what changes, in bounded memory whatever its size:
 
-1. open it with the hardened reader and `verify_layout()` (a hostile package is refused
-   before anything is signed), read the document for its `metadata.id`;
+1. open it, take its write lock (`PackageBusy` if another process holds it), then read it with
+   the hardened reader and `verify_layout()` (a hostile package is refused before anything is
+   signed), and read the document for its `metadata.id`;
 2. stream SHA-256 over every entry (two threads for a file on disk), CRC-32 checked, and
    build the manifest; or, to countersign, verify the existing envelope and entries fully
    and reuse its payload bytes, so every signature covers one and the same payload;
 3. sign `PAE(payloadType, payload)` and add the signature, with the public key as an
    unauthenticated hint (`dsse` module docstring), to the envelope;
-4. write a new container through `atomic_write` (temp file, fsync, rename, fsync of the
-   directory): `arf.json` first, then every name in canonical order, the envelope
-   `META-INF/arfsec/signature.dsse.json` among them, with the writer's canonical headers and
-   **every entry STORED**: STORED entries are copied as they are (`ZipWriter.add_raw`),
-   DEFLATE ones are inflated on the way. A DEFLATE stream has bits no content hash covers
-   (the padding of its last byte; any re-encoding of the same data), so a signed package
-   stores nothing compressed and every byte of the file is pinned by the signature or by
-   the canonical layout. The source must be the same file (device, inode, size, mtime)
-   after the copy as before step 2, or nothing is written.
+4. write the envelope `META-INF/arfsec/signature.dsse.json`, which sorts last (S4):
+   - **in place** when the package already is what a signed package must be (canonical
+     layout, every entry STORED, no entry after an old envelope): only the tail from the old
+     envelope, or from the central directory, is rewritten, under a rollback journal
+     (`arfsec.container.inplace`: readers see the old package or the new one, and a crash
+     leaves a journal that `arf recover` rolls back). Nothing before the tail is written;
+   - otherwise **by copy** through `atomic_write` (temp file, fsync, rename, fsync of the
+     directory), in canonical order with the writer's headers and **every entry STORED**:
+     STORED entries are copied as they are (`ZipWriter.add_raw`), DEFLATE ones are inflated
+     on the way. A DEFLATE stream has bits no content hash covers (the padding of its last
+     byte; any re-encoding of the same data), so a signed package stores nothing
+     compressed and every byte of the file is pinned by the signature or by the canonical
+     layout (S1). `output=` and `rewrite=True` always copy.
+   Either way the source must be the same file (device, inode, size, mtime) when the
+   envelope is written as before step 2, or nothing is written.
 
-On any error the original file is untouched and no temporary file is left behind.
+On any error the original file is untouched and no temporary file or journal is left behind.
 
 Example:
 
@@ -31,6 +38,7 @@ Example:
 from __future__ import annotations
 
 import datetime as dt
+import io
 import logging
 import os
 from dataclasses import dataclass, replace
@@ -39,7 +47,9 @@ from typing import BinaryIO
 
 from arfsec._internal.atomic import atomic_write
 from arfsec.container import ZipReader, ZipWriter, canonical_order
-from arfsec.errors import UsageError
+from arfsec.container.inplace import IN_PLACE_SUPPORTED, MAX_TAIL, locked, replace_tail
+from arfsec.container.writer import check_canonical_layout
+from arfsec.errors import ContainerNotCanonical, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security._hashing import FileIdentity, ReaderPool, default_workers, digest_entries
 from arfsec.security._package_io import digest_bytes, document_id, read_document, read_envelope
@@ -63,11 +73,13 @@ class SignResult:
     keyid: str
     signatures: int
     countersigned: bool
+    in_place: bool = False  # the envelope was written over the old tail, not by copying the file
 
     def to_dict(self) -> dict[str, object]:
         m = self.manifest
         return {"path": str(self.path), "keyid": self.keyid, "signatures": self.signatures,
-                "countersigned": self.countersigned, "package": {"name": m.name, "version": m.version},
+                "countersigned": self.countersigned, "inPlace": self.in_place,
+                "package": {"name": m.name, "version": m.version},
                 "avatarId": m.avatar_id, "entries": len(m.entries) + 1, "created": m.created}
 
 
@@ -79,6 +91,7 @@ def sign_package(
     version: str | None = None,
     output: str | os.PathLike[str] | None = None,
     replace: bool = False,
+    rewrite: bool = False,
     now: dt.datetime | None = None,
     limits: Limits = DEFAULT_LIMITS,
     workers: int | None = None,
@@ -89,11 +102,15 @@ def sign_package(
         name, version: `owner/avatar` and SemVer; required for a first signature. When
             countersigning they may be omitted, and if given must match the manifest.
         replace: drop existing signatures and sign afresh (after the package changed).
+        rewrite: copy the whole package even when the envelope could be written in place
+            (for a file that readers outside arfsec may hold open while it is signed).
         now: the manifest's `created` time (default: the current UTC time).
 
     Raises:
         UsageError: missing name/version, a key that cannot sign, or a key that already signed.
-        MalformedError: the package is broken or hostile (nothing is signed).
+        PackageBusy: another process is signing the package.
+        MalformedError: the package is broken or hostile (nothing is signed);
+            `InterruptedWrite` when an earlier in-place write left its journal.
         VerificationError: countersigning a package whose existing signature does not verify
             (re-sign with `replace=True` once you have checked why it changed).
     """
@@ -101,11 +118,10 @@ def sign_package(
         raise UsageError(f"{key.type} keys cannot sign; use an ed25519 or p256 key")
     src = Path(path)
     dst = Path(output) if output is not None else src
-    try:
-        f = open(src, "rb", buffering=0)  # noqa: SIM115 (entered by the with below)
-    except FileNotFoundError:
-        raise UsageError(f"{src} does not exist") from None
-    with f, ZipReader(f, limits=limits) as reader:
+    in_place = IN_PLACE_SUPPORTED and not rewrite and (output is None or _same_file(src, dst))
+    f = _open_source(src, writable=in_place)
+    in_place = in_place and f.writable()
+    with f, locked(f, src), ZipReader(f, limits=limits) as reader:
         before = FileIdentity.of(f)
         reader.verify_layout()
         workers = workers or default_workers()
@@ -120,10 +136,73 @@ def sign_package(
             envelope = Envelope(PAYLOAD_TYPE, manifest.to_bytes(), ())
         signature = Signature(key.keyid, key.sign(pae(envelope.payload_type, envelope.payload)), key.public_key)
         envelope = envelope.with_signature(signature)
-        rewrite_package(reader, dst, {ENVELOPE_PATH: envelope.to_json()}, drop={ENVELOPE_PATH},
-                        guard=(f, before), store=True, limits=limits)
-    logger.info("signed %s as %s %s with key %s", dst, manifest.name, manifest.version, key.keyid)
-    return SignResult(dst, manifest, key.keyid, len(envelope.signatures), existing)
+        tail = _tail(reader) if in_place else None
+        if tail is not None:
+            offset, keep = tail
+            new_tail = _signed_tail(reader, keep, envelope.to_json(), limits)
+            if FileIdentity.of(f) != before:
+                raise UsageError("the package changed while it was being signed; nothing was written")
+            replace_tail(f, src, offset, new_tail)
+        else:
+            rewrite_package(reader, dst, {ENVELOPE_PATH: envelope.to_json()}, drop={ENVELOPE_PATH},
+                            guard=(f, before), store=True, limits=limits)
+    how = "in place" if tail is not None else "by copy"
+    logger.info("signed %s (%s) as %s %s with key %s", dst, how, manifest.name, manifest.version, key.keyid)
+    return SignResult(dst, manifest, key.keyid, len(envelope.signatures), existing, tail is not None)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.samefile(b)
+    except OSError:
+        return False
+
+
+def _open_source(src: Path, *, writable: bool) -> BinaryIO:
+    """The package, read-write when it may be signed in place (read-only if that is refused)."""
+    try:
+        if writable:
+            try:
+                return open(src, "r+b", buffering=0)
+            except PermissionError:
+                pass  # a read-only file can still be signed by copy (into a writable directory)
+        return open(src, "rb", buffering=0)
+    except FileNotFoundError:
+        raise UsageError(f"{src} does not exist") from None
+    except IsADirectoryError:
+        raise UsageError(f"{src} is a directory, not a package") from None
+
+
+def _tail(reader: ZipReader) -> tuple[int, int] | None:
+    """(offset, entries kept) when the envelope can be written over the tail from `offset`:
+    the package is already in signed form (canonical, all STORED) and nothing but an old
+    envelope follows the signed entries. None means: copy the package."""
+    by_offset = sorted(reader.entries, key=lambda e: e.offset)
+    if any(e.method != STORED for e in by_offset):
+        return None
+    try:
+        check_canonical_layout(reader)
+    except ContainerNotCanonical:
+        return None
+    keep = len(by_offset)
+    offset = reader.central_directory[0]
+    if ENVELOPE_PATH in reader:
+        if by_offset[-1].name != ENVELOPE_PATH:
+            return None  # another arfsec entry sorts after the envelope: the copy drops nothing
+        keep -= 1
+        offset = by_offset[-1].offset
+    if reader.file_size - offset > MAX_TAIL:
+        return None
+    return offset, keep
+
+
+def _signed_tail(reader: ZipReader, keep: int, envelope: bytes, limits: Limits) -> bytes:
+    """The envelope entry, central directory and end records that follow the kept entries."""
+    out = io.BytesIO()
+    writer = ZipWriter.continuing(out, reader, keep, limits=limits)
+    writer.add(ENVELOPE_PATH, envelope, compress=False)
+    writer.close()
+    return out.getvalue()
 
 
 def _build_manifest(reader: ZipReader, path: Path, f: BinaryIO, name: str, version: str, now: dt.datetime | None,

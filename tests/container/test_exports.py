@@ -10,9 +10,12 @@ import arfsec.container as container
 def test_all_is_the_public_surface():
     assert sorted(container.__all__) == [
         "EntryInfo",
+        "Recovery",
+        "SECURITY_PREFIX",
         "ZipReader",
         "ZipWriter",
         "canonical_order",
+        "recover",
         "safe_extract",
         "write_package",
     ]

@@ -11,6 +11,7 @@ import random
 import pytest
 
 from arfsec.container import ZipReader, ZipWriter
+from arfsec.errors import CorruptEntry
 from arfsec.limits import MiB
 from tests.conftest import CountingFile
 
@@ -145,3 +146,25 @@ def test_read_range_into_fills_a_reused_buffer_with_the_same_bytes(tmp_path) -> 
         assert bytes(scratch) == r.read_range("data/x.bin", 300, 1300) == data[300:1300]
         with pytest.raises(ValueError, match="not inside"):
             r.read_range_into("data/x.bin", len(data) - 10, bytearray(11))
+
+
+def test_iter_data_into_reuses_one_buffer_and_still_checks_crc(tmp_path) -> None:
+    from arfsec.container import write_package
+
+    data = bytes(range(251)) * 411  # not a multiple of the buffer
+    path = tmp_path / "p.arf"
+    write_package(path, {"arf.json": b'{"a": 1}', "data/x.bin": data})
+    with ZipReader(path) as r:
+        buf = bytearray(4096)
+        chunks = [bytes(c) for c in r.iter_data_into("data/x.bin", buf)]
+        assert b"".join(chunks) == data and {len(c) for c in chunks[:-1]} == {4096}
+        views = list(r.iter_data_into("data/x.bin", buf))
+        assert all(isinstance(v, memoryview) and v.obj is buf for v in views)
+        # DEFLATE entries cannot be read in place: fresh chunks, same checks
+        assert b"".join(r.iter_data_into("arf.json", buf)) == b'{"a": 1}'
+        offset = r.data_offset("data/x.bin")
+    raw = bytearray(path.read_bytes())
+    raw[offset + 5000] ^= 0x01
+    with ZipReader(bytes(raw)) as r, pytest.raises(CorruptEntry, match="CRC-32"):
+        for _ in r.iter_data_into("data/x.bin", bytearray(4096)):
+            pass

@@ -46,7 +46,7 @@ def _package(tmp_path: Path, n_blobs: int = 0, blob_size: int = 0, seed: int = 1
 def test_envelope_layout_and_canonical_container(signed: Path) -> None:
     with ZipReader(signed) as r:
         names = r.names()
-        assert names == canonical_order(names) and names[:2] == ["arf.json", ENVELOPE_PATH]
+        assert names == canonical_order(names) and names[0] == "arf.json" and names[-1] == ENVELOPE_PATH
         r.verify_layout()
         check_canonical_layout(r)
         assert all(e.method == 0 for e in r.entries)  # signed packages store everything
