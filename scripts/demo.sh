@@ -56,8 +56,10 @@ echo "== keys: an author signing key and a verifier encryption key (demo keystor
 export ARFSEC_HOME="$out/home"
 export ARFSEC_PASSPHRASE="demo passphrase, not a secret"
 $arf keys generate alice
+$arf keys generate registry
 $arf keys generate verifier --type x25519
 $arf keys export alice > "$out/alice.pub.pem"
+$arf keys export registry > "$out/registry.pub.pem"
 $arf keys list
 
 echo "== auth-features set: face and voice templates sealed (HPKE) to the verifier, then sign"
@@ -75,6 +77,9 @@ np.save(f"{out}/impostor_face.npy", rng.normal(size=128).astype(np.float32))    
 PY
 $arf auth-features set "$out/avatar.arf" --face "$out/face.npy" --voice "$out/voice.npy" --recipient verifier
 $arf sign "$out/avatar.arf" --key alice --name alice/sample-avatar --version 1.0.0
+echo "== a registry countersignature: the package is in signed form now, so only its tail is rewritten"
+$arf sign "$out/avatar.arf" --key registry
+$arf verify "$out/avatar.arf" --trust "$out/alice.pub.pem" --trust "$out/registry.pub.pem" --threshold 2
 echo "== arf verify: trusted with the author's key (exit 0), valid but untrusted without it (exit 3)"
 $arf verify "$out/avatar.arf" --trust "$out/alice.pub.pem"
 set +e
