@@ -20,7 +20,9 @@ The bytes before `offset` are never written. An error in step 3 rolls back at on
 before step 4 leaves a hot journal, and every arfsec reader refuses the package
 (`InterruptedWrite`, raised by `check_no_journal`) until `recover` (CLI `arf recover`) puts
 the original tail back, or deletes the journal if it is incomplete: then step 3 never began,
-because the journal was complete and on disk before it.
+because the journal was complete and on disk before it. Recovery writes the journal's bytes
+into the package, so it acts only on a journal that arfsec could have written: a regular file
+of the package's owner, mode 0600, for the same device and inode.
 
 Locks are advisory (`flock`): they keep arfsec processes apart, not other programs. Where
 `fcntl` does not exist (Windows), `IN_PLACE_SUPPORTED` is false and signing copies instead.
@@ -38,6 +40,7 @@ import hashlib
 import hmac
 import logging
 import os
+import stat
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -169,14 +172,16 @@ def recover(path: str | os.PathLike[str]) -> Recovery:
 
     Raises:
         PackageBusy: a writer still holds the lock (the journal is not stale).
-        InterruptedWrite: the journal belongs to another file (device or inode differ); nothing
-            is changed and both are left for a person to look at.
+        InterruptedWrite: the journal belongs to another file (device or inode differ), or is
+            not a private regular file of the package's owner; nothing is changed and both
+            are left for a person to look at.
     """
     p = Path(path)
     journal = journal_path(p)
     if not journal.exists():
         return Recovery(p, "none")
     with open(p, "r+b", buffering=0) as f, locked(f, p):
+        _check_journal_owner(journal, os.fstat(f.fileno()))
         record = _read_journal(journal)
         if record is None:
             _remove_journal(journal)
@@ -227,6 +232,16 @@ def _apply(f: BinaryIO, offset: int, tail: bytes) -> None:
 def _remove_journal(journal: Path) -> None:
     journal.unlink(missing_ok=True)
     fsync_directory(journal.parent)
+
+
+def _check_journal_owner(journal: Path, package: os.stat_result) -> None:
+    """Recovery writes the journal's bytes into the package: only a journal its writer could
+    have made is acted on. Someone who may create files in the directory but not write the
+    package must not be able to plant one (a regular file, the package's owner, mode 0600)."""
+    st = os.lstat(journal)
+    if not stat.S_ISREG(st.st_mode) or st.st_uid != package.st_uid or st.st_mode & 0o077:
+        raise InterruptedWrite(f"journal {journal} is not a private regular file of the package's owner; "
+                               "it was not written by arfsec: check and remove it by hand")
 
 
 def _read_journal(journal: Path) -> tuple[int, int, int, int, bytes] | None:

@@ -108,7 +108,7 @@ def test_an_incomplete_journal_is_discarded_and_the_package_kept(
     assert target.read_bytes() == BODY + OLD_TAIL and not journal_path(target).exists()
     bad = {"truncated": journal[:-9], "flipped": journal[:60] + bytes([journal[60] ^ 1]) + journal[61:],
            "empty": b""}[damage]
-    journal_path(target).write_bytes(bad)
+    _plant(target, bad)
     with pytest.raises(InterruptedWrite):
         ZipReader(target)
     assert recover(target).action == "discarded"
@@ -121,11 +121,36 @@ def test_a_journal_for_another_file_is_refused_and_both_left_alone(
     journal = _journal_bytes(target, monkeypatch)
     other = tmp_path / "other.arf"
     other.write_bytes(BODY + b"something else entirely")
-    journal_path(other).write_bytes(journal)  # inode differs from the one recorded
+    _plant(other, journal)  # inode differs from the one recorded
     with pytest.raises(InterruptedWrite, match="another file"):
         recover(other)
     assert other.read_bytes() == BODY + b"something else entirely"
     assert journal_path(other).read_bytes() == journal
+
+
+def _plant(package: Path, data: bytes, mode: int = 0o600) -> Path:
+    journal = journal_path(package)
+    journal.write_bytes(data)
+    journal.chmod(mode)
+    return journal
+
+
+@pytest.mark.parametrize("kind", ["group-writable", "symlink", "directory"])
+def test_a_journal_arfsec_could_not_have_written_is_never_applied(
+        target: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str) -> None:
+    # Whoever may create files next to the package, but not write it, must not get bytes
+    # into it through `arf recover`.
+    journal = _journal_bytes(target, monkeypatch)
+    if kind == "group-writable":
+        _plant(target, journal, 0o660)
+    elif kind == "symlink":
+        real = _plant(tmp_path / "elsewhere.arf", journal)
+        journal_path(target).symlink_to(real)
+    else:
+        journal_path(target).mkdir()
+    with pytest.raises(InterruptedWrite, match="not written by arfsec"):
+        recover(target)
+    assert target.read_bytes() == BODY + OLD_TAIL
 
 
 def test_a_second_writer_is_refused_while_the_lock_is_held(target: Path) -> None:

@@ -130,7 +130,7 @@ def die():
     os._exit(9)  # no finally blocks, no cleanup: as a power cut or SIGKILL
 
 def torn_journal(journal, header, original):
-    with open(journal, "xb") as j:
+    with os.fdopen(os.open(journal, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "wb") as j:
         j.write(header + original[: len(original) // 2])
         j.flush(); os.fsync(j.fileno())
     die()
@@ -201,6 +201,7 @@ def test_cli_pack_store_sign_in_place_and_recover(tmp_path: Path, monkeypatch: p
     signed = pkg.read_bytes()
 
     journal_path(pkg).write_bytes(b"")  # as a signing killed while writing its journal leaves it
+    journal_path(pkg).chmod(0o600)
     res = runner.invoke(app, ["verify", str(pkg), "--json"])
     assert res.exit_code == 1 and json.loads(res.stdout)["reasons"][0]["code"] == "interrupted_write"
     res = runner.invoke(app, ["recover", str(pkg), "--json"])
