@@ -15,35 +15,48 @@ Example:
     manifest = verify_package("avatar.arf", policy=TrustPolicy([key.public_key]))
 """
 
-from arfsec.security.authfeatures import (
-    AssociationResult,
-    SetFeaturesResult,
-    check_user_association,
-    set_auth_features,
-)
-from arfsec.security.contentkeys import ContentKey, KeyRing, read_grant, write_grant
-from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE
-from arfsec.security.keys import KEY_TYPES, PrivateKey, PublicKey, load_public_key
-from arfsec.security.keystore import Keystore, arfsec_home
-from arfsec.security.keyuri import KeyResolver, ResolvedKey, did_key_from_public, public_from_did_key
-from arfsec.security.manifest import Manifest
-from arfsec.security.package_protect import (
-    ProtectResult,
-    open_protected_item,
-    protect_package,
-    select_items,
-    unprotect_package,
-)
-from arfsec.security.protect import SCHEME
-from arfsec.security.sign import SignResult, sign_package
-from arfsec.security.trust import TrustPolicy
-from arfsec.security.verify import (
-    VerificationResult,
-    VerifiedEntry,
-    check_package,
-    verify_entry,
-    verify_package,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# public name -> module that defines it (imported on first use: `arf verify` must not pay for
+# numpy and the protection code, PERF.md target 8)
+_EXPORTS: dict[str, str] = {
+    "AssociationResult": "arfsec.security.authfeatures",
+    "SetFeaturesResult": "arfsec.security.authfeatures",
+    "check_user_association": "arfsec.security.authfeatures",
+    "set_auth_features": "arfsec.security.authfeatures",
+    "ContentKey": "arfsec.security.contentkeys",
+    "KeyRing": "arfsec.security.contentkeys",
+    "read_grant": "arfsec.security.contentkeys",
+    "write_grant": "arfsec.security.contentkeys",
+    "ENVELOPE_PATH": "arfsec.security.dsse",
+    "PAYLOAD_TYPE": "arfsec.security.dsse",
+    "KEY_TYPES": "arfsec.security.keys",
+    "PrivateKey": "arfsec.security.keys",
+    "PublicKey": "arfsec.security.keys",
+    "load_public_key": "arfsec.security.keys",
+    "Keystore": "arfsec.security.keystore",
+    "arfsec_home": "arfsec.security.keystore",
+    "KeyResolver": "arfsec.security.keyuri",
+    "ResolvedKey": "arfsec.security.keyuri",
+    "did_key_from_public": "arfsec.security.keyuri",
+    "public_from_did_key": "arfsec.security.keyuri",
+    "Manifest": "arfsec.security.manifest",
+    "ProtectResult": "arfsec.security.package_protect",
+    "open_protected_item": "arfsec.security.package_protect",
+    "protect_package": "arfsec.security.package_protect",
+    "select_items": "arfsec.security.package_protect",
+    "unprotect_package": "arfsec.security.package_protect",
+    "SCHEME": "arfsec.security.protect",
+    "SignResult": "arfsec.security.sign",
+    "sign_package": "arfsec.security.sign",
+    "TrustPolicy": "arfsec.security.trust",
+    "VerificationResult": "arfsec.security.verify",
+    "VerifiedEntry": "arfsec.security.verify",
+    "check_package": "arfsec.security.verify",
+    "verify_entry": "arfsec.security.verify",
+    "verify_package": "arfsec.security.verify",
+}
 
 __all__ = [
     "ENVELOPE_PATH",
@@ -82,3 +95,48 @@ __all__ = [
     "verify_package",
     "write_grant",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'arfsec.security' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from arfsec.security.authfeatures import (
+        AssociationResult,
+        SetFeaturesResult,
+        check_user_association,
+        set_auth_features,
+    )
+    from arfsec.security.contentkeys import ContentKey, KeyRing, read_grant, write_grant
+    from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE
+    from arfsec.security.keys import KEY_TYPES, PrivateKey, PublicKey, load_public_key
+    from arfsec.security.keystore import Keystore, arfsec_home
+    from arfsec.security.keyuri import KeyResolver, ResolvedKey, did_key_from_public, public_from_did_key
+    from arfsec.security.manifest import Manifest
+    from arfsec.security.package_protect import (
+        ProtectResult,
+        open_protected_item,
+        protect_package,
+        select_items,
+        unprotect_package,
+    )
+    from arfsec.security.protect import SCHEME
+    from arfsec.security.sign import SignResult, sign_package
+    from arfsec.security.trust import TrustPolicy
+    from arfsec.security.verify import (
+        VerificationResult,
+        VerifiedEntry,
+        check_package,
+        verify_entry,
+        verify_package,
+    )
