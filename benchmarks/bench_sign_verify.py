@@ -164,7 +164,8 @@ def main() -> None:
     print(f"\nbest of {args.repeat} runs (copy: {len(runs['copy'])}); all runs (s): {spread}; "
           f"baselines (s): {[round(b, 2) for b in bases]}")
     print(f"interpreter with imports, before the work: {best['verify']['import_mib']:.0f} MiB RSS")
-    print(f"targets: sign then verify <= 1.25x sha256 ({'met' if sign_verify <= 1.25 * base else 'NOT met'}: "
+    print(f"targets (issue 5, for 1 GiB; smaller packages pay fixed costs, about 25 ms per operation for the "
+          f"document): sign then verify <= 1.25x sha256 ({'met' if sign_verify <= 1.25 * base else 'NOT met'}: "
           f"{sign_verify / base:.2f}x), peak < 100 MiB ({'met' if peak < 100 else 'NOT met'}: {peak:.0f})")
 
 
