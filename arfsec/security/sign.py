@@ -38,6 +38,7 @@ Example:
 from __future__ import annotations
 
 import datetime as dt
+import errno
 import io
 import logging
 import os
@@ -47,7 +48,7 @@ from typing import BinaryIO
 
 from arfsec._internal.atomic import atomic_write
 from arfsec.container import ZipReader, ZipWriter, canonical_order
-from arfsec.container.inplace import IN_PLACE_SUPPORTED, MAX_TAIL, locked, replace_tail
+from arfsec.container.inplace import IN_PLACE_SUPPORTED, MAX_TAIL, check_no_journal, locked, replace_tail
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import ContainerNotCanonical, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -121,31 +122,40 @@ def sign_package(
     in_place = IN_PLACE_SUPPORTED and not rewrite and (output is None or _same_file(src, dst))
     f = _open_source(src, writable=in_place)
     in_place = in_place and f.writable()
-    with f, locked(f, src), ZipReader(f, limits=limits) as reader:
-        before = FileIdentity.of(f)
-        reader.verify_layout()
-        workers = workers or default_workers()
-        existing = ENVELOPE_PATH in reader and not replace
-        if existing:
-            envelope, manifest = _countersign_base(reader, src, f, key, name, version, limits, workers)
-        else:
-            if name is None or version is None:
-                raise UsageError("a first signature needs --name owner/avatar and --version X.Y.Z")
-            validate_package_id(name, version)
-            manifest = _build_manifest(reader, src, f, name, version, now, limits, workers)
-            envelope = Envelope(PAYLOAD_TYPE, manifest.to_bytes(), ())
-        signature = Signature(key.keyid, key.sign(pae(envelope.payload_type, envelope.payload)), key.public_key)
-        envelope = envelope.with_signature(signature)
-        tail = _tail(reader) if in_place else None
-        if tail is not None:
-            offset, keep = tail
-            new_tail = _signed_tail(reader, keep, envelope.to_json(), limits)
-            if FileIdentity.of(f) != before:
-                raise UsageError("the package changed while it was being signed; nothing was written")
-            replace_tail(f, src, offset, new_tail)
-        else:
-            rewrite_package(reader, dst, {ENVELOPE_PATH: envelope.to_json()}, drop={ENVELOPE_PATH},
-                            guard=(f, before), store=True, limits=limits)
+    with f, locked(f, src):
+        check_no_journal(src)  # (the reader cannot: a handle opened by descriptor has no name)
+        with ZipReader(f, limits=limits) as reader:
+            return _sign_open(reader, src, dst, f, key, name, version, replace, in_place, now, limits, workers)
+
+
+def _sign_open(reader: ZipReader, src: Path, dst: Path, f: BinaryIO, key: PrivateKey, name: str | None,
+               version: str | None, replace: bool, in_place: bool, now: dt.datetime | None, limits: Limits,
+               workers: int | None) -> SignResult:
+    """Steps 1 to 4 of the module docstring on the opened, locked package."""
+    before = FileIdentity.of(f)
+    reader.verify_layout()
+    workers = workers or default_workers()
+    existing = ENVELOPE_PATH in reader and not replace
+    if existing:
+        envelope, manifest = _countersign_base(reader, src, f, key, name, version, limits, workers)
+    else:
+        if name is None or version is None:
+            raise UsageError("a first signature needs --name owner/avatar and --version X.Y.Z")
+        validate_package_id(name, version)
+        manifest = _build_manifest(reader, src, f, name, version, now, limits, workers)
+        envelope = Envelope(PAYLOAD_TYPE, manifest.to_bytes(), ())
+    signature = Signature(key.keyid, key.sign(pae(envelope.payload_type, envelope.payload)), key.public_key)
+    envelope = envelope.with_signature(signature)
+    tail = _tail(reader) if in_place else None
+    if tail is not None:
+        offset, keep = tail
+        new_tail = _signed_tail(reader, keep, envelope.to_json(), limits)
+        if FileIdentity.of(f) != before:
+            raise UsageError("the package changed while it was being signed; nothing was written")
+        replace_tail(f, src, offset, new_tail)
+    else:
+        rewrite_package(reader, dst, {ENVELOPE_PATH: envelope.to_json()}, drop={ENVELOPE_PATH},
+                        guard=(f, before), store=True, limits=limits)
     how = "in place" if tail is not None else "by copy"
     logger.info("signed %s (%s) as %s %s with key %s", dst, how, manifest.name, manifest.version, key.keyid)
     return SignResult(dst, manifest, key.keyid, len(envelope.signatures), existing, tail is not None)
@@ -163,9 +173,15 @@ def _open_source(src: Path, *, writable: bool) -> BinaryIO:
     try:
         if writable:
             try:
-                return open(src, "r+b", buffering=0)
+                # Never through a symbolic link: the copy replaces a link at `src` rather than
+                # writing to its target (`atomic_write`), and in place must do no differently.
+                fd = os.open(src, os.O_RDWR | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0))
+                return open(fd, "r+b", buffering=0)
             except PermissionError:
                 pass  # a read-only file can still be signed by copy (into a writable directory)
+            except OSError as e:
+                if e.errno != errno.ELOOP:  # ELOOP: `src` is a symbolic link
+                    raise
         return open(src, "rb", buffering=0)
     except FileNotFoundError:
         raise UsageError(f"{src} does not exist") from None

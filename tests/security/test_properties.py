@@ -61,3 +61,35 @@ def test_sign_package_and_in_memory_signing_agree(tmp_path) -> None:  # type: ig
     pkg = write_entries(tmp_path / "p.arf", minimal_entries())
     sign_package(pkg, ALICE, name="alice/prop", version="1.0.0")
     assert check_package(pkg, policy=POLICY).trusted
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(extra=st.dictionaries(_names, st.binary(max_size=3000), max_size=5), compressed=st.booleans(),
+       data=st.data())
+def test_signing_files_in_place_or_by_copy_gives_one_package_and_every_byte_counts(
+        extra: dict[str, bytes], compressed: bool, data: st.DataObject) -> None:
+    import datetime as dt
+    import tempfile
+    from pathlib import Path
+
+    from arfsec.security import sign_package
+    from tests.security.helpers import REGISTRY, write_entries
+
+    now = dt.datetime(2025, 1, 31, 12, 0, tzinfo=dt.UTC)
+    both = TrustPolicy([ALICE.public_key, REGISTRY.public_key], threshold=2)
+    with tempfile.TemporaryDirectory() as tmp:
+        entries = minimal_entries(extra)
+        a = write_entries(Path(tmp) / "a.arf", entries, store=not compressed)
+        b = write_entries(Path(tmp) / "b.arf", entries, store=not compressed)
+        first = sign_package(a, ALICE, name="alice/prop", version="1.0.0", now=now)
+        assert first.in_place is not compressed  # a DEFLATEd arf.json must be copied once
+        sign_package(b, ALICE, name="alice/prop", version="1.0.0", now=now, rewrite=True)
+        assert a.read_bytes() == b.read_bytes()
+        assert sign_package(a, REGISTRY).in_place
+        signed = a.read_bytes()
+    assert check_package(signed, policy=both).trusted
+    at = data.draw(st.integers(0, len(signed) - 1))
+    mutated = bytearray(signed)
+    mutated[at] ^= data.draw(st.integers(1, 255))
+    result = check_package(bytes(mutated), policy=both)
+    assert not result.valid and result.error is not None, (at, result.to_dict())

@@ -20,7 +20,6 @@ from arfsec.container import ZipReader, recover
 from arfsec.container.inplace import journal_path, locked
 from arfsec.errors import InterruptedWrite, PackageBusy
 from arfsec.security import TrustPolicy, sign_package, verify_package
-from arfsec.security import sign as sign_module
 from arfsec.security.dsse import ENVELOPE_PATH
 from tests.security.helpers import ALICE, BOB, REGISTRY, minimal_entries, snapshot, write_entries
 
@@ -95,15 +94,27 @@ def test_a_compressed_or_foreign_package_is_copied(tmp_path: Path) -> None:
 def test_a_package_it_may_not_write_is_signed_by_copy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # (chmod 0444 does not stop root, who runs CI here: refuse the read-write open instead)
     pkg = _stored(tmp_path / "p.arf")
+    real_open = os.open
 
-    def no_write(file, mode="r", *args, **kwargs):  # type: ignore[no-untyped-def]
-        if "+" in mode:
+    def no_write(file, flags, *args, **kwargs):  # type: ignore[no-untyped-def]
+        if Path(file) == pkg and flags & os.O_RDWR:
             raise PermissionError(13, "Permission denied", str(file))
-        return open(file, mode, *args, **kwargs)
+        return real_open(file, flags, *args, **kwargs)
 
-    monkeypatch.setattr(sign_module, "open", no_write, raising=False)
+    monkeypatch.setattr(os, "open", no_write)
     assert not sign_package(pkg, ALICE, name="alice/x", version="1.0.0").in_place
+    monkeypatch.undo()
     verify_package(pkg, policy=TRUST_ALICE)
+
+
+def test_a_symbolic_link_is_replaced_not_written_through(tmp_path: Path) -> None:
+    target = _stored(tmp_path / "target.arf")
+    original = target.read_bytes()
+    link = tmp_path / "link.arf"
+    link.symlink_to(target)
+    assert not sign_package(link, ALICE, name="alice/x", version="1.0.0").in_place
+    assert target.read_bytes() == original and not link.is_symlink()
+    verify_package(link, policy=TRUST_ALICE)
 
 
 def test_a_package_being_signed_is_not_signed_twice(tmp_path: Path) -> None:
