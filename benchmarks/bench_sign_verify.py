@@ -52,7 +52,7 @@ try:
     Path("/proc/self/clear_refs").write_text("5")
 except OSError:
     pass
-import arfsec.model  # imported lazily by verification; a one-off cost, not per byte
+import arfsec.model  # imported lazily by signing (the document check); a one-off cost, not per byte
 from arfsec.security import TrustPolicy, check_package, sign_package
 from arfsec.security.keys import PrivateKey
 key = PrivateKey.from_seed("ed25519", b"bench")

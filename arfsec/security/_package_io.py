@@ -9,7 +9,7 @@ from arfsec.security._hashing import Digest
 from arfsec.security.dsse import ENVELOPE_PATH
 from arfsec.security.manifest import DOCUMENT_PATH
 
-__all__ = ["digest_bytes", "document_id", "read_document", "read_envelope"]
+__all__ = ["digest_bytes", "document_id", "read_document", "read_envelope", "signed_avatar_id"]
 
 
 def read_envelope(reader: ZipReader, limits: Limits) -> bytes:
@@ -28,8 +28,25 @@ def read_document(reader: ZipReader, limits: Limits) -> bytes:
     return reader.read(DOCUMENT_PATH)
 
 
+def signed_avatar_id(raw: bytes, limits: Limits) -> object:
+    """The `metadata.id` verification binds the signature to (S3, step 9).
+
+    Read through the strict I-JSON parser that every consumer reads the document with first
+    (so no duplicate-key or number-rounding differential), but not through the document
+    model: authenticity does not depend on validity (`arf validate` and every load check
+    that), and verification keeps pydantic out of its trusted base and its start-up time
+    (PERF.md target 8). A missing or non-object `metadata` gives None, which never matches.
+    """
+    from arfsec._internal.strictjson import loads
+
+    doc = loads(raw, limits=limits)
+    metadata = doc.get("metadata") if isinstance(doc, dict) else None
+    return metadata.get("id") if isinstance(metadata, dict) else None
+
+
 def document_id(raw: bytes, names: list[str], limits: Limits) -> object:
-    """The document's metadata.id, read the way every consumer reads the document."""
+    """The document's metadata.id, read the way every consumer reads the document: signing
+    refuses a document nobody could load."""
     from arfsec.model import parse_document
 
     return parse_document(raw, mode="lenient", entry_names=set(names), limits=limits).document.metadata.id

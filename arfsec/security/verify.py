@@ -72,7 +72,7 @@ from arfsec.errors import (
 )
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security._hashing import Digest, ReaderPool, default_workers, digest_entries
-from arfsec.security._package_io import digest_bytes, document_id, read_document, read_envelope
+from arfsec.security._package_io import digest_bytes, read_document, read_envelope, signed_avatar_id
 from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE, Envelope, pae, parse_envelope
 from arfsec.security.manifest import DOCUMENT_PATH, EntryDigest, Manifest, parse_manifest
 from arfsec.security.trust import TrustPolicy
@@ -367,7 +367,7 @@ class _Verification:
             check_digest(e, digests[e.path])
         self.result.entries_checked = len(manifest.entries) + 1
         # Step 9: this avatar's signature (parsed only now that its bytes are the signed ones).
-        check_avatar(manifest, document_id(document, names, limits))
+        check_avatar(manifest, signed_avatar_id(document, limits))
         # Step 10: trust.
         self.result.valid = True
         self._evaluate_trust()
@@ -444,7 +444,7 @@ def verify_entry(source: Source, name: str, *, policy: TrustPolicy, limits: Limi
         data = read_document(reader, limits) if name == DOCUMENT_PATH else reader.read(name)
         check_digest(expected, digest_bytes(data))
         if name == DOCUMENT_PATH:
-            check_avatar(manifest, document_id(data, reader.names(), limits))
+            check_avatar(manifest, signed_avatar_id(data, limits))
     result = VerificationResult(threshold=policy.threshold, manifest=manifest, signatures=list(verified.signatures),
                                 valid=True, entries_checked=1)
     run = _Verification(policy, limits)
