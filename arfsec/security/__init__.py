@@ -15,8 +15,9 @@ Example:
     manifest = verify_package("avatar.arf", policy=TrustPolicy([key.public_key]))
 """
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from arfsec._internal.lazy import lazy_exports
 
 # public name -> module that defines it (imported on first use: `arf verify` must not pay for
 # numpy and the protection code, PERF.md target 8)
@@ -97,17 +98,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'arfsec.security' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)
 
 
 if TYPE_CHECKING:
