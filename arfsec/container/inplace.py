@@ -223,7 +223,12 @@ def _write_journal(journal: Path, header: bytes, original: bytes) -> None:
 
 def _apply(f: BinaryIO, offset: int, tail: bytes) -> None:
     f.seek(offset)
-    f.write(tail)
+    view = memoryview(tail)
+    while view:  # an unbuffered file may take part of a write
+        written = f.write(view)
+        if not written:
+            raise OSError(f"no progress writing {len(view)} bytes at offset {f.tell()}")
+        view = view[written:]
     f.truncate(offset + len(tail))
     f.flush()
     os.fsync(f.fileno())
