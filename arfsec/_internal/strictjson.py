@@ -4,9 +4,13 @@ Signatures and policies depend on every reader seeing the same values, so a docu
 duplicate keys (which copy wins?), NaN/Infinity (not JSON), integers beyond 2**53 (silently
 rounded by most readers) or floats beyond binary64 range is refused, never repaired.
 
-One tokenising pass checks structure (depth, duplicate keys, number ranges, bare constants)
-and locates the problem; then the C parser builds the values. The C parser alone would
-raise `RecursionError` on deeply nested input and cannot say where a duplicate key sits.
+Two paths, one answer. The fast path is the C parser with hooks that refuse duplicate keys,
+out-of-range numbers and bare constants, after a count of bracket depth outside strings
+(the C parser alone would raise `RecursionError` on deeply nested input). It decides only
+acceptance: on any refusal the reference path, one tokenising pass in Python that checks
+structure and knows where it is, runs and raises the first problem with its position. The
+reference is five times slower, so only bad input pays for it; a differential property test
+holds the two to the same verdict and the same values.
 """
 
 from __future__ import annotations
@@ -34,6 +38,13 @@ _TOKEN = re.compile(
     re.VERBOSE,
 )
 _BAD_CONSTANT = re.compile(r"-?(?:NaN|Infinity|inf|nan)")
+# For the depth count: strings (their brackets do not count) and innermost bracket pairs.
+_ANY_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
+_INNERMOST = re.compile(r"\[[^\[\]{}]*\]|\{[^\[\]{}]*\}")
+
+
+class _Refused(Exception):
+    """The fast path will not accept the text; the reference path says why and where."""
 
 
 def _locate(text: str, pos: int) -> tuple[int, int]:
@@ -139,12 +150,63 @@ def loads(data: str | bytes | bytearray | memoryview, *, limits: Limits = DEFAUL
             text = raw.decode("utf-8")
         except UnicodeDecodeError as e:
             raise JsonError(f"invalid UTF-8 ({e.reason})", e.start, *_locate_bytes(raw, e.start)) from None
-    _scan(text, limits.max_json_depth)
+    try:
+        return _loads_fast(text, limits.max_json_depth)
+    except (_Refused, ValueError, RecursionError):
+        pass
+    # Raises the first problem with its position (and, were the paths ever to disagree, the
+    # reference decides: it defines what is accepted).
+    return _loads_reference(text, limits.max_json_depth)
+
+
+def _loads_reference(text: str, max_depth: int) -> Any:
+    _scan(text, max_depth)
     try:
         return json.loads(text, parse_constant=_reject_constant)
     except (ValueError, RecursionError) as e:  # the scan should have caught it: be safe anyway
         pos = getattr(e, "pos", 0) or 0
         raise _fail(text, str(getattr(e, "msg", e)), pos) from None
+
+
+def _loads_fast(text: str, max_depth: int) -> Any:
+    # Depth without a Python loop over the text: each pass of the C regex engine folds the
+    # innermost containers, so a document of depth D takes D passes and one that finds none.
+    skeleton = _ANY_STRING.sub('""', text)
+    for _ in range(max_depth + 1):
+        skeleton, folded = _INNERMOST.subn("0", skeleton)
+        if not folded:
+            break
+    else:
+        raise _Refused
+    return json.loads(text, object_pairs_hook=_unique_object, parse_int=_i_json_int, parse_float=_finite_float,
+                      parse_constant=_refuse_constant)
+
+
+def _unique_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    obj = dict(pairs)
+    if len(obj) != len(pairs):
+        raise _Refused
+    return obj
+
+
+def _i_json_int(token: str) -> int:
+    if len(token.lstrip("-")) > 16:
+        raise _Refused
+    value = int(token)
+    if abs(value) > I_JSON_MAX_INT:
+        raise _Refused
+    return value
+
+
+def _finite_float(token: str) -> float:
+    value = float(token)
+    if not math.isfinite(value):
+        raise _Refused
+    return value
+
+
+def _refuse_constant(name: str) -> Any:
+    raise _Refused
 
 
 def _locate_bytes(raw: bytes, pos: int) -> tuple[int, int]:

@@ -1,3 +1,5 @@
+import json
+
 import pytest
 
 from arfsec._internal.strictjson import dumps_canonical_form, loads
@@ -74,3 +76,58 @@ def test_canonical_form_is_stable():
     v = {"b": [1, 2.5, "é"], "a": {"x": None}}
     assert dumps_canonical_form(v) == dumps_canonical_form(loads(dumps_canonical_form(v)))
     assert dumps_canonical_form(v).endswith(b"\n")
+
+
+# --- the fast path and the reference path give one verdict ---------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from arfsec._internal import strictjson  # noqa: E402
+
+_scalars = (st.none() | st.booleans() | st.integers(-(2**60), 2**60) | st.floats(allow_nan=True, allow_infinity=True)
+            | st.text(alphabet=st.characters(codec="utf-8"), max_size=6))
+_values = st.recursive(_scalars, lambda c: st.lists(c, max_size=4)
+                       | st.lists(st.tuples(st.sampled_from(["a", "b", "c", "[", "\\\"", "é"]), c), max_size=4),
+                       max_leaves=25)
+
+
+def _dump(value: object, sep: str) -> str:
+    """JSON text of `value`; a list of (key, value) pairs is an object (duplicate keys kept)."""
+    if isinstance(value, list) and value and all(isinstance(p, tuple) for p in value):
+        return "{" + sep.join(f"{json.dumps(k)}:{_dump(v, sep)}" for k, v in value) + "}"
+    if isinstance(value, list):
+        return "[" + sep.join(_dump(v, sep) for v in value) + "]"
+    return json.dumps(value, allow_nan=True)
+
+
+def _verdict(parse, text: str, depth: int) -> tuple[str, str]:  # type: ignore[no-untyped-def]
+    try:
+        return ("accepted", repr(parse(text, depth)))  # repr: 1 and 1.0 differ, as they must
+    except (strictjson._Refused, ValueError, RecursionError, JsonError, LimitExceeded):
+        return ("refused", "")
+
+
+_SIGNIFICANT = '[]{}",:\\ 0123456789eE.-+ntfalsruNI\x01\n'
+
+
+@settings(max_examples=300, deadline=None)
+@given(value=_values, sep=st.sampled_from([",", ", ", ",\n  "]), wrap=st.integers(0, 66),
+       edits=st.lists(st.tuples(st.integers(0, 10_000), st.sampled_from(["insert", "delete", "replace"]),
+                                st.sampled_from(_SIGNIFICANT)), max_size=3))
+def test_fast_and_reference_paths_agree(value: object, sep: str, wrap: int, edits: list[tuple[int, str, str]]) -> None:
+    text = "[" * wrap + _dump(value, sep) + "]" * wrap
+    for at, op, ch in edits:
+        at %= len(text) + 1
+        text = (text[:at] + ch + text[at:] if op == "insert" else
+                text[:at] + text[at + 1:] if op == "delete" else text[:at] + ch + text[at + 1:])
+    fast = _verdict(strictjson._loads_fast, text, 64)
+    reference = _verdict(strictjson._loads_reference, text, 64)
+    assert fast == reference, text
+    # and the public function reports the reference's error, position included
+    try:
+        strictjson._loads_reference(text, 64)
+    except (JsonError, LimitExceeded) as expected:
+        with pytest.raises(type(expected)) as got:
+            loads(text)
+        assert str(got.value) == str(expected)
