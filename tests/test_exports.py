@@ -16,10 +16,31 @@ def test_public_names_resolve_and_nothing_else_leaks():
         raise AssertionError("unknown attribute resolved")
 
 
-def test_import_and_cli_help_do_not_load_numpy():
-    code = "import sys, arfsec, arfsec.cli; print('numpy' in sys.modules)"
+def _loaded_after(statement: str, modules: list[str]) -> list[str]:
+    code = f"import sys\n{statement}\nprint(' '.join(m for m in {modules!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    return out.stdout.split()
+
+
+def test_import_and_cli_help_load_nothing_heavy():
+    # PERF.md target 8: `arf --help` within 0.1 s
+    heavy = ["numpy", "scipy", "pydantic", "rich", "httpx", "cryptography", "arfsec.model"]
+    assert _loaded_after("import arfsec, arfsec.cli", heavy) == []
+
+
+def test_verification_needs_neither_the_document_model_nor_numpy():
+    # a smaller trusted base for `arf verify`, and its start-up time (docs/security-model.md)
+    heavy = ["numpy", "scipy", "pydantic", "arfsec.model", "arfsec.security.authfeatures",
+             "arfsec.security.package_protect"]
+    assert _loaded_after("from arfsec.security import check_package, verify_package", heavy) == []
+
+
+def test_security_all_lists_exactly_its_lazy_exports():
+    import arfsec.security as security
+
+    assert set(security.__all__) == set(security._EXPORTS)
+    for name in security.__all__:
+        assert getattr(security, name) is not None
 
 
 def test_all_lists_exactly_the_lazy_exports():

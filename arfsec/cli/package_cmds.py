@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.tree import Tree
 
 from arfsec.cli._output import emit_json, err, errors_handled, human_size, out, progress
 
@@ -89,6 +88,8 @@ def _summary(pkg: Any) -> dict[str, Any]:
 
 
 def _render_inspect(path: str | Path, s: dict[str, Any]) -> None:
+    from rich.tree import Tree
+
     md = s["metadata"]
     tree = Tree(f"[bold]{md['name']}[/]  id={md['id']}  age={md['age']}  gender={md['gender']}")
     pre = s["preamble"]

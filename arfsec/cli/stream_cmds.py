@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.table import Table
 
 from arfsec.cli._output import emit_json, err, errors_handled, human_size, out, progress
 
@@ -74,6 +73,8 @@ def dump(
         emit_json(units_to_json(result.units))
         return
     timescale = result.config.timescale if result.config else None
+    from rich.table import Table
+
     table = Table("#", "offset", "type", "timestamp", "time s", "set", "n", "entries", title=str(source))
     for k, (offset, unit) in enumerate(zip(_unit_offsets(data), result.units, strict=True)):
         if k >= limit:
@@ -125,6 +126,8 @@ def list_cmd(package: Path = PACKAGE_IN, as_json: bool = JSON_OPT) -> None:
         emit_json({"ok": True, "path": str(package), "tracks": [t.to_dict() for t in listing.tracks],
                    "unattached_sequences": [s.to_json() for s in listing.unattached]})
         return
+    from rich.table import Table
+
     table = Table("name", "entry", "size", "declared", "sequences", title=str(package))
     for t in listing.tracks:
         seqs = ", ".join(f"{s.name} [{s.start}, {s.end}]" for s in t.sequences)
