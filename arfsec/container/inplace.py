@@ -67,6 +67,7 @@ __all__ = [
     "locked",
     "recover",
     "replace_tail",
+    "write_lock",
 ]
 
 IN_PLACE_SUPPORTED = fcntl is not None
@@ -125,6 +126,19 @@ def locked(f: BinaryIO, path: str | os.PathLike[str]) -> Iterator[None]:
         yield
     finally:
         fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+@contextlib.contextmanager
+def write_lock(path: str | os.PathLike[str]) -> Iterator[None]:
+    """Hold `path`'s write lock (as `locked`) while the package is rewritten by copy, so two
+    arfsec writers of one package never interleave and neither undoes the other unseen."""
+    try:
+        f = open(path, "rb")  # noqa: SIM115 (entered below)
+    except FileNotFoundError:  # the caller reports a missing package its own way
+        yield
+        return
+    with f, locked(f, path):
+        yield
 
 
 def replace_tail(f: BinaryIO, path: str | os.PathLike[str], offset: int, tail: bytes) -> None:

@@ -211,6 +211,7 @@ def set_auth_features(
     other entries copied as stored. An existing signature no longer covers the new
     `arf.json`, so it is removed (`removed_signature`): sign the package again afterwards.
     """
+    from arfsec.container.inplace import write_lock
     from arfsec.model import parse_document
     from arfsec.security.sign import rewrite_package
 
@@ -222,7 +223,7 @@ def set_auth_features(
     dst = Path(output) if output is not None else src
     if not src.exists():
         raise UsageError(f"{src} does not exist")
-    with ZipReader(src, limits=limits) as reader:
+    with write_lock(src), ZipReader(src, limits=limits) as reader:
         reader.verify_layout()
         raw = reader.read(DOCUMENT_PATH)
         parse_document(raw, mode="lenient", entry_names=set(reader.names()), limits=limits)

@@ -59,6 +59,7 @@ from typing import Any, BinaryIO, cast
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
 from arfsec.container import EntryInfo, ZipReader, ZipWriter, canonical_order
+from arfsec.container.inplace import locked
 from arfsec.errors import CorruptEntry, ProtectedItemMalformed, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, DataItem, Document, DocumentIndex, Lod, LodSelection, parse_document
@@ -403,7 +404,7 @@ def protect_package(
     dst = Path(out) if out is not None else source
     _check_output(dst)
     f = _open_source(source)
-    with f, ZipReader(f, limits=limits) as reader:
+    with f, locked(f, source), ZipReader(f, limits=limits) as reader:
         before = FileIdentity.of(f)
         # Step 1: container and document, read as every consumer reads them.
         reader.verify_layout()
@@ -663,7 +664,7 @@ def unprotect_package(
     source, dst = Path(src), Path(out)
     _check_output(dst)
     f = _open_source(source)
-    with f, ZipReader(f, limits=limits) as reader:
+    with f, locked(f, source), ZipReader(f, limits=limits) as reader:
         before = FileIdentity.of(f)
         reader.verify_layout()
         raw = read_document(reader, limits)

@@ -12,6 +12,7 @@ from typing import Any
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
 from arfsec.container import ZipReader, ZipWriter, canonical_order
+from arfsec.container.inplace import write_lock
 from arfsec.errors import StreamError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, DataItem, DataType, Mode, parse_document, serialize_document
@@ -79,7 +80,7 @@ def add_track(
     uri = track_uri(name)
     data = bytes(stream)
     out = Path(output) if output is not None else Path(package)
-    with Package.open(package, mode=mode, limits=limits) as pkg:
+    with write_lock(package), Package.open(package, mode=mode, limits=limits) as pkg:
         existing = _existing_item(pkg, uri, replace)
         replaced = existing is not None or uri in pkg.reader
         check = _checked_stream(data, pkg, limits)

@@ -223,3 +223,31 @@ def test_cli_pack_store_sign_in_place_and_recover(tmp_path: Path, monkeypatch: p
     res = runner.invoke(app, ["sign", str(pkg), "--key", "alice", "--replace", "--name", "alice/x", "--version",
                               "1.0.1", "--rewrite", "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["inPlace"] is False
+
+
+@pytest.mark.parametrize("writer", ["auth-features", "protect", "unprotect", "tracks"])
+def test_every_writer_of_a_package_takes_its_lock(small_sample: Path, tmp_path: Path, writer: str) -> None:
+    # A copy-rewriter racing an in-place signature would rename its output over the new
+    # tail and drop it unseen: each one takes the package's lock instead.
+    import shutil
+
+    import numpy as np
+
+    from arfsec.security import KeyRing, did_key_from_public, protect_package, set_auth_features, unprotect_package
+    from arfsec.tracks import add_track
+    from tests.security.helpers import VERIFIER
+
+    pkg = tmp_path / "p.arf"
+    shutil.copyfile(small_sample, pkg)
+    before = snapshot(tmp_path)
+    calls = {
+        "auth-features": lambda: set_auth_features(pkg, recipient=VERIFIER.public_key,
+                                                   public_key_uri=did_key_from_public(VERIFIER.public_key),
+                                                   face=np.ones(8, np.float32)),
+        "protect": lambda: protect_package(pkg, None, "mesh:0", recipients=[VERIFIER.public_key]),
+        "unprotect": lambda: unprotect_package(pkg, tmp_path / "clear.arf", KeyRing()),
+        "tracks": lambda: add_track(pkg, "smile", b""),
+    }
+    with open(pkg, "rb") as f, locked(f, pkg), pytest.raises(PackageBusy):
+        calls[writer]()
+    assert snapshot(tmp_path) == before
