@@ -113,9 +113,15 @@ def check_no_journal(path: str | os.PathLike[str], fileobj: BinaryIO | None = No
 
 
 @contextlib.contextmanager
-def locked(f: BinaryIO, path: str | os.PathLike[str]) -> Iterator[None]:
-    """Hold the package's exclusive write lock, or raise `PackageBusy` at once."""
+def locked(f: BinaryIO, path: str | os.PathLike[str], *, recovering: bool = False) -> Iterator[None]:
+    """Hold the package's exclusive write lock, or raise `PackageBusy` at once.
+
+    Holding the lock, a journal can only be left by a crash: unless `recovering`, that is
+    `InterruptedWrite` (run `arf recover`), before the caller reads anything.
+    """
     if fcntl is None:  # pragma: no cover (Windows: no in-place writes, nothing to exclude)
+        if not recovering:
+            check_no_journal(path)
         yield
         return
     try:
@@ -123,6 +129,8 @@ def locked(f: BinaryIO, path: str | os.PathLike[str]) -> Iterator[None]:
     except BlockingIOError:
         raise PackageBusy(f"{path} is being written by another process") from None
     try:
+        if not recovering:
+            check_no_journal(path)
         yield
     finally:
         fcntl.flock(f.fileno(), fcntl.LOCK_UN)
@@ -194,7 +202,7 @@ def recover(path: str | os.PathLike[str]) -> Recovery:
     journal = journal_path(p)
     if not journal.exists():
         return Recovery(p, "none")
-    with open(p, "r+b", buffering=0) as f, locked(f, p):
+    with open(p, "r+b", buffering=0) as f, locked(f, p, recovering=True):
         _check_journal_owner(journal, os.fstat(f.fileno()))
         record = _read_journal(journal)
         if record is None:

@@ -48,7 +48,7 @@ from typing import BinaryIO
 
 from arfsec._internal.atomic import atomic_write
 from arfsec.container import ZipReader, ZipWriter, canonical_order
-from arfsec.container.inplace import IN_PLACE_SUPPORTED, MAX_TAIL, check_no_journal, locked, replace_tail
+from arfsec.container.inplace import IN_PLACE_SUPPORTED, MAX_TAIL, locked, replace_tail
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import ContainerNotCanonical, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -122,10 +122,8 @@ def sign_package(
     in_place = IN_PLACE_SUPPORTED and not rewrite and (output is None or _same_file(src, dst))
     f = _open_source(src, writable=in_place)
     in_place = in_place and f.writable()
-    with f, locked(f, src):
-        check_no_journal(src)  # (the reader cannot: a handle opened by descriptor has no name)
-        with ZipReader(f, limits=limits) as reader:
-            return _sign_open(reader, src, dst, f, key, name, version, replace, in_place, now, limits, workers)
+    with f, locked(f, src), ZipReader(f, limits=limits) as reader:  # (locked refuses a journal)
+        return _sign_open(reader, src, dst, f, key, name, version, replace, in_place, now, limits, workers)
 
 
 def _sign_open(reader: ZipReader, src: Path, dst: Path, f: BinaryIO, key: PrivateKey, name: str | None,

@@ -169,8 +169,10 @@ def test_a_second_writer_is_refused_while_the_lock_is_held(target: Path) -> None
 
 def test_an_existing_journal_is_never_overwritten(target: Path) -> None:
     journal_path(target).write_bytes(b"someone's journal")
-    with pytest.raises(InterruptedWrite, match="already exists"):
-        _replace(target, b"new")
+    with pytest.raises(InterruptedWrite, match="arf recover"):
+        _replace(target, b"new")  # the lock refuses first...
+    with open(target, "r+b") as f, pytest.raises(InterruptedWrite, match="already exists"):
+        replace_tail(f, target, len(BODY), b"new")  # ...and the journal's exclusive creation after it
     assert target.read_bytes() == BODY + OLD_TAIL
     assert journal_path(target).read_bytes() == b"someone's journal"
 

@@ -251,3 +251,7 @@ def test_every_writer_of_a_package_takes_its_lock(small_sample: Path, tmp_path: 
     with open(pkg, "rb") as f, locked(f, pkg), pytest.raises(PackageBusy):
         calls[writer]()
     assert snapshot(tmp_path) == before
+    # ...and none of them writes over what an interrupted signature left, or says to wait for it
+    journal_path(pkg).write_bytes(b"")
+    with pytest.raises(InterruptedWrite, match="arf recover"):
+        calls[writer]()
