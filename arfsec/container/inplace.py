@@ -49,7 +49,7 @@ from types import ModuleType
 from typing import BinaryIO, Literal
 
 from arfsec._internal.atomic import fsync_directory
-from arfsec.errors import InterruptedWrite, PackageBusy
+from arfsec.errors import InterruptedWrite, PackageBusy, UsageError
 
 fcntl: ModuleType | None
 try:
@@ -202,7 +202,11 @@ def recover(path: str | os.PathLike[str]) -> Recovery:
     journal = journal_path(p)
     if not journal.exists():
         return Recovery(p, "none")
-    with open(p, "r+b", buffering=0) as f, locked(f, p, recovering=True):
+    try:
+        f = open(p, "r+b", buffering=0)  # noqa: SIM115 (entered below)
+    except FileNotFoundError:
+        raise UsageError(f"{p} does not exist (its journal {journal} does: move it away)") from None
+    with f, locked(f, p, recovering=True):
         _check_journal_owner(journal, os.fstat(f.fileno()))
         record = _read_journal(journal)
         if record is None:
