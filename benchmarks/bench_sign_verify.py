@@ -119,11 +119,13 @@ def child(op: str, path: Path, workers: int) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--size-mib", type=int, default=1024)
-    ap.add_argument("--workers", type=int, default=0, help="hashing threads (default: min(2, CPUs))")
+    ap.add_argument("--workers", type=int, default=0, help="hashing threads (default: arfsec's, one per CPU up to 8)")
     ap.add_argument("--repeat", type=int, default=3, help="runs of sign and of verify; the best is shown")
     ap.add_argument("--dir", type=Path, default=None, help="where to build the package (default: a temp dir)")
     args = ap.parse_args()
-    workers = args.workers or max(1, min(2, os.cpu_count() or 1))
+    from arfsec.security._hashing import default_workers
+
+    workers = args.workers or default_workers()
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         pkg = Path(tmp) / "bench.arf"
         t = time.perf_counter()

@@ -1,7 +1,8 @@
-"""Stream SHA-256 over package entries, on two threads when the package is a file on disk.
+"""Stream SHA-256 over package entries, on one thread per CPU when the package is a file on disk.
 
 Hashing is the cost of verification (PERF.md section 5: about 1.1 GB/s per core, and hashlib
-and zlib release the GIL), so entries are spread over `workers` threads. Each thread owns a
+and the CRC release the GIL), so entries are spread over `workers` threads (one per CPU, up
+to 8; two on the machine the benchmarks ran on). Each thread owns a
 `ZipReader` on its own file handle (the reader has one file position and is not thread-safe).
 Extra handles are opened by path and accepted only if they are the same file (device, inode,
 size, modification time) with the same central directory as the primary reader; otherwise the
@@ -74,8 +75,16 @@ class ReaderPool(contextlib.AbstractContextManager["ReaderPool"]):
         self._stack.close()
 
 
+MAX_WORKERS = 8  # beyond this a file read from one disk stops scaling; each worker holds a handle
+
+
 def default_workers() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
+    """One hashing thread per CPU this process may run on, up to `MAX_WORKERS`."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(MAX_WORKERS, cpus))
 
 
 def digest_entries(readers: Sequence[ZipReader], names: Sequence[str]) -> dict[str, Digest]:

@@ -5,7 +5,7 @@ Signing reads the package once and writes only what changes, in bounded memory w
 1. open it, take its write lock (`PackageBusy` if another process holds it), then read it with
    the hardened reader and `verify_layout()` (a hostile package is refused before anything is
    signed), and read the document for its `metadata.id`;
-2. stream SHA-256 over every entry (two threads for a file on disk), CRC-32 checked, and
+2. stream SHA-256 over every entry (one thread per CPU, up to 8, for a file on disk), CRC-32 checked, and
    build the manifest; or, to countersign, verify the existing envelope and entries fully
    and reuse its payload bytes, so every signature covers one and the same payload;
 3. sign `PAE(payloadType, payload)` and add the signature, with the public key as an

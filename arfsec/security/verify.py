@@ -388,7 +388,7 @@ def check_package(source: Source, *, policy: TrustPolicy | None = None, limits: 
     Args:
         source: a path (verified with `workers` threads), bytes, or a seekable binary file.
         policy: the trusted keys and threshold; None trusts nobody (validity is still checked).
-        workers: hashing threads for a path source; default min(2, CPUs).
+        workers: hashing threads for a path source; default one per CPU, up to 8.
 
     Raises:
         UsageError: the path does not exist or cannot be opened.
