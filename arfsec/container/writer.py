@@ -241,11 +241,6 @@ class ZipWriter:
                                       info.size, info.offset, is_dir), key, info.name)
         return writer
 
-    @property
-    def offset(self) -> int:
-        """Where the next local header goes (the size of the archive so far)."""
-        return self._offset
-
     def close(self) -> None:
         """Write the central directory and end records (ZIP64 ones when needed)."""
         if self._closed:
