@@ -263,11 +263,8 @@ def recover(
     """Restore the last complete state of a package from the rollback journal an interrupted
     in-place signing left next to it (a no-op when there is none)."""
     from arfsec.container import recover as recover_package
-    from arfsec.errors import UsageError
 
     with errors_handled(as_json):
-        if not path.is_file():
-            raise UsageError(f"{path} does not exist")
         result = recover_package(path)
     if as_json:
         emit_json({"ok": True, **result.to_dict()})

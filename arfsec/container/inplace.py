@@ -193,6 +193,7 @@ def recover(path: str | os.PathLike[str]) -> Recovery:
     incomplete journal (the package was not touched yet). A no-op without a journal.
 
     Raises:
+        UsageError: `path` is not a file.
         PackageBusy: a writer still holds the lock (the journal is not stale).
         InterruptedWrite: the journal belongs to another file (device or inode differ), or is
             not a private regular file of the package's owner; nothing is changed and both
@@ -200,13 +201,12 @@ def recover(path: str | os.PathLike[str]) -> Recovery:
     """
     p = Path(path)
     journal = journal_path(p)
+    if not p.is_file():
+        raise UsageError(f"{p} is not a file" + (f" (its journal {journal} exists: move it away)"
+                                                 if journal.exists() else ""))
     if not journal.exists():
         return Recovery(p, "none")
-    try:
-        f = open(p, "r+b", buffering=0)  # noqa: SIM115 (entered below)
-    except FileNotFoundError:
-        raise UsageError(f"{p} does not exist (its journal {journal} does: move it away)") from None
-    with f, locked(f, p, recovering=True):
+    with open(p, "r+b", buffering=0) as f, locked(f, p, recovering=True):
         _check_journal_owner(journal, os.fstat(f.fileno()))
         record = _read_journal(journal)
         if record is None:

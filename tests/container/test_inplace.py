@@ -10,7 +10,7 @@ import pytest
 
 from arfsec.container import ZipReader, inplace, recover
 from arfsec.container.inplace import JOURNAL_SUFFIX, check_no_journal, journal_path, locked, replace_tail
-from arfsec.errors import InterruptedWrite, PackageBusy
+from arfsec.errors import InterruptedWrite, PackageBusy, UsageError
 
 BODY = bytes(range(256)) * 40
 OLD_TAIL = b"old tail: central directory and end records"
@@ -76,9 +76,14 @@ def test_a_failed_rollback_leaves_the_journal_and_recover_finishes_it(
     assert not journal_path(target).exists()
 
 
-def test_recover_without_a_journal_does_nothing(target: Path) -> None:
+def test_recover_without_a_journal_does_nothing(target: Path, tmp_path: Path) -> None:
     assert recover(target).action == "none"
     assert target.read_bytes() == BODY + OLD_TAIL
+    with pytest.raises(UsageError, match="not a file"):
+        recover(tmp_path / "missing.arf")
+    journal_path(tmp_path / "gone.arf").write_bytes(b"")
+    with pytest.raises(UsageError, match="move it away"):
+        recover(tmp_path / "gone.arf")
 
 
 def _journal_bytes(target: Path, monkeypatch: pytest.MonkeyPatch) -> bytes:
