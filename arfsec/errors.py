@@ -173,8 +173,8 @@ class UsageError(ArfError):
 
 
 class PackageBusy(UsageError):
-    """Another process holds the package's write lock (it is signing it in place): try again
-    when it has finished, rather than race it."""
+    """Another arfsec process holds the package's write lock (signing, protecting or otherwise
+    rewriting it): try again when it has finished, rather than race it."""
 
     code = "package_busy"
 
