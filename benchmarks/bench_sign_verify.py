@@ -166,9 +166,11 @@ def main() -> None:
     print(f"\nbest of {args.repeat} runs (copy: {len(runs['copy'])}); all runs (s): {spread}; "
           f"baselines (s): {[round(b, 2) for b in bases]}")
     print(f"interpreter with imports, before the work: {best['verify']['import_mib']:.0f} MiB RSS")
-    print(f"targets (issue 5, for 1 GiB; smaller packages pay fixed costs, about 25 ms per operation for the "
-          f"document): sign then verify <= 1.25x sha256 ({'met' if sign_verify <= 1.25 * base else 'NOT met'}: "
-          f"{sign_verify / base:.2f}x), peak < 100 MiB ({'met' if peak < 100 else 'NOT met'}: {peak:.0f})")
+    ratio_met = "met" if sign_verify <= 1.25 * base else "NOT met"
+    print("targets (issue 5, set for 1 GiB: smaller packages pay per-operation costs that do not shrink with "
+          "them, the document, threads and fsyncs):")
+    print(f"  sign then verify <= 1.25x sha256 ({ratio_met}: {sign_verify / base:.2f}x), "
+          f"peak < 100 MiB ({'met' if peak < 100 else 'NOT met'}: {peak:.0f})")
 
 
 def crc_implementation() -> str:
