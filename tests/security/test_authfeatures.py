@@ -94,7 +94,7 @@ def test_wrong_key_hpke_is_decryption_error(featured: Path) -> None:
 def test_b1_wrong_info_is_refused_before_decrypting(featured: Path) -> None:
     edit_features(featured, lambda f, _: f["faceFeatures"].__setitem__(
         "info", f["faceFeatures"]["info"].replace("faceFeatures", "faceFeatures2")))
-    refused(featured, FeatureBindingMismatch)
+    assert "faceFeatures" in str(refused(featured, FeatureBindingMismatch))
 
 
 def test_b2_swapped_face_and_voice_are_refused(featured: Path) -> None:
@@ -102,8 +102,8 @@ def test_b2_swapped_face_and_voice_are_refused(featured: Path) -> None:
         f["faceFeatures"], f["voiceFeatures"] = f["voiceFeatures"], f["faceFeatures"]
 
     edit_features(featured, swap)
-    refused(featured, FeatureBindingMismatch, face=FACE)
-    refused(featured, FeatureBindingMismatch, voice=VOICE)
+    assert "faceFeatures" in str(refused(featured, FeatureBindingMismatch, face=FACE))
+    assert "voiceFeatures" in str(refused(featured, FeatureBindingMismatch, voice=VOICE))
 
 
 def test_b2_swap_in_a_signed_package_fails_the_signature_first(signed: Path) -> None:
