@@ -40,6 +40,10 @@ _EXPORTS: dict[str, str] = {
     "validate_package": "arfsec.validate",
     "SampleOptions": "arfsec.sample.build",
     "generate_sample": "arfsec.sample.build",
+    "VerifiedPackage": "arfsec.security.verified",
+    "open_verified": "arfsec.security.verified",
+    "PartialResult": "arfsec.security.partial",
+    "extract_partial": "arfsec.security.partial",
 }
 
 __all__ = [
@@ -53,13 +57,17 @@ __all__ = [
     "Limits",
     "MalformedError",
     "Package",
+    "PartialResult",
     "Problem",
     "SampleOptions",
     "UsageError",
     "ValidationReport",
+    "VerifiedPackage",
     "__version__",
     "build_package",
+    "extract_partial",
     "generate_sample",
+    "open_verified",
     "pack_directory",
     "parse_document",
     "serialize_document",
@@ -77,4 +85,6 @@ if TYPE_CHECKING:
     from arfsec.model import Document, DocumentIndex, parse_document, serialize_document
     from arfsec.package import Package, build_package, pack_directory
     from arfsec.sample.build import SampleOptions, generate_sample
+    from arfsec.security.partial import PartialResult, extract_partial
+    from arfsec.security.verified import VerifiedPackage, open_verified
     from arfsec.validate import ValidationReport, validate_package

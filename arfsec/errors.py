@@ -35,6 +35,7 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   ├── SignatureInvalid           a signature does not verify, or none could be (.keyid)
 │   ├── DuplicateSignature         one key signs the envelope twice (.keyid)
 │   ├── ManifestNotCanonical       payload bytes are not their own RFC 8785 form (or not I-JSON)
+│   ├── EnvelopeNotCanonical       envelope bytes are not their canonical serialisation (.offset)
 │   ├── ManifestInvalid            wrong `_type`, missing or unknown members, bad values (.field)
 │   ├── AvatarMismatch             manifest avatarId is not the document's metadata.id
 │   ├── EntrySetMismatch           container entries differ from the manifest's (.entry)
@@ -89,6 +90,7 @@ __all__ = [
     "EntryNotFound",
     "EntrySetMismatch",
     "EnvelopeMalformed",
+    "EnvelopeNotCanonical",
     "FeatureBindingMismatch",
     "FetchFailed",
     "FetchTimeout",
@@ -423,6 +425,13 @@ class ManifestNotCanonical(VerificationError):
     """One spelling per manifest: the signed bytes must equal their RFC 8785 form."""
 
     code = "manifest_not_canonical"
+
+
+class EnvelopeNotCanonical(VerificationError):
+    """One spelling per envelope: its bytes must equal the canonical serialisation (no
+    whitespace, member order, unknown members or key hints other than the key's own JWK)."""
+
+    code = "envelope_not_canonical"
 
 
 class ManifestInvalid(VerificationError):

@@ -2,12 +2,12 @@
 
 `arf protect PKG --items SELECTOR --recipient KEY...` encrypts data items (ARF.md section 5)
 and wraps their content keys to each recipient's X25519 key; KEY is a keystore name or a
-PEM/JWK public key file. The package signature, if any, is removed (it covered the clear
-bytes): sign afterwards, so the signature covers the encrypted bytes. `arf unprotect` and
-`arf grant export` take the keys you hold: your keystore X25519 key (`--key`, unwrapping the
-package's `wrappedKeys`) or a grant file (`--grant`). Passphrases come from
-`--passphrase-file`, `$ARFSEC_PASSPHRASE` or a prompt, never from an argument. Keys are
-never printed; kids (public) are.
+PEM/JWK public key file given by a path holding a `/` (a bare name is never a file). The
+package signature, if any, is removed (it covered the clear bytes): sign afterwards, so the
+signature covers the encrypted bytes. `arf unprotect` and `arf grant export` take the keys
+you hold: your keystore X25519 key (`--key`, unwrapping the package's `wrappedKeys`) or a
+grant file (`--grant`). Passphrases come from `--passphrase-file`, `$ARFSEC_PASSPHRASE` or a
+prompt, never from an argument. Keys are never printed; kids (public) are.
 
 Exit codes: 0 done, 1 malformed input, 2 usage or keystore problem, 4 a record or wrapped key
 that does not decrypt, 5 no key held for a protected item (`NotLicensed`).
@@ -58,17 +58,11 @@ def _passphrase(file: Path | None, *, prompt: str = "Passphrase", confirm: bool 
 
 
 def _recipient(value: str) -> PublicKey:
-    """A keystore name, or a PEM/JWK public key file; it must be X25519."""
-    from arfsec.security.keys import load_public_key
-    from arfsec.security.keystore import Keystore
+    """A keystore name, or a PEM/JWK public key file given by a path holding a '/' (a bare
+    name is never read as a file: `arfsec.security.keyref`); it must be X25519."""
+    from arfsec.security.keyref import public_key_ref
 
-    path = Path(value)
-    if path.is_file():
-        key = load_public_key(path.read_bytes()[: 1 << 17])
-    elif "/" in value or value.endswith((".pem", ".jwk", ".json")):
-        raise UsageError(f"{value} does not exist")
-    else:
-        key = Keystore().public_key(value)
+    key = public_key_ref(value)[0]
     if key.type != "x25519":
         raise UsageError(f"--recipient {value} is a {key.type} key; content keys are wrapped to X25519 keys "
                          "(arf keys generate NAME --type x25519)")
@@ -110,7 +104,7 @@ def protect(
                               "textureSet:0) or a LOD (lod:high_quality = its items no other LOD uses); "
                               "comma-separated terms are a union."),
     recipient: list[str] = typer.Option([], "--recipient", help="X25519 public key to wrap the content keys to: "
-                                        "keystore name or PEM/JWK file. Repeatable."),
+                                        "keystore name, or a PEM/JWK file by a path holding a '/'. Repeatable."),
     key_uri: str | None = typer.Option(None, "--key-uri", help="https:// licence endpoint that releases the keys "
                                        "online (recorded as keyUri)."),
     group: bool = typer.Option(False, "--group", help="One content key for all selected items (default: one each)."),

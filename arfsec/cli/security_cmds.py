@@ -28,8 +28,11 @@ JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout
 PASSPHRASE_OPT = typer.Option(
     None, "--passphrase-file", help="Read the key passphrase from this file (else $ARFSEC_PASSPHRASE, else a prompt)."
 )
-_URI_PREFIXES = ("did:key:", "file:", "https:", "http:")
 _MAX_NPY = 4 << 20
+TRUST_OPT = typer.Option([], "--trust", help="Trusted public key: a keystore name, a path holding a '/' "
+                         "(./alice.pem), or a did:key:/file:/https: URI (pinned). A bare name is never read as a "
+                         "file. Repeatable.")
+TRUST_FILE_OPT = typer.Option([], "--trust-file", help="Trusted public key file (PEM/JWK). Repeatable.")
 
 keys_app = typer.Typer(help="Manage signing (ed25519, p256) and encryption (x25519) keys.", no_args_is_help=True)
 auth_app = typer.Typer(help="Encrypted face/voice features and the user association check.", no_args_is_help=True)
@@ -68,34 +71,25 @@ def _private_key(name: str, passphrase_file: Path | None) -> PrivateKey:
 
 
 def _public_key_arg(value: str) -> tuple[PublicKey, str | None]:
-    """A key given as a URI (resolved and pinned), a PEM/JWK file, or a keystore name.
+    """A key given as a URI (resolved and pinned), a path (it holds a `/`), or a keystore
+    name: names are never looked up as files (`arfsec.security.keyref`)."""
+    from arfsec.security.keyref import public_key_ref
 
-    Returns the key and the URI it was named by (None when not given as a URI).
-    """
-    from arfsec.security.keys import load_public_key
-    from arfsec.security.keystore import Keystore
-    from arfsec.security.keyuri import KeyResolver
-
-    if value.startswith(_URI_PREFIXES):
-        return KeyResolver().resolve(value).key, value
-    path = Path(value)
-    if path.is_file():
-        return load_public_key(path.read_bytes()[: 1 << 17]), None
-    if "/" in value or value.endswith((".pem", ".jwk", ".json")):
-        raise UsageError(f"{value} does not exist")
-    return Keystore().public_key(value), None
+    return public_key_ref(value)
 
 
-def _trust_policy(trust: list[str], trust_store: Path | None, threshold: int) -> TrustPolicy:
+def _trust_policy(trust: list[str], trust_store: Path | None, threshold: int,
+                  trust_files: list[Path] | None = None) -> TrustPolicy:
+    from arfsec.security.keyref import public_key_file
     from arfsec.security.keystore import arfsec_home
     from arfsec.security.trust import TrustPolicy
 
-    keys = [_public_key_arg(t)[0] for t in trust]
+    keys = [_public_key_arg(t)[0] for t in trust] + [public_key_file(p) for p in trust_files or []]
     try:
         if trust_store is not None:
             return TrustPolicy.from_directory(trust_store, threshold=threshold, extra=keys)
         default = arfsec_home() / "trust"
-        if not trust and default.is_dir():
+        if not keys and default.is_dir():
             return TrustPolicy.from_directory(default, threshold=threshold)
         return TrustPolicy(keys, threshold)
     except ValueError as e:
@@ -235,16 +229,20 @@ def sign(
 
 def verify(
     path: Path = typer.Argument(..., help="Package to verify."),
-    trust: list[str] = typer.Option([], "--trust", help="Trusted public key: PEM/JWK file, keystore name, or "
-                                    "did:key:/file:/https: URI (pinned). Repeatable."),
+    trust: list[str] = TRUST_OPT,
+    trust_files: list[Path] = TRUST_FILE_OPT,
     trust_store: Path | None = typer.Option(None, "--trust-store", help="Directory of trusted public keys "
                                             "(default $ARFSEC_HOME/trust when no --trust is given)."),
     threshold: int = typer.Option(1, "--threshold", min=1, help="At least N distinct trusted keys must have signed."),
     entry: str | None = typer.Option(None, "--entry", help="Verify only this entry (partial access)."),
+    complete: bool = typer.Option(False, "--complete", help="Refuse a partial package (one holding only some of "
+                                  "the signed entries, as `arf pull --lod` writes)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Verify container, signatures, manifest and every entry; report validity and trust apart.
 
+    A partial package (a subset of the signed entries under the same envelope) is reported as
+    valid and partial, with the entries it lacks; never as complete (`--complete` refuses it).
     Exit 0 verified and trusted, 3 valid but untrusted, 4 invalid, 1 malformed, 2 usage.
     """
     from arfsec.security.verify import check_package, verify_entry
@@ -252,7 +250,7 @@ def verify(
     with errors_handled(as_json):
         if not path.exists():
             raise UsageError(f"{path} does not exist")
-        policy = _trust_policy(trust, trust_store, threshold)
+        policy = _trust_policy(trust, trust_store, threshold, trust_files)
         if entry is not None:
             verified = verify_entry(path, entry, policy=policy)
             if as_json:
@@ -263,7 +261,7 @@ def verify(
                 _say(f"{path}: entry {entry} verified and trusted ({len(verified.data)} bytes)")
             return
         with progress("verifying", not as_json):
-            result = check_package(path, policy=policy)
+            result = check_package(path, policy=policy, complete=complete)
     if as_json:
         emit_json({"ok": bool(result), "path": str(path), **result.to_dict()})
     else:
@@ -280,6 +278,10 @@ def _render_verify(path: Path, result: Any) -> None:
         _say(f"  package {m.name} {m.version}, avatar {m.avatar_id}, signed {m.created}")
     if result.valid:
         _say(f"  {result.entries_checked} entries match the signed manifest")
+    if result.partial:
+        shown = ", ".join(result.missing[:5]) + (f", ... ({len(result.missing)} in all)"
+                                                 if len(result.missing) > 5 else "")
+        _say(f"  [yellow]PARTIAL[/]: {len(result.missing)} signed entries are not in this copy: {shown}")
     for s in result.signatures:
         state = "trusted" if s.trusted else (s.reason or s.status)
         _say(f"  signature {s.keyid} ({s.key_type or '?'}): {state}")
@@ -296,8 +298,8 @@ def auth_set(
     path: Path = typer.Argument(..., help="Package to update (re-written atomically)."),
     face: Path | None = typer.Option(None, "--face", help="Face feature vector (.npy, 1-D)."),
     voice: Path | None = typer.Option(None, "--voice", help="Voice feature vector (.npy, 1-D)."),
-    recipient: str = typer.Option(..., "--recipient", help="Verifier's X25519 key: keystore name, PEM/JWK file, "
-                                  "or did:key:/file:/https: URI (recorded as publicKeyUri)."),
+    recipient: str = typer.Option(..., "--recipient", help="Verifier's X25519 key: keystore name, a path holding a "
+                                  "'/' (PEM/JWK), or did:key:/file:/https: URI (recorded as publicKeyUri)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Seal face/voice templates to the verifier's key with HPKE. Removes an existing
@@ -343,7 +345,8 @@ def auth_check(
     key: str = typer.Option(..., "--key", help="Keystore X25519 key the templates are sealed to."),
     face_threshold: float = typer.Option(0.80, "--face-threshold", help="Cosine similarity needed (face)."),
     voice_threshold: float = typer.Option(0.75, "--voice-threshold", help="Cosine similarity needed (voice)."),
-    trust: list[str] = typer.Option([], "--trust", help="Verify the package signature first against this key."),
+    trust: list[str] = TRUST_OPT,
+    trust_files: list[Path] = TRUST_FILE_OPT,
     trust_store: Path | None = typer.Option(None, "--trust-store", help="Verify against this trust store first."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -360,7 +363,7 @@ def auth_check(
             raise UsageError("give --face and/or --voice")
         if not path.exists():
             raise UsageError(f"{path} does not exist")
-        policy = _trust_policy(trust, trust_store, 1) if (trust or trust_store) else None
+        policy = _trust_policy(trust, trust_store, 1, trust_files) if (trust or trust_files or trust_store) else None
         face_vec = _load_vector(face, "face") if face else None
         voice_vec = _load_vector(voice, "voice") if voice else None
         vectors = [v for v in (face_vec, voice_vec) if v is not None]

@@ -57,6 +57,10 @@ _EXPORTS: dict[str, str] = {
     "check_package": "arfsec.security.verify",
     "verify_entry": "arfsec.security.verify",
     "verify_package": "arfsec.security.verify",
+    "VerifiedPackage": "arfsec.security.verified",
+    "open_verified": "arfsec.security.verified",
+    "PartialResult": "arfsec.security.partial",
+    "extract_partial": "arfsec.security.partial",
 }
 
 __all__ = [
@@ -70,6 +74,7 @@ __all__ = [
     "KeyRing",
     "Keystore",
     "Manifest",
+    "PartialResult",
     "PrivateKey",
     "ProtectResult",
     "PublicKey",
@@ -79,12 +84,15 @@ __all__ = [
     "TrustPolicy",
     "VerificationResult",
     "VerifiedEntry",
+    "VerifiedPackage",
     "arfsec_home",
     "check_package",
     "check_user_association",
     "did_key_from_public",
+    "extract_partial",
     "load_public_key",
     "open_protected_item",
+    "open_verified",
     "protect_package",
     "public_from_did_key",
     "read_grant",
@@ -121,9 +129,11 @@ if TYPE_CHECKING:
         select_items,
         unprotect_package,
     )
+    from arfsec.security.partial import PartialResult, extract_partial
     from arfsec.security.protect import SCHEME
     from arfsec.security.sign import SignResult, sign_package
     from arfsec.security.trust import TrustPolicy
+    from arfsec.security.verified import VerifiedPackage, open_verified
     from arfsec.security.verify import (
         VerificationResult,
         VerifiedEntry,

@@ -3,10 +3,10 @@
 Hashing is the cost of verification (PERF.md section 5: about 1.1 GB/s per core, and hashlib
 and the CRC release the GIL), so entries are spread over `workers` threads (one per CPU, up
 to 8; two on the machine the benchmarks ran on). Each thread owns a
-`ZipReader` on its own file handle (the reader has one file position and is not thread-safe).
-Extra handles are opened by path and accepted only if they are the same file (device, inode,
-size, modification time) with the same central directory as the primary reader; otherwise the
-work stays on the primary reader alone. Memory is bounded: one 1 MiB chunk per thread.
+`ZipReader` with its own file position (the reader has one and is not thread-safe) over the
+one descriptor the caller opened: positional reads (`PositionalFile`), never a second open
+by name, and the central directory each extra reader parses must equal the primary's.
+Memory is bounded: one 1 MiB chunk per thread.
 
 @private: used by `sign` and `verify`.
 """
@@ -15,18 +15,21 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import os
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO, cast
 
 from arfsec.container import ZipReader
 from arfsec.errors import ContainerError
 from arfsec.limits import Limits
 
-__all__ = ["Digest", "FileIdentity", "ReaderPool", "digest_entries"]
+if TYPE_CHECKING:
+    from _typeshed import WriteableBuffer
+
+__all__ = ["Digest", "FileIdentity", "PositionalFile", "ReaderPool", "digest_entries"]
 
 _CHUNK = 1 << 20
 
@@ -52,21 +55,76 @@ class FileIdentity:
         return cls(st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
 
 
-class ReaderPool(contextlib.AbstractContextManager["ReaderPool"]):
-    """The primary reader plus up to `workers - 1` extra readers on the same file."""
+class PositionalFile(io.RawIOBase):
+    """A read-only view of an open descriptor with its own position (`os.preadv`).
 
-    def __init__(self, primary: ZipReader, path: Path | None, fileobj: BinaryIO | None, workers: int,
-                 limits: Limits) -> None:
+    Several of them share one descriptor without sharing a file offset, so each hashing
+    thread gets its own reader on the very file that was opened and checked, never a second
+    open by name (which a rename between the two opens would turn into another file).
+    """
+
+    def __init__(self, fd: int) -> None:
+        super().__init__()
+        self._fd = fd
+        self._pos = 0
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def tell(self) -> int:
+        return self._pos
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        if whence == io.SEEK_SET:
+            pos = offset
+        elif whence == io.SEEK_CUR:
+            pos = self._pos + offset
+        else:
+            pos = os.fstat(self._fd).st_size + offset
+        if pos < 0:
+            raise ValueError("negative seek position")
+        self._pos = pos
+        return pos
+
+    def readinto(self, buffer: WriteableBuffer) -> int:
+        view = memoryview(buffer).cast("B")
+        n = os.preadv(self._fd, [view], self._pos) if _HAVE_PREADV else _pread_into(self._fd, view, self._pos)
+        self._pos += n
+        return n
+
+
+_HAVE_PREADV = hasattr(os, "preadv")
+
+
+def _pread_into(fd: int, view: memoryview, pos: int) -> int:  # pragma: no cover (no preadv: macOS < 11)
+    data = os.pread(fd, len(view), pos)
+    view[: len(data)] = data
+    return len(data)
+
+
+class ReaderPool(contextlib.AbstractContextManager["ReaderPool"]):
+    """The primary reader plus up to `workers - 1` extra readers on the same open file.
+
+    The extra readers read the primary's descriptor with their own positions
+    (`PositionalFile`): the package is opened once, by the caller, and never again by name.
+    """
+
+    def __init__(self, primary: ZipReader, fileobj: BinaryIO | None, workers: int, limits: Limits) -> None:
         self.readers = [primary]
         self._stack = contextlib.ExitStack()
-        if path is None or fileobj is None or workers <= 1:
+        fileno = getattr(fileobj, "fileno", None)
+        if fileobj is None or workers <= 1 or not callable(fileno) or not hasattr(os, "pread"):
             return
-        identity = FileIdentity.of(fileobj)
+        try:
+            fd = fileno()
+        except (OSError, ValueError):
+            return
         for _ in range(workers - 1):
-            f = self._stack.enter_context(open(path, "rb", buffering=0))  # noqa: SIM115 (closed by the stack)
-            if FileIdentity.of(f) != identity:
-                break  # the path now names another file: stay on the primary handle
-            reader = self._stack.enter_context(ZipReader(f, limits=limits))
+            f = self._stack.enter_context(PositionalFile(fd))
+            reader = self._stack.enter_context(ZipReader(cast(BinaryIO, f), limits=limits))
             if reader.entries != primary.entries or reader.central_directory != primary.central_directory:
                 raise ContainerError("the package changed while it was being read")
             self.readers.append(reader)

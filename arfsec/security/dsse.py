@@ -7,8 +7,9 @@ section 0, rule 3). This module parses and writes envelopes; it decides nothing 
 Each signature is `{keyid, sig}` and may carry a DSSE signature extension holding the signer's
 public key as a JWK: `"extension": {"kind": KEY_HINT_KIND, "ext": {...jwk...}}`. The hint is
 unauthenticated: it lets anyone check that the signature is *valid* (the key id must be the
-hint's own SHA-256), never that it is *trusted*, which only a key the verifier already holds
-can make it. When the verifier holds the key, the hint is not used at all.
+hint's own SHA-256, and the hint exactly the key's JWK with `kid` the key id), never that it
+is *trusted*, which only a key the verifier already holds can make it. When the verifier
+holds the key, the hint is not used at all.
 
 Example:
 
@@ -88,7 +89,8 @@ class Envelope:
     signatures: tuple[Signature, ...]
 
     def to_json(self) -> bytes:
-        """Envelope bytes as arfsec writes them (stable member order, ASCII, no whitespace)."""
+        """The canonical envelope bytes (stable member order, ASCII, no whitespace): the only
+        spelling verification accepts (`verify_core`)."""
         obj = {
             "payload": base64.b64encode(self.payload).decode("ascii"),
             "payloadType": self.payload_type,
@@ -164,4 +166,9 @@ def _key_hint(ext: object, keyid: str, where: str) -> PublicKey | None:
         raise EnvelopeMalformed(f"key hint is not a public key: {e.message}", field=f"{where}.extension") from None
     if hint.keyid != keyid:
         raise EnvelopeMalformed("key hint does not hash to the signature's keyid", field=f"{where}.extension")
+    # The hint is exactly the key's own JWK, `kid` included: any other spelling (a changed
+    # `kid`, an extra member) is another file with the same signature (SECURITY.md 10 A13).
+    if ext["ext"] != hint.to_jwk():
+        raise EnvelopeMalformed("key hint is not exactly the key's JWK (its kid must be the keyid, with no other "
+                                "members)", field=f"{where}.extension.ext")
     return hint

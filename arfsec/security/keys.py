@@ -52,6 +52,7 @@ KEY_TYPES: tuple[KeyType, ...] = get_args(KeyType)
 SIGNING_TYPES: tuple[KeyType, ...] = ("ed25519", "p256")
 
 _P256_ORDER = 0xFFFFFFFF00000000FFFFFFFFFFFFFFFFBCE6FAADA7179E84F3B9CAC2FC632551
+_P256_HALF_ORDER = _P256_ORDER // 2  # low-s bound (BIP 62, as libsecp256k1 and sigstore-go enforce)
 _RAW_PUBLIC_SIZE = {"ed25519": 32, "x25519": 32, "p256": 65}
 # JWK (RFC 8037 for OKP, RFC 7518 for EC) members per key type, and the `alg` values we accept.
 _JWK_CURVE = {"ed25519": ("OKP", "Ed25519"), "x25519": ("OKP", "X25519"), "p256": ("EC", "P-256")}
@@ -202,7 +203,9 @@ class PublicKey:
             if len(signature) != 64:
                 return False
             r, s = int.from_bytes(signature[:32], "big"), int.from_bytes(signature[32:], "big")
-            if not (0 < r < _P256_ORDER and 0 < s < _P256_ORDER):
+            # Low-s only: (r, n - s) verifies too, so accepting both would let anyone change
+            # the signed file without the key (SECURITY.md: no byte changes unnoticed).
+            if not (0 < r < _P256_ORDER and 0 < s <= _P256_HALF_ORDER):
                 return False
             try:
                 self._obj.verify(encode_dss_signature(r, s), message, ec.ECDSA(hashes.SHA256()))
@@ -331,6 +334,8 @@ class PrivateKey:
             return self._obj.sign(message)
         if isinstance(self._obj, ec.EllipticCurvePrivateKey):
             r, s = decode_dss_signature(self._obj.sign(message, ec.ECDSA(hashes.SHA256())))
+            if s > _P256_HALF_ORDER:  # the low-s twin: the one form verification accepts
+                s = _P256_ORDER - s
             return r.to_bytes(32, "big") + s.to_bytes(32, "big")
         raise UnknownAlgorithm(f"{self.type} keys cannot sign (X25519 is for encryption)", keyid=self.keyid)
 

@@ -58,7 +58,7 @@ from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE, Envelope, Signatur
 from arfsec.security.keys import PrivateKey
 from arfsec.security.manifest import DOCUMENT_PATH, EntryDigest, Manifest, validate_package_id
 from arfsec.security.trust import TrustPolicy
-from arfsec.security.verify import _Verification
+from arfsec.security.verify import verify_reader
 
 __all__ = ["SignResult", "rewrite_package", "sign_package"]
 
@@ -229,7 +229,7 @@ def _build_manifest(reader: ZipReader, path: Path, f: BinaryIO, name: str, versi
     if not isinstance(avatar_id, str) or not avatar_id:
         raise UsageError("metadata.id must be a non-empty string to sign (a UUID is canonical)")
     others = [n for n in names if n not in (DOCUMENT_PATH, ENVELOPE_PATH)]
-    with ReaderPool(reader, path, f, workers, limits) as pool:
+    with ReaderPool(reader, f, workers, limits) as pool:
         digests = digest_entries(pool.readers, others)
     doc_digest = digest_bytes(document)
     return Manifest.build(
@@ -242,11 +242,10 @@ def _countersign_base(reader: ZipReader, path: Path, f: BinaryIO, key: PrivateKe
     """The existing envelope, after verifying it and every entry against it (nobody trusted)."""
     from arfsec.security.dsse import parse_envelope
 
-    run = _Verification(TrustPolicy(), limits)
     # A VerificationError here means the package changed since it was signed: the caller
-    # decides (sign with replace=True) after finding out why; nothing is countersigned.
-    run.run(reader, path, f, workers)
-    manifest = run.result.manifest
+    # decides (sign with replace=True) after finding out why; nothing is countersigned. A
+    # partial package is never countersigned: a signature must cover what it was given.
+    manifest = verify_reader(reader, TrustPolicy(), fileobj=f, limits=limits, workers=workers).manifest
     assert manifest is not None
     if (name is not None and name != manifest.name) or (version is not None and version != manifest.version):
         raise UsageError(f"the package is signed as {manifest.name} {manifest.version}; a countersignature "

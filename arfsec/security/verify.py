@@ -24,12 +24,22 @@ The steps, in order; each refuses with its own error and nothing after it runs:
    from another package, 10 B3: `AvatarMismatch`).
 10. **Trust** (10 A6): valid signatures by distinct trusted keys must reach the threshold.
 
-Steps 2 to 6 take bytes and return values (`verify_envelope_bytes`): no I/O, so they are
-tested straight from bytes. `check_package` is the report (returns a `VerificationResult`);
-`verify_package` is the gate (raises). `verify_entry` checks one entry without the rest
-(partial access): steps 2 to 7 from the central directory and the envelope, step 8 for that
-entry only; it proves the signer vouches for these bytes as that entry, not that the rest of
-the container is intact.
+Every check lives in `arfsec.security.verify_core`, which does no I/O (python-tuf's
+`trusted_metadata_set`); this module is the driver that reads (its `updater`): it opens the
+source once, asks the reader for bytes and container facts, and feeds the core in order. The
+envelope must also be byte-identical to its canonical serialisation (step 2,
+`EnvelopeNotCanonical`), and P-256 signatures low-s (step 4).
+
+A *partial* package holds `arf.json`, the envelope and a subset of the signed entries (what
+`arfsec.extract_partial` writes for one LOD): step 7 accepts it as valid and reports the
+entries it lacks (`VerificationResult.partial`, `.missing`); it is never reported complete,
+and `complete=True` (`arf verify --complete`) refuses it with `MissingEntry`.
+
+`check_package` is the report (returns a `VerificationResult`); `verify_package` is the gate
+(raises; complete packages only unless told otherwise); `verify_reader` runs the steps on a
+reader the caller opened (signing's countersignature check). `verify_entry` checks one
+entry without the rest. For using what was verified, `arfsec.security.verified` gives a
+handle whose every read is checked against the manifest.
 
 Example:
 
@@ -41,77 +51,63 @@ Example:
 
 from __future__ import annotations
 
-import hmac
 import logging
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Literal
+from typing import Any, BinaryIO
 
 from arfsec.container import ZipReader
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import (
     ArfError,
-    AvatarMismatch,
-    ContainerNotCanonical,
-    DuplicateEntry,
-    HashMismatch,
     MalformedError,
-    MissingEntry,
     NotSigned,
-    SignatureInvalid,
     SizeMismatch,
     UnexpectedEntry,
-    UnknownAlgorithm,
-    UnknownPayloadType,
     UntrustedSigner,
     UsageError,
     VerificationError,
 )
 from arfsec.limits import DEFAULT_LIMITS, Limits
-from arfsec.security._hashing import Digest, ReaderPool, default_workers, digest_entries
+from arfsec.security._hashing import ReaderPool, default_workers, digest_entries
 from arfsec.security._package_io import digest_bytes, read_document, read_envelope, signed_avatar_id
-from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE, Envelope, pae, parse_envelope
-from arfsec.security.manifest import DOCUMENT_PATH, EntryDigest, Manifest, parse_manifest
+from arfsec.security.dsse import ENVELOPE_PATH
+from arfsec.security.manifest import DOCUMENT_PATH, Manifest
 from arfsec.security.trust import TrustPolicy
+from arfsec.security.verify_core import (
+    SignatureCheck,
+    TrustDecision,
+    VerificationCore,
+    VerifiedEnvelope,
+    check_avatar,
+    check_digest,
+    verify_envelope_bytes,
+)
 
 __all__ = [
     "Reason",
     "SignatureCheck",
+    "TrustDecision",
     "VerificationResult",
     "VerifiedEntry",
     "VerifiedEnvelope",
-    "check_entry_set",
     "check_package",
+    "open_source",
     "verify_entry",
     "verify_envelope_bytes",
     "verify_package",
+    "verify_reader",
 ]
 
 logger = logging.getLogger(__name__)
 
 Source = str | os.PathLike[str] | bytes | bytearray | memoryview | BinaryIO
-SignatureStatus = Literal["valid", "unknown_key"]
 
 
 # --- results -----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class SignatureCheck:
-    """The outcome for one signature of the envelope."""
-
-    keyid: str
-    status: SignatureStatus
-    trusted: bool
-    key_type: str | None
-    reason: str | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"keyid": self.keyid, "type": self.key_type, "status": self.status, "trusted": self.trusted,
-                "reason": self.reason}
 
 
 @dataclass(frozen=True)
@@ -135,6 +131,8 @@ class VerificationResult:
     """A report: *valid* (every check passed, at least one signature verifies) apart from
     *trusted* (valid, and enough trusted keys signed). `bool(result)` is both.
 
+    `partial` is True for a valid package that holds only some of the signed entries
+    (`missing` lists the others): valid, possibly trusted, never complete.
     `error` is the exception that stopped verification, if any; `verify_package` raises it.
     """
 
@@ -145,10 +143,20 @@ class VerificationResult:
     signatures: list[SignatureCheck] = field(default_factory=list)
     reasons: list[Reason] = field(default_factory=list)
     entries_checked: int = 0
+    missing: list[str] = field(default_factory=list)
+    envelope_sha256: str | None = None
     error: ArfError | None = field(default=None, repr=False)
 
     def __bool__(self) -> bool:
         return self.valid and self.trusted
+
+    @property
+    def partial(self) -> bool:
+        return self.valid and bool(self.missing)
+
+    @property
+    def complete(self) -> bool:
+        return self.valid and not self.missing
 
     @property
     def trusted_signers(self) -> list[str]:
@@ -184,24 +192,19 @@ class VerificationResult:
             "status": self.status,
             "valid": self.valid,
             "trusted": self.trusted,
+            "complete": self.complete,
+            "partial": self.partial,
+            "missing": list(self.missing),
             "threshold": self.threshold,
             "trusted_signatures": len(self.trusted_signers),
             "package": {"name": m.name, "version": m.version} if m else None,
             "avatarId": m.avatar_id if m else None,
             "created": m.created if m else None,
+            "envelope_sha256": self.envelope_sha256,
             "entries_checked": self.entries_checked,
             "signatures": [s.to_dict() for s in self.signatures],
             "reasons": [r.to_dict() for r in self.reasons],
         }
-
-
-@dataclass(frozen=True)
-class VerifiedEnvelope:
-    """Steps 2 to 6 passed: the manifest is signed, canonical and well formed."""
-
-    envelope: Envelope
-    manifest: Manifest
-    signatures: tuple[SignatureCheck, ...]
 
 
 @dataclass(frozen=True)
@@ -214,208 +217,122 @@ class VerifiedEntry:
     signatures: tuple[SignatureCheck, ...]
 
 
-# --- steps 2 to 6: bytes in, values out (no I/O) ------------------------------------------
-
-
-def verify_envelope_bytes(raw: bytes, policy: TrustPolicy, *, limits: Limits = DEFAULT_LIMITS) -> VerifiedEnvelope:
-    """Steps 2 to 6 of the module docstring on the envelope's bytes.
-
-    Raises the step's error: `LimitExceeded`, `JsonError`, `EnvelopeMalformed`,
-    `DuplicateSignature`, `UnknownPayloadType`, `UnknownAlgorithm`, `SignatureInvalid`,
-    `ManifestNotCanonical`, `ManifestInvalid`.
-    """
-    envelope = parse_envelope(raw, limits=limits)  # step 2 (SECURITY.md 10 A12 at parse time)
-    if envelope.payload_type != PAYLOAD_TYPE:  # step 3
-        raise UnknownPayloadType(f"payloadType {envelope.payload_type[:80]!r} is not {PAYLOAD_TYPE!r}")
-    signatures = _check_signatures(envelope, policy)  # step 4, before the payload is parsed
-    manifest = parse_manifest(envelope.payload, limits=limits)  # steps 5 and 6
-    return VerifiedEnvelope(envelope, manifest, signatures)
-
-
-def _check_signatures(envelope: Envelope, policy: TrustPolicy) -> tuple[SignatureCheck, ...]:
-    message = pae(envelope.payload_type, envelope.payload)
-    checks: list[SignatureCheck] = []
-    for sig in envelope.signatures:
-        trusted_key = policy.key(sig.keyid)
-        # The pinned key decides the algorithm; the hint is only a fallback for "valid".
-        key = trusted_key or sig.key_hint
-        if key is None:
-            checks.append(SignatureCheck(sig.keyid, "unknown_key", False, None,
-                                         "no trusted key has this id and the envelope carries no key"))
-            continue
-        if not key.can_sign:
-            raise UnknownAlgorithm(f"key {sig.keyid} is a {key.type} key, which cannot sign", keyid=sig.keyid)
-        if not key.verify(sig.sig, message):
-            raise SignatureInvalid(f"signature by key {sig.keyid} does not verify", keyid=sig.keyid)
-        trusted = trusted_key is not None
-        checks.append(SignatureCheck(sig.keyid, "valid", trusted, key.type,
-                                     None if trusted else "valid, but the key is not trusted"))
-    if not any(c.status == "valid" for c in checks):
-        raise SignatureInvalid("no signature could be verified: none is by a known key")
-    return tuple(checks)
-
-
-def check_all_stored(reader: ZipReader) -> None:
-    """Step 1, last rule: a signed package stores every entry uncompressed.
-
-    DEFLATE data has bits that decode to nothing (the padding of the final byte) and many
-    encodings of the same bytes; none is covered by a content hash. `sign_package` writes
-    every entry STORED, so together with the canonical layout no byte escapes the signature.
-    """
-    for info in reader.entries:
-        if info.method != 0:
-            raise ContainerNotCanonical("a signed package must store every entry uncompressed (DEFLATE bits are "
-                                        "not covered by the signature)", entry=info.name, offset=info.offset)
-
-
-def check_entry_set(manifest: Manifest, names: list[str]) -> None:
-    """Step 7: the container's entries, less the envelope, are exactly the manifest's."""
-    listed: set[str] = set()
-    for e in manifest.all_entries():
-        if e.path in listed or e.path == ENVELOPE_PATH:
-            raise DuplicateEntry("the manifest lists an entry twice", entry=e.path)
-        listed.add(e.path)
-    previous = b""
-    for e in manifest.entries:  # canonical order; the document is not in `entries`
-        key = e.path.encode("utf-8")
-        if key <= previous and previous:
-            raise DuplicateEntry("manifest entries are not sorted by path", entry=e.path)
-        previous = key
-    present = set(names) - {ENVELOPE_PATH}
-    for e in manifest.all_entries():
-        if e.path not in present:
-            extra = sorted(present - listed)
-            raise MissingEntry("the manifest lists an entry the package does not hold", entry=e.path,
-                               unexpected=extra[:5] or None)
-    for name in names:
-        if name not in listed and name != ENVELOPE_PATH:
-            raise UnexpectedEntry("the package holds an entry the manifest does not list", entry=name)
-
-
-def check_digest(expected: EntryDigest, actual: Digest) -> None:
-    """Step 8 for one entry; the digest comparison takes constant time."""
-    if actual.size != expected.size:
-        raise SizeMismatch("entry size differs from the signed manifest", entry=expected.path,
-                           expected=expected.size, actual=actual.size)
-    if not hmac.compare_digest(actual.sha256.hex(), expected.sha256):
-        raise HashMismatch("entry bytes differ from the signed manifest (sha256)", entry=expected.path)
-
-
-def check_avatar(manifest: Manifest, document_id: object) -> None:
-    """Step 9: the signature is for this avatar (SECURITY.md 10 B3: no manifest swap-in)."""
-    if not isinstance(document_id, str) or not hmac.compare_digest(document_id.encode(), manifest.avatar_id.encode()):
-        raise AvatarMismatch(f"the manifest is for avatar {manifest.avatar_id!r}, the document's metadata.id is "
-                             f"{str(document_id)[:80]!r}", avatarId=manifest.avatar_id)
-
-
-# --- the orchestrator (I/O) ----------------------------------------------------------------
+# --- the driver (I/O) ----------------------------------------------------------------------
 
 
 @contextmanager
-def _opened(source: Source, limits: Limits) -> Iterator[tuple[ZipReader, Path | None, BinaryIO | None]]:
-    """A reader on `source`; for paths, also the path and our own handle (for extra readers)."""
+def open_source(source: Source, limits: Limits) -> Iterator[tuple[ZipReader, BinaryIO | None]]:
+    """A reader on `source`, opened once; for a path, also our own handle on it.
+
+    A path is opened here, once, and everything after (extra hashing readers included) reads
+    that descriptor: nothing is opened again by name, so a file renamed over the path
+    meanwhile is never read.
+    """
     if isinstance(source, str | os.PathLike):
         path = Path(source)
         try:
             f: BinaryIO = open(path, "rb", buffering=0)  # noqa: SIM115 (entered by the with below)
         except FileNotFoundError:
             raise UsageError(f"{path} does not exist") from None
+        except IsADirectoryError:
+            raise UsageError(f"{path} is a directory, not a package") from None
         except OSError as e:
             raise UsageError(f"cannot open {path}: {e.strerror}") from None
         with f, ZipReader(f, limits=limits) as reader:
-            yield reader, path, f
+            yield reader, f
     else:
         with ZipReader(source, limits=limits) as reader:
-            yield reader, None, None
+            yield reader, None
 
 
-class _Verification:
-    """One run of the steps; keeps what was learnt so a failure still reports it."""
+def verify_reader(reader: ZipReader, policy: TrustPolicy, *, fileobj: BinaryIO | None = None,
+                  limits: Limits = DEFAULT_LIMITS, workers: int | None = None, complete: bool = True,
+                  result: VerificationResult | None = None) -> VerificationResult:
+    """Steps 1 to 10 on an open reader; raises the first failing step's error.
 
-    def __init__(self, policy: TrustPolicy, limits: Limits) -> None:
-        self.policy = policy
-        self.limits = limits
-        self.result = VerificationResult(threshold=policy.threshold)
+    Untrusted is not an error here (the result says so). `fileobj` is the reader's own file
+    (for hashing on several threads over its descriptor); `result`, when given, is filled in
+    as the steps go, so a failure still reports what was learnt.
+    """
+    core = VerificationCore(policy, limits)
+    res = result if result is not None else VerificationResult(threshold=policy.threshold)
+    # Step 1: the container, before anything inside it is believed.
+    reader.verify_layout()
+    if ENVELOPE_PATH not in reader:  # say "unsigned" rather than "not a signed layout"
+        raise NotSigned(f"the package has no signature ({ENVELOPE_PATH})")
+    check_canonical_layout(reader)
+    core.check_container(reader.entries)
+    # Steps 2-6: envelope, payload type, signatures, canonical forms, _type.
+    verified = core.load_envelope(read_envelope(reader, limits))
+    res.manifest = verified.manifest
+    res.signatures = list(verified.signatures)
+    res.envelope_sha256 = verified.envelope_sha256
+    # Step 7 and the sizes of step 8, from the central directory.
+    names = reader.names()
+    missing = core.check_entry_set(names, {n: reader.info(n).size for n in names}, complete=complete)
+    # Step 8 for arf.json, and step 9 (parsed only now that its bytes are the signed ones).
+    core.check_document(read_document(reader, limits))
+    # Step 8: every other entry the package holds, streamed.
+    present = [e.path for e in verified.manifest.entries if e.path not in set(missing)]
+    with ReaderPool(reader, fileobj, workers or default_workers(), limits) as pool:
+        digests = digest_entries(pool.readers, present)
+    for name in present:
+        core.check_entry(name, digests[name])
+    res.entries_checked = len(present) + 1
+    res.missing = list(missing)
+    # Step 10: trust.
+    res.valid = True
+    _record_trust(res, core.decide_trust())
+    return res
 
-    def run(self, reader: ZipReader, path: Path | None, fileobj: BinaryIO | None, workers: int) -> None:
-        limits = self.limits
-        # Step 1: the container, before anything inside it is believed.
-        reader.verify_layout()
-        if ENVELOPE_PATH not in reader:  # say "unsigned" rather than "not a signed layout"
-            raise NotSigned(f"the package has no signature ({ENVELOPE_PATH})")
-        check_canonical_layout(reader)
-        check_all_stored(reader)
-        # Steps 2-6: envelope, payload type, signatures, canonical form, _type.
-        verified = verify_envelope_bytes(read_envelope(reader, limits), self.policy, limits=limits)
-        manifest = verified.manifest
-        self.result.manifest = manifest
-        self.result.signatures = list(verified.signatures)
-        # Step 7: entry set.
-        names = reader.names()
-        check_entry_set(manifest, names)
-        # Step 8: sizes from the central directory first (cheap), then every digest.
-        for e in manifest.all_entries():
-            declared = reader.info(e.path).size
-            if declared != e.size:
-                raise SizeMismatch("entry size differs from the signed manifest", entry=e.path,
-                                   expected=e.size, actual=declared)
-        document = read_document(reader, limits)
-        check_digest(manifest.document, digest_bytes(document))
-        with ReaderPool(reader, path, fileobj, workers, limits) as pool:
-            digests = digest_entries(pool.readers, [e.path for e in manifest.entries])
-        for e in manifest.entries:
-            check_digest(e, digests[e.path])
-        self.result.entries_checked = len(manifest.entries) + 1
-        # Step 9: this avatar's signature (parsed only now that its bytes are the signed ones).
-        check_avatar(manifest, signed_avatar_id(document, limits))
-        # Step 10: trust.
-        self.result.valid = True
-        self._evaluate_trust()
 
-    def _evaluate_trust(self) -> None:
-        have = len(self.result.trusted_signers)
-        self.result.trusted = have >= self.policy.threshold and bool(self.policy.keys)
-        if not self.result.trusted:
-            self.result.reasons.append(Reason("untrusted_signer",
-                                              f"{have} of the required {self.policy.threshold} signatures are by "
-                                              "trusted keys", {"trusted": have, "threshold": self.policy.threshold}))
+def _record_trust(res: VerificationResult, decision: TrustDecision) -> None:
+    res.trusted = decision.trusted
+    if not decision.trusted:
+        have = len(decision.trusted_signers)
+        res.reasons.append(Reason("untrusted_signer", f"{have} of the required {decision.threshold} signatures are "
+                                  "by trusted keys", {"trusted": have, "threshold": decision.threshold}))
 
 
 def check_package(source: Source, *, policy: TrustPolicy | None = None, limits: Limits = DEFAULT_LIMITS,
-                  workers: int | None = None) -> VerificationResult:
+                  workers: int | None = None, complete: bool = False) -> VerificationResult:
     """The report: run every step and return what was found; never raises for bad packages.
 
     Args:
-        source: a path (verified with `workers` threads), bytes, or a seekable binary file.
+        source: a path (opened once; hashed with `workers` threads over that descriptor),
+            bytes, or a seekable binary file.
         policy: the trusted keys and threshold; None trusts nobody (validity is still checked).
         workers: hashing threads for a path source; default one per CPU, up to 8.
+        complete: refuse a partial package (`MissingEntry`) instead of reporting it.
 
     Raises:
         UsageError: the path does not exist or cannot be opened.
     """
     policy = policy or TrustPolicy()
-    run = _Verification(policy, limits)
+    result = VerificationResult(threshold=policy.threshold)
     try:
-        with _opened(source, limits) as (reader, path, fileobj):
-            run.run(reader, path, fileobj, workers or default_workers())
+        with open_source(source, limits) as (reader, fileobj):
+            verify_reader(reader, policy, fileobj=fileobj, limits=limits, workers=workers, complete=complete,
+                          result=result)
     except (MalformedError, VerificationError) as e:
-        run.result.valid = run.result.trusted = False
-        run.result.error = e
-        run.result.reasons.insert(0, Reason.of(e))
+        result.valid = result.trusted = False
+        result.error = e
+        result.reasons.insert(0, Reason.of(e))
         logger.info("verification failed: %s", e.message)
-    return run.result
+    return result
 
 
 def verify_package(source: Source, *, policy: TrustPolicy | None = None, limits: Limits = DEFAULT_LIMITS,
-                   workers: int | None = None) -> Manifest:
+                   workers: int | None = None, complete: bool = True) -> Manifest:
     """The gate: return the verified manifest, or raise.
 
     Raises:
         MalformedError: the container, envelope or document is broken or hostile.
         VerificationError: the step that failed (see the module docstring);
-            `UntrustedSigner` when valid but the threshold of trusted keys is not met.
+            `UntrustedSigner` when valid but the threshold of trusted keys is not met;
+            `MissingEntry` for a partial package unless `complete=False`.
     """
-    result = check_package(source, policy=policy, limits=limits, workers=workers)
+    result = check_package(source, policy=policy, limits=limits, workers=workers, complete=complete)
     result.raise_for_status()
     assert result.manifest is not None
     return result.manifest
@@ -431,10 +348,13 @@ def verify_entry(source: Source, name: str, *, policy: TrustPolicy, limits: Limi
 
     Raises as `verify_package`, and `EntryNotFound` when the package has no such entry.
     """
-    with _opened(source, limits) as (reader, _path, _f):
-        verified = verify_envelope_bytes(read_envelope(reader, limits), policy, limits=limits)
+    core = VerificationCore(policy, limits)
+    with open_source(source, limits) as (reader, _f):
+        core.check_container(reader.entries)
+        verified = core.load_envelope(read_envelope(reader, limits))
         manifest = verified.manifest
-        check_entry_set(manifest, reader.names())
+        names = reader.names()
+        core.check_entry_set(names, {n: reader.info(n).size for n in names}, complete=False)
         expected = manifest.entry(name)
         if expected is None:
             raise UnexpectedEntry("the manifest does not list this entry", entry=name)
@@ -446,9 +366,8 @@ def verify_entry(source: Source, name: str, *, policy: TrustPolicy, limits: Limi
         if name == DOCUMENT_PATH:
             check_avatar(manifest, signed_avatar_id(data, limits))
     result = VerificationResult(threshold=policy.threshold, manifest=manifest, signatures=list(verified.signatures),
-                                valid=True, entries_checked=1)
-    run = _Verification(policy, limits)
-    run.result = result
-    run._evaluate_trust()
+                                valid=True, entries_checked=1, envelope_sha256=verified.envelope_sha256)
+    core.document_checked = True  # trust needs no document: the entry's own bytes are what is vouched for
+    _record_trust(result, core.decide_trust())
     result.raise_for_status()
     return VerifiedEntry(name, data, manifest, verified.signatures)
