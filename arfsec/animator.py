@@ -8,6 +8,9 @@ for frame in animator.play(open("smile.aau", "rb").read()):
     frame.positions          # [V, 3] float32, reused between frames: copy to keep
 ```
 
+`Animator(package, lod=...)` loads the LOD itself; given a `VerifiedPackage` (arfsec.security),
+every entry it loads is checked against the signed manifest as it is read.
+
 The seam for policy is explicit: `Animator(avatar, gate=...)` calls `gate.check(avatar)`
 before any state is built, and a gate that raises stops everything (deny by default is
 the gate's job; no gate means the caller has already decided).
@@ -34,6 +37,7 @@ from arfsec.animate.surface import TextureBlender, landmark_positions
 from arfsec.avatar import Avatar, MeshData
 from arfsec.codec.png import decode_png
 from arfsec.errors import ArfError, MalformedError, UsageError
+from arfsec.package import Package
 from arfsec.stream import (
     BlendshapeUnit,
     ConfigUnit,
@@ -72,13 +76,19 @@ class Frame:
 class Animator:
     def __init__(
         self,
-        avatar: Avatar,
+        avatar: Avatar | Package,
         *,
         mesh: str | int | None = None,
         gate: Gate | None = None,
         backend: Backend = "auto",
         textures: bool = False,
+        asset: str | int | None = None,
+        lod: str | int | None = None,
     ) -> None:
+        if isinstance(avatar, Package):
+            # A package handle (a `VerifiedPackage` when a trust policy is in force): the LOD
+            # is loaded through it, so every byte deformed is a byte that was verified.
+            avatar = Avatar.load(avatar, asset=asset, lod=lod)
         if gate is not None:
             gate.check(avatar)  # the policy seam: nothing is built for a refused consumer
         self.avatar = avatar

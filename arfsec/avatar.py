@@ -13,6 +13,11 @@ body = avatar.meshes[0]
 body.positions.shape, body.skin_joints.shape      # (V, 3), (V, 4)
 ```
 
+Given an `arfsec.security.VerifiedPackage` (a `Package` whose reader checks every entry
+against the signed manifest as it reads it), the loader reads each LOD entry exactly once and
+uses only bytes that matched; `Avatar.verified` then says so. With a trust policy, that is
+the only way to load: `Avatar.load(VerifiedPackage.open(src, policy=policy), lod=...)`.
+
 Protected items (ARF.md section 5) are decrypted on the fly when `keys` holds their kid
 (a `arfsec.security.contentkeys.KeyRing`, from a grant file or the wrapped keys); without it
 the load stops with `NotLicensed`, naming the item and the kid. The loader only calls
@@ -151,6 +156,10 @@ class Avatar:
     avatar_id: str = ""
     #: The document's metadata (licence included): what policies decide on.
     metadata: Metadata | None = None
+    #: Loaded through a verified handle (`arfsec.security.VerifiedPackage`): every entry read
+    #: matched the signed manifest; `trusted_signers` are the trusted keys that signed it.
+    verified: bool = False
+    trusted_signers: tuple[str, ...] = ()
 
     @classmethod
     def load(
@@ -179,6 +188,10 @@ class Avatar:
             raise ValueError("scale must be a positive finite number")
         if isinstance(package, Package):
             avatar = _Loader(package, influences, matrix_order, limits, keys).load(asset, lod)
+            trust = getattr(package, "trust", None)  # a VerifiedPackage (security layer) carries one
+            if trust is not None:
+                avatar.verified = True
+                avatar.trusted_signers = tuple(trust.trusted_signers)
         else:
             with Package.open(package, limits=limits) as pkg:
                 avatar = _Loader(pkg, influences, matrix_order, limits, keys).load(asset, lod)

@@ -502,8 +502,9 @@ class UntrustedSigner(VerificationError):
     exit_code = 3
 
     def diagnostics(self) -> str:
-        return (f"{self.message}. Pass the signer's public key with --trust KEY.pem (or a did:key:/https: "
-                "URI), or put it in the trust store, once you know whose key it is.")
+        return (f"{self.message}. Pass the signer's public key with --trust-file KEY.pem (or --trust "
+                "./KEY.pem, a keystore name or a did:key:/https: URI), or put it in the trust store, once you "
+                "know whose key it is.")
 
 
 class DecryptionError(ArfError):

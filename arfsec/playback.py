@@ -46,6 +46,9 @@ class AnimateRequest:
     #: Content keys for protected items (`arfsec.security.contentkeys.KeyRing`).
     keys: Any = None
     policy: PolicyCheck | None = None
+    #: A `TrustPolicy`: the package is opened only through verification, and every entry the
+    #: animation reads (tracks, the LOD, protected items) is checked against the signed manifest.
+    trust: Any = None
 
 
 @dataclass(frozen=True)
@@ -81,9 +84,19 @@ def _sequence_range(pkg: Package, uri: str, name: str) -> tuple[int, int]:
     raise UsageError(f"no sequence {name!r} for {uri} in {STREAM_INDEX}")
 
 
+def _open(req: AnimateRequest) -> Package:
+    if req.trust is None:
+        return Package.open(req.package)
+    # The security layer reads; playback only hands it the package (architecture level 5 over 4,
+    # as for protected items).
+    from arfsec.security.verified import VerifiedPackage
+
+    return VerifiedPackage.open(req.package, policy=req.trust)
+
+
 def run_animation(req: AnimateRequest) -> dict[str, Any]:
     decisions: list[dict[str, Any]] = []
-    with Package.open(req.package) as pkg:
+    with _open(req) as pkg:
         data, source = read_stream(pkg, req.stream)
         window = _sequence_range(pkg, source, req.sequence) if req.sequence else None
         lod: str | int | None = int(req.lod) if req.lod is not None and req.lod.isdigit() else req.lod

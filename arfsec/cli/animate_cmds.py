@@ -31,6 +31,11 @@ def animate(
     owner: str | None = typer.Option(None, "--owner", help="With --claims: the subject owning the avatar."),
     allow: list[str] = typer.Option([], "--allow", help="With --claims: a subject on the allow list."),
     policy: Path | None = typer.Option(None, "--policy", help="With --claims: a policy file (default: arfsec's)."),
+    trust: list[str] = typer.Option([], "--trust", help="Animate only a package signed by this key (keystore name, "
+                                    "a path holding a '/', or a key URI); every entry read is checked against the "
+                                    "signed manifest. Repeatable."),
+    trust_files: list[Path] = typer.Option([], "--trust-file", help="As --trust, a public key file. Repeatable."),
+    trust_store: Path | None = typer.Option(None, "--trust-store", help="As --trust, every key in this directory."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable summary on stdout."),
 ) -> None:
     """Decode the stream, deform the mesh frame by frame, write the frames and a summary.
@@ -50,9 +55,12 @@ def animate(
 
             keys, _ = _keys_held(package, key, grant, passphrase_file)
         policy_check = _policy(claims, access, owner, allow, policy) if claims is not None else None
+        from arfsec.cli.package_cmds import _trust
+
+        trust_policy = _trust(trust, trust_files, trust_store)
         req = AnimateRequest(package=package, stream=stream, output=output, asset=asset, lod=lod, mesh=mesh,
                              sequence=sequence, preview=preview, preview_frames=preview_frames, strict=not lenient,
-                             keys=keys, policy=policy_check)
+                             keys=keys, policy=policy_check, trust=trust_policy)
         started = time.perf_counter()
         summary = run_animation(req)
         summary["wall_seconds"] = round(time.perf_counter() - started, 3)

@@ -13,6 +13,20 @@ import typer
 from arfsec.cli._output import emit_json, err, errors_handled, human_size, out, progress
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
+TRUST_OPT = typer.Option([], "--trust", help="Use the package only through verification against this key "
+                         "(keystore name, a path holding a '/', or a key URI); every entry read is checked "
+                         "against the signed manifest. Repeatable.")
+TRUST_FILE_OPT = typer.Option([], "--trust-file", help="As --trust, a public key file (PEM/JWK). Repeatable.")
+TRUST_STORE_OPT = typer.Option(None, "--trust-store", help="As --trust, every key in this directory.")
+
+
+def _trust(trust: list[str], trust_files: list[Path], trust_store: Path | None) -> Any:
+    """The trust policy the options give, or None when none was given (unverified use)."""
+    if not (trust or trust_files or trust_store):
+        return None
+    from arfsec.cli.security_cmds import _trust_policy
+
+    return _trust_policy(trust, trust_store, 1, trust_files)
 
 
 def _summary(pkg: Any) -> dict[str, Any]:
@@ -229,13 +243,27 @@ def pack(
 def unpack(
     path: Path = typer.Argument(..., help="Package to extract."),
     output: Path = typer.Option(..., "-o", "--output", help="Directory to extract into."),
+    trust: list[str] = TRUST_OPT,
+    trust_files: list[Path] = TRUST_FILE_OPT,
+    trust_store: Path | None = TRUST_STORE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Extract every entry safely: nothing is ever written outside the target directory."""
+    """Extract every entry safely: nothing is ever written outside the target directory.
+
+    With --trust, the package is verified and each entry is written only after its bytes
+    matched the signed manifest (a mismatch removes everything written)."""
     from arfsec.container import ZipReader, safe_extract
 
-    with errors_handled(as_json), ZipReader(path) as reader, progress("extracting", not as_json):
-        written = safe_extract(reader, output)
+    with errors_handled(as_json):
+        policy = _trust(trust, trust_files, trust_store)
+        if policy is not None:
+            from arfsec.security.verified import VerifiedPackage
+
+            with VerifiedPackage.open(path, policy=policy) as vp, progress("extracting", not as_json):
+                written = safe_extract(vp.reader, output)
+        else:
+            with ZipReader(path) as reader, progress("extracting", not as_json):
+                written = safe_extract(reader, output)
     if as_json:
         emit_json({"ok": True, "output": str(output), "files": [str(p) for p in written]})
     else:
@@ -245,15 +273,30 @@ def unpack(
 def cat(
     path: str = typer.Argument(..., help="Package: a path or an http(s) URL."),
     entry: str = typer.Argument(..., help="Entry name, e.g. arf.json or meshes/body.glb."),
+    trust: list[str] = TRUST_OPT,
+    trust_files: list[Path] = TRUST_FILE_OPT,
+    trust_store: Path | None = TRUST_STORE_OPT,
 ) -> None:
-    """Write one entry's bytes to stdout, reading nothing else of the package."""
+    """Write one entry's bytes to stdout, reading nothing else of the package.
+
+    With --trust, the signature is verified first (central directory, arf.json, envelope) and
+    the entry is written only once its bytes matched the signed manifest."""
     from arfsec.container import ZipReader
 
-    with errors_handled(False), _source(path) as source, ZipReader(source) as reader, reader.open(entry) as f:
-        stdout = sys.stdout.buffer
-        while chunk := f.read(1 << 20):
-            stdout.write(chunk)
-        stdout.flush()
+    with errors_handled(False), _source(path) as source:
+        policy = _trust(trust, trust_files, trust_store)
+        if policy is not None:
+            from arfsec.security.verified import VerifiedPackage
+
+            opened: Any = VerifiedPackage.open(source, policy=policy)
+            reader = opened.reader
+        else:
+            opened = reader = ZipReader(source)
+        with opened, reader.open(entry) as f:
+            stdout = sys.stdout.buffer
+            while chunk := f.read(1 << 20):
+                stdout.write(chunk)
+            stdout.flush()
 
 
 def recover(

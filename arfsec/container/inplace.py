@@ -22,7 +22,8 @@ before step 4 leaves a hot journal, and every arfsec reader refuses the package
 the original tail back, or deletes the journal if it is incomplete: then step 3 never began,
 because the journal was complete and on disk before it. Recovery writes the journal's bytes
 into the package, so it acts only on a journal that arfsec could have written: a regular file
-of the package's owner, mode 0600, for the same device and inode.
+of the package's owner, mode 0600, for the same device and inode, checked on the descriptor
+the journal is read from (opened once, `O_NOFOLLOW`: no check-then-open race).
 
 Locks are advisory (`flock`): they keep arfsec processes apart, not other programs. Where
 `fcntl` does not exist (Windows), `IN_PLACE_SUPPORTED` is false and signing copies instead.
@@ -36,6 +37,7 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import hmac
 import logging
@@ -207,8 +209,7 @@ def recover(path: str | os.PathLike[str]) -> Recovery:
     if not journal.exists():
         return Recovery(p, "none")
     with open(p, "r+b", buffering=0) as f, locked(f, p, recovering=True):
-        _check_journal_owner(journal, os.fstat(f.fileno()))
-        record = _read_journal(journal)
+        record = _read_journal(journal, os.fstat(f.fileno()))
         if record is None:
             _remove_journal(journal)
             logger.warning("discarded the incomplete journal of %s (the package was not changed)", p)
@@ -265,19 +266,41 @@ def _remove_journal(journal: Path) -> None:
     fsync_directory(journal.parent)
 
 
-def _check_journal_owner(journal: Path, package: os.stat_result) -> None:
+def _open_journal(journal: Path) -> int:
+    """The journal, opened once without following a symbolic link (`O_NOFOLLOW`): every
+    later check is on this descriptor, so nothing can be swapped in between check and use."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        return os.open(journal, flags)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise InterruptedWrite(f"journal {journal} is a symbolic link; it was not written by arfsec: check and "
+                                   "remove it by hand") from None
+        raise
+
+
+def _check_journal_owner(journal: Path, st: os.stat_result, package: os.stat_result) -> None:
     """Recovery writes the journal's bytes into the package: only a journal its writer could
     have made is acted on. Someone who may create files in the directory but not write the
-    package must not be able to plant one (a regular file, the package's owner, mode 0600)."""
-    st = os.lstat(journal)
+    package must not be able to plant one (a regular file, the package's owner, mode 0600).
+    `st` is the opened journal's own `fstat`, not a look-up by name."""
     if not stat.S_ISREG(st.st_mode) or st.st_uid != package.st_uid or st.st_mode & 0o077:
         raise InterruptedWrite(f"journal {journal} is not a private regular file of the package's owner; "
                                "it was not written by arfsec: check and remove it by hand")
 
 
-def _read_journal(journal: Path) -> tuple[int, int, int, int, bytes] | None:
-    """The journal's record, or None when it is incomplete or damaged (never acted on)."""
-    with open(journal, "rb") as j:
+def _read_journal(journal: Path, package: os.stat_result) -> tuple[int, int, int, int, bytes] | None:
+    """The journal's record, or None when it is incomplete or damaged (never acted on).
+
+    Raises `InterruptedWrite` for a journal arfsec could not have written (checked on the
+    descriptor it is then read from)."""
+    fd = _open_journal(journal)
+    try:
+        _check_journal_owner(journal, os.fstat(fd), package)
+    except BaseException:
+        os.close(fd)
+        raise
+    with os.fdopen(fd, "rb") as j:
         head = j.read(_HEADER.size)
         if len(head) < _HEADER.size:
             return None

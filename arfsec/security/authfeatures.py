@@ -279,8 +279,14 @@ def _cosine(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> float:
     return float(np.dot(a, b) / (na * nb))
 
 
+def _is_verified(source: object) -> bool:
+    from arfsec.security.verified import VerifiedPackage
+
+    return isinstance(source, VerifiedPackage)
+
+
 def check_user_association(
-    source: str | os.PathLike[str] | bytes,
+    source: str | os.PathLike[str] | bytes | Any,
     private_key: PrivateKey,
     *,
     face: npt.ArrayLike | None = None,
@@ -293,8 +299,9 @@ def check_user_association(
 
     Decrypts each template for which a live vector is given, in memory, compares by cosine
     similarity and overwrites every buffer it made. `match` is True when every compared
-    modality reaches its threshold. With `policy` (a `TrustPolicy`), the package signature is
-    verified first (`verify_package`) and nothing is decrypted unless it is valid and trusted.
+    modality reaches its threshold. With `policy` (a `TrustPolicy`), or given a
+    `VerifiedPackage`, the templates are read only through verification (the signed
+    `arf.json` bytes) and nothing is decrypted unless the package is valid and trusted.
 
     Raises:
         UsageError: no live vector, a modality without a template, or a length mismatch.
@@ -306,13 +313,20 @@ def check_user_association(
     if face is None and voice is None:
         raise UsageError("give at least one live feature vector (face or voice)")
     limit_map: dict[str, float] = {**DEFAULT_THRESHOLDS, **(thresholds or {})}
-    if policy is not None:
-        from arfsec.security.verify import verify_package
+    if policy is not None or _is_verified(source):
+        # One operation: the templates come from the very arf.json bytes the signature covers
+        # (a path is opened once; never verified, then opened again by name).
+        from arfsec.security.verified import VerifiedPackage
 
-        verify_package(source, policy=policy, limits=limits)
-    with ZipReader(source, limits=limits) as reader:
-        raw = reader.read(DOCUMENT_PATH)
-        doc = parse_document(raw, mode="lenient", entry_names=set(reader.names()), limits=limits).document
+        if isinstance(source, VerifiedPackage):
+            doc = source.document
+        else:
+            with VerifiedPackage.open(source, policy=policy, limits=limits) as vp:
+                doc = vp.document
+    else:
+        with ZipReader(source, limits=limits) as reader:
+            raw = reader.read(DOCUMENT_PATH)
+            doc = parse_document(raw, mode="lenient", entry_names=set(reader.names()), limits=limits).document
     af = doc.preamble.authenticationFeatures
     avatar_id = doc.metadata.id
     if af is None:

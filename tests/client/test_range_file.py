@@ -119,3 +119,46 @@ def test_cli_inspect_and_cat_read_a_url(site):
     res = runner.invoke(app, ["cat", url, "data/skeleton_ibm.bin"])
     with Package.open(__import__("io").BytesIO(s.data)) as pkg:
         assert res.stdout_bytes == pkg.read_entry("data/skeleton_ibm.bin")
+
+
+# --- issue 10: bounded bodies, no decompression, the validator on every response ---------------
+
+
+@pytest.fixture
+def hostile(small_sample):  # type: ignore[no-untyped-def]
+    from tests.security.hostile import Site, serve
+
+    s = Site(good=small_sample.read_bytes(), evil=small_sample.read_bytes())
+    with serve(s) as url:
+        yield s, url
+
+
+def test_a_compressed_range_response_is_refused(hostile):  # type: ignore[no-untyped-def]
+    s, url = hostile
+    s.gzip = True
+    with pytest.raises(TransportError, match="Content-Encoding 'gzip'"):
+        HttpRangeFile(url)
+
+
+def test_a_body_past_its_content_range_is_refused_at_the_first_extra_byte(hostile):  # type: ignore[no-untyped-def]
+    from arfsec.errors import ResponseTooLarge
+
+    s, url = hostile
+    with HttpRangeFile(url) as f:
+        s.extra_body = 50 << 20  # 50 MiB more than promised: never buffered
+        f.seek(0)
+        with pytest.raises(ResponseTooLarge) as e:
+            f.read(100)
+        assert e.value.limit == 100
+        assert f.bytes_fetched == 1  # only the probe's byte was ever accepted
+
+
+def test_a_changed_entity_tag_is_refused_even_when_if_range_is_ignored(hostile):  # type: ignore[no-untyped-def]
+    s, url = hostile
+    with HttpRangeFile(url) as f:
+        s.etag_after[len(s.requests) + 2] = '"sha256:other"'  # the second read after the probe
+        f.seek(0)
+        assert len(f.read(64)) == 64
+        f.seek(1000)
+        with pytest.raises(TransportError, match="changed since it was opened"):
+            f.read(64)
