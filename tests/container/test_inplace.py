@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -197,3 +198,53 @@ def test_journal_is_private_and_named_after_the_package(target: Path, monkeypatc
         _replace(target, b"new")
     assert modes == [0o600]
     assert journal_path(target).name == "p.arf" + JOURNAL_SUFFIX
+
+
+_ON_OPEN: dict[str, object] = {}
+
+
+def _swap_on_open(path: str, action: object) -> None:
+    """Run `action` when `path` is about to be opened (any open: builtin or `os.open`), once.
+    An audit hook cannot be removed, so it is installed once and acts only while armed."""
+    if not _ON_OPEN.get("installed"):
+        def hook(event: str, args: tuple[object, ...]) -> None:
+            armed = _ON_OPEN.get("path")
+            if event == "open" and armed is not None and args and isinstance(args[0], str | os.PathLike) \
+                    and os.fspath(args[0]) == armed:
+                _ON_OPEN.pop("path")
+                _ON_OPEN.pop("action")()  # type: ignore[operator]
+
+        sys.addaudithook(hook)
+        _ON_OPEN["installed"] = True
+    _ON_OPEN["path"], _ON_OPEN["action"] = path, action
+
+
+@pytest.mark.parametrize("swap", ["symlink", "public-file"])
+def test_a_journal_swapped_between_check_and_open_is_never_applied(
+        target: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, swap: str) -> None:
+    # The race of issue 10 item 6: a legitimate journal is checked, then, before it is opened,
+    # someone who may write the directory swaps in their own, a well-formed journal whose
+    # "original" tail is theirs. The checks must be on the descriptor that is read.
+    import hashlib
+
+    _plant(target, _journal_bytes(target, monkeypatch))  # arfsec's own: private, the owner's
+    st = target.stat()
+    evil = b"attacker's tail" * 10
+    header = inplace._HEADER.pack(inplace._MAGIC, st.st_dev, st.st_ino, len(BODY) + len(evil), len(BODY), len(evil))
+    planted = tmp_path / "planted"
+    planted.write_bytes(header + evil + hashlib.sha256(header + evil).digest())
+    planted.chmod(0o644)  # an attacker's file is never private to the package's owner
+    jpath = os.fspath(journal_path(target))
+
+    def swap_in() -> None:
+        os.replace(jpath, tmp_path / "moved-away")
+        (os.symlink if swap == "symlink" else os.link)(planted, jpath)
+
+    _swap_on_open(jpath, swap_in)
+    try:
+        with pytest.raises(InterruptedWrite, match="symbolic link" if swap == "symlink" else "not a private"):
+            recover(target)
+    finally:
+        _ON_OPEN.pop("path", None)
+        _ON_OPEN.pop("action", None)
+    assert target.read_bytes() == BODY + OLD_TAIL
