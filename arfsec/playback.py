@@ -49,6 +49,9 @@ class AnimateRequest:
     #: A `TrustPolicy`: the package is opened only through verification, and every entry the
     #: animation reads (tracks, the LOD, protected items) is checked against the signed manifest.
     trust: Any = None
+    #: Makes the key ring from the opened (with `trust`: verified) document, so the wrapped
+    #: keys are read from the signed `arf.json`, not from a second, unverified open.
+    key_source: Any = None
 
 
 @dataclass(frozen=True)
@@ -108,7 +111,8 @@ def run_animation(req: AnimateRequest) -> dict[str, Any]:
             sel = pkg.index.select(asset, lod)
             if any(i.protection is not None for i in pkg.index.lod_data_items(sel)):
                 decisions.append(req.policy.require(metadata, "get-key").to_dict())
-        avatar = Avatar.load(pkg, asset=asset, lod=lod, keys=req.keys)
+        keys = req.key_source(pkg.document) if req.key_source is not None else req.keys
+        avatar = Avatar.load(pkg, asset=asset, lod=lod, keys=keys)
     animator = Animator(avatar, mesh=req.mesh)
     positions: list[npt.NDArray[np.float32]] = []
     ticks: list[int] = []

@@ -49,18 +49,20 @@ def animate(
         err.print("[bold red]error:[/] --output must end in .npz or .glb")
         raise typer.Exit(2)
     with errors_handled(as_json), progress("animating", not as_json):
-        keys = None
-        if key is not None or grant is not None:
+        from arfsec.cli.package_cmds import _trust
+
+        trust_policy = _trust(trust, trust_files, trust_store)
+        keys = key_source = None
+        if trust_policy is not None and key is not None and grant is None:
+            key_source = _deferred_ring(key, passphrase_file)  # unwrapped from the verified document
+        elif key is not None or grant is not None:
             from arfsec.cli.protect_cmds import _keys_held
 
             keys, _ = _keys_held(package, key, grant, passphrase_file)
         policy_check = _policy(claims, access, owner, allow, policy) if claims is not None else None
-        from arfsec.cli.package_cmds import _trust
-
-        trust_policy = _trust(trust, trust_files, trust_store)
         req = AnimateRequest(package=package, stream=stream, output=output, asset=asset, lod=lod, mesh=mesh,
                              sequence=sequence, preview=preview, preview_frames=preview_frames, strict=not lenient,
-                             keys=keys, policy=policy_check, trust=trust_policy)
+                             keys=keys, policy=policy_check, trust=trust_policy, key_source=key_source)
         started = time.perf_counter()
         summary = run_animation(req)
         summary["wall_seconds"] = round(time.perf_counter() - started, 3)
@@ -71,6 +73,21 @@ def animate(
               f"deformed at {summary['fps']:.0f} fps ({summary['vertices']} vertices) -> {output}")
     for p in summary["previews"]:
         out.print(f"preview: {p}")
+
+
+def _deferred_ring(key: str, passphrase_file: Path | None) -> Any:
+    """The key ring as a function of the document, so it is built from the verified one."""
+    from arfsec.cli.protect_cmds import _passphrase
+    from arfsec.errors import UsageError
+    from arfsec.security.contentkeys import KeyRing
+    from arfsec.security.keystore import Keystore
+
+    store = Keystore()
+    info = store.info(key)  # KeyNotFound before asking for a passphrase
+    if info.type != "x25519":
+        raise UsageError(f"--key {key} is a {info.type} key; wrapped content keys open with an X25519 key")
+    private = store.private_key(key, _passphrase(passphrase_file))
+    return lambda document: KeyRing.from_document(document, private)
 
 
 def _policy(claims: Path, access: str, owner: str | None, allow: list[str], policy: Path | None) -> Any:

@@ -103,3 +103,22 @@ def test_animate_with_trust_plays_a_trusted_package(signed: Path, tmp_path: Path
               "--trust-file", str(pem), "--json")
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["frames"] == 181
+
+
+def test_animate_with_trust_opens_protected_items_from_the_verified_document(signed: Path, tmp_path: Path) -> None:
+    from arfsec.sample.motion import body_track
+    from arfsec.sample.skeleton import humanoid_joints
+
+    assert arf("keys", "generate", "viewer", "--type", "x25519").exit_code == 0
+    paid = tmp_path / "paid.arf"
+    res = arf("protect", str(signed), "-o", str(paid), "--items", "lod:low_quality", "--recipient", "viewer")
+    assert res.exit_code == 0, res.output
+    sign_package(paid, ALICE, name="alice/robot", version="1.0.0")
+    pem = tmp_path / "alice.pem"
+    pem.write_bytes(ALICE.public_key.to_pem())
+    stream = tmp_path / "body.aau"
+    stream.write_bytes(body_track(humanoid_joints(65), "urn:mpeg:avatar:animation:body:2024").data)
+    res = arf("animate", str(paid), str(stream), "-o", str(tmp_path / "a.npz"), "--lod", "low_quality",
+              "--key", "viewer", "--trust-file", str(pem), "--json")
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["frames"] == 181

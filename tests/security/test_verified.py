@@ -189,3 +189,24 @@ def test_protected_items_decrypt_only_verified_bytes(protected: tuple[Path, obje
         path.write_bytes(evil)  # same inode: the next read sees the forgery
         with pytest.raises(HashMismatch):
             Avatar.load(vp, lod="low_quality", keys=ring)  # type: ignore[arg-type]
+
+
+def test_auth_features_check_with_trust_opens_the_package_once(signed: Path) -> None:
+    from arfsec.security import check_user_association, set_auth_features, sign_package
+    from tests.security.helpers import VERIFIER
+
+    face = np.linspace(-1, 1, 128).astype(np.float32)
+    set_auth_features(signed, recipient=VERIFIER.public_key, public_key_uri="did:key:test", face=face)
+    sign_package(signed, ALICE, name="alice/robot", version="1.0.1")
+    _install_open_hook()
+    _WATCH[:] = [os.fspath(signed)]
+    try:
+        result = check_user_association(signed, VERIFIER, face=face, policy=TRUST_ALICE)
+        assert result.match and len(_OPENED) == 1  # verified and read from one descriptor
+    finally:
+        _WATCH.clear()
+        _OPENED.clear()
+    with VerifiedPackage.open(signed, policy=TRUST_ALICE) as vp:
+        assert check_user_association(vp, VERIFIER, face=face).match  # the handle itself
+    with pytest.raises(UntrustedSigner):
+        check_user_association(signed, VERIFIER, face=face, policy=TrustPolicy([MALLORY.public_key]))
