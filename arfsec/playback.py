@@ -70,14 +70,24 @@ class PolicyCheck:
 
 
 def read_stream(pkg: Package, stream: str) -> tuple[bytes, str]:
-    """The stream's bytes and where they came from: an `.aau` file, else a stored track."""
+    """The stream's bytes and where they came from: a track stored in the package, else a file.
+
+    Names are not files (issue 10): a track's name, entry or item name wins over a file of
+    the same name, and a file is read only when `stream` holds a path separator
+    (`./smile.aau`), so an `.aau` planted next to a package cannot replace its signed track.
+    """
+    import os
+
+    explicit_path = stream.startswith(("./", "../", "/")) or (os.sep != "/" and os.sep in stream)
+    if not explicit_path:
+        for s in stored_streams(pkg):
+            if stream in (s.name, s.entry) or (s.item is not None and s.item.name == stream):
+                return extract_track(pkg, s.entry), s.entry
     path = Path(stream)
-    if path.suffix in (".aau", ".bin") and path.is_file():
+    if ("/" in stream or os.sep in stream) and path.suffix in (".aau", ".bin") and path.is_file():
         return path.read_bytes(), str(path)
-    for s in stored_streams(pkg):
-        if stream in (s.name, s.entry) or (s.item is not None and s.item.name == stream):
-            return extract_track(pkg, s.entry), s.entry
-    raise UsageError(f"{stream!r} is neither an .aau file nor a track of the package (`arf tracks list`)")
+    raise UsageError(f"{stream!r} is neither a track of the package (`arf tracks list`) nor an .aau file given "
+                     "by a path (a file in the working directory is ./NAME.aau)")
 
 
 def _sequence_range(pkg: Package, uri: str, name: str) -> tuple[int, int]:

@@ -13,7 +13,8 @@ from arfsec.cli._output import emit_json, err, errors_handled, out, progress
 
 def animate(
     package: Path = typer.Argument(..., help="Avatar package."),
-    stream: str = typer.Argument(..., help="An .aau file, or the name of a track stored in the package."),
+    stream: str = typer.Argument(..., help="The name of a track stored in the package, or an .aau file given by a "
+                                 "path holding a '/' (./smile.aau): a bare name is never read as a file."),
     output: Path = typer.Option(..., "-o", "--output", help="Frames to write: .npz (positions) or .glb."),
     asset: str | None = typer.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
     lod: str | None = typer.Option(None, "--lod", help="LOD name or position (default: the first)."),

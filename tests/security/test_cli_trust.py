@@ -122,3 +122,24 @@ def test_animate_with_trust_opens_protected_items_from_the_verified_document(sig
               "--key", "viewer", "--trust-file", str(pem), "--json")
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["frames"] == 181
+
+
+def test_a_stream_file_named_like_a_stored_track_does_not_replace_it(tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    from arfsec.sample.build import SampleOptions, generate_sample
+    from arfsec.sample.motion import face_track
+
+    pkg = tmp_path / "a.arf"
+    generate_sample(pkg, SampleOptions(vertices=1200, animation=True))
+    # the attacker's stream, planted where the track's entry name resolves as a relative path
+    (tmp_path / "animations").mkdir()
+    (tmp_path / "animations" / "body.aau").write_bytes(face_track(52).data)
+    monkeypatch.chdir(tmp_path)
+    res = arf("animate", "a.arf", "animations/body.aau", "-o", "d.npz", "--json")
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["stream"] == "animations/body.aau" and json.loads(res.stdout)["frames"] == 181
+    bare = arf("animate", "a.arf", "nothing.aau", "-o", "e.npz", "--json")
+    assert bare.exit_code == 2 and not (tmp_path / "e.npz").exists()  # a bare name is never a file
+    explicit = arf("animate", "a.arf", "./animations/body.aau", "-o", "f.npz", "--json")
+    assert explicit.exit_code == 0, explicit.output
+    assert json.loads(explicit.stdout)["frames"] != 181  # the file, asked for by its path
