@@ -19,6 +19,8 @@ def test_security_all_is_pinned() -> None:
         # protection (issue 6)
         "SCHEME", "ContentKey", "KeyRing", "ProtectResult", "open_protected_item", "protect_package", "read_grant",
         "select_items", "unprotect_package", "write_grant",
+        # verified use (issue 10)
+        "VerifiedPackage", "open_verified", "PartialResult", "extract_partial",
     ])
     for name in security.__all__:
         assert hasattr(security, name), name
