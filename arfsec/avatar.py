@@ -485,19 +485,48 @@ class _Loader:
     def blendshapes(self, bid: int, md: MeshData) -> BlendshapeData:
         bset = self.ix.blendshape_sets.get(bid)
         assert bset is not None
+        delta_item = self.ix.shape_delta_item(bset)
+        if delta_item is not None:
+            return self._delta_tensor(bid, bset.name, delta_item, md)
         res = self.ix.shape_items(bset)
         deltas = np.empty((len(res), md.vertex_count, 3), dtype=np.float32)
         for k, r in enumerate(res):
             if r is None:
                 raise MalformedError(f"blendshape set {bid}: shape {k} has no data item")
-            gl = load_gltf(self.bytes_of(r.target), limits=self.limits, where=r.target.uri)
-            pos = np.concatenate([p.positions for p in gl.mesh_primitives(0) if p.mode == 4])
+            item = r.target
+            pos = self._shape_positions(item)
             if pos.shape != md.positions.shape:
-                raise MalformedError(f"{r.target.uri}: {pos.shape[0]} vertices, but the base mesh has "
-                                     f"{md.vertex_count} (topology must match)")
+                # The reference may have hit an item of the right type but not this mesh's shape:
+                # blender2arf's items are identified by their uri (ARF-RESEARCH.md 7.4 defect 2).
+                fallback = self.ix.shape_by_pattern(bset, k)
+                if fallback is None or fallback is item:
+                    raise MalformedError(f"{item.uri}: {pos.shape[0]} vertices, but the base mesh has "
+                                         f"{md.vertex_count} (topology must match)")
+                self.warn(f"$.components.blendshapeSets[?(@.id=={bid})].shapes[{k}]",
+                          f"{item.uri} has {pos.shape[0]} vertices where the base mesh has {md.vertex_count}: "
+                          f"not this set's shape {k}; used {fallback.uri} (blender2arf's naming)")
+                item, pos = fallback, self._shape_positions(fallback)
+                if pos.shape != md.positions.shape:
+                    raise MalformedError(f"{item.uri}: {pos.shape[0]} vertices, but the base mesh has "
+                                         f"{md.vertex_count} (topology must match)")
             np.subtract(pos, md.positions, out=deltas[k])
         names = [self.ix.shape_name(bset, k) for k in range(len(res))]
         return BlendshapeData(bid, bset.name, names, deltas)
+
+    def _shape_positions(self, item: DataItem) -> F32:
+        gl = load_gltf(self.bytes_of(item), limits=self.limits, where=item.uri)
+        return np.concatenate([p.positions for p in gl.mesh_primitives(0) if p.mode == 4])
+
+    def _delta_tensor(self, bid: int, name: str, item: DataItem, md: MeshData) -> BlendshapeData:
+        """libarf's set: one dense [S, V, 3] tensor of deltas (ARFPlayer's arf_format.h)."""
+        t = self.tensor(item)
+        if t.ndim != 3 or t.shape[1:] != (md.vertex_count, 3):
+            raise MalformedError(f"{item.uri}: blendshape delta tensor has shape {list(t.shape)}, expected "
+                                 f"[S, {md.vertex_count}, 3] for the base mesh")
+        deltas = np.array(t, dtype=np.float32)
+        if not np.all(np.isfinite(deltas)):
+            raise MalformedError(f"{item.uri}: blendshape deltas must be finite")
+        return BlendshapeData(bid, name, [f"shape{k}" for k in range(deltas.shape[0])], deltas)
 
     def landmarks(self, lid: int, md: MeshData) -> LandmarkData:
         ls = self.ix.landmark_sets.get(lid)

@@ -20,6 +20,7 @@ from arfsec._internal import strictjson
 from arfsec.errors import DocumentInvalid, Problem
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model.checks import Mode, Report, check_document, check_entries
+from arfsec.model.derive import derive_missing
 from arfsec.model.document import *  # noqa: F403
 from arfsec.model.document import DOCUMENT_ENTRY, Document
 from arfsec.model.document import __all__ as _document_all
@@ -117,11 +118,17 @@ def parse_document(
         if isinstance(value, list) and len(value) > limits.max_collection_items:
             raise DocumentInvalid([Problem(f"$.{key}", f"{len(value)} items exceed the limit of "
                                            f"{limits.max_collection_items}", "limit_exceeded")])
+    # Members some producers omit are derived first, so the checks see one shape and each
+    # derivation is reported as the producer variant it is (an error when strict).
+    obj, derived = derive_missing(obj)
     try:
         doc = Document.model_validate(obj)
     except ValidationError as e:
-        raise DocumentInvalid(_shape_problems(e, obj)) from None
+        problems = _shape_problems(e, obj)
+        raise DocumentInvalid([Problem(d.path, d.message, "error", "derived") for d in derived] + problems) from None
     report = check_document(doc, mode)
+    for d in derived:
+        report.deviation(d.path, d.message, "derived")
     if entry_names is not None:
         check_entries(doc, entry_names, report)
     if report.errors:

@@ -347,13 +347,23 @@ def _check_sets(doc: Document, ix: DocumentIndex, r: Report) -> None:
             r.error(f"{base}.baseMesh", f"no mesh with id {b.baseMesh}", "dangling_reference")
         if any(isinstance(s, ShapeRef) for s in b.shapes):
             r.deviation(f"{base}.shapes", "shapes as objects {id, name, shape} (IDCC); canonical is data ids")
+        delta = ix.shape_delta_item(b)
+        if delta is not None:
+            r.deviation(f"{base}.shapes", f"one dense delta tensor [S, V, 3] (data item {delta.id}, {delta.uri}: "
+                                          "libarf); canonical is one GLB of absolute positions per shape")
+            continue
         for j, res in enumerate(ix.shape_items(b)):
             entry = b.shapes[j]
             ref = entry.shape if isinstance(entry, ShapeRef) else entry
             if res is None:
-                r.error(f"{base}.shapes[{j}]", f"no GLB data item with id {ref}", "dangling_reference")
+                item = ix.data.get(ref)
+                if item is None or item.type != DataType.GLB:
+                    r.error(f"{base}.shapes[{j}]", f"no GLB data item with id {ref}", "dangling_reference")
+                else:
+                    r.error(f"{base}.shapes[{j}]", f"{ix.describe_misfit(ref, item)}; no item follows "
+                                                   "blendshapes/<mesh>_<shape>.glb to fall back on", "wrong_type")
             elif res.how is not None and "IDCC" not in res.how:
-                r.deviation(f"{base}.shapes[{j}]", f"id {ref} resolved {res.how}")
+                r.deviation(f"{base}.shapes[{j}]", f"id {ref} resolved {res.how}", "fallback")
     for i, ls in enumerate(doc.components.landmarkSets or []):
         base = f"$.components.landmarkSets[{i}]"
         if ls.baseMesh not in ix.meshes:

@@ -94,6 +94,8 @@ class DocumentIndex:
         self.data = IdMap.build(doc.data)
         self.assets = IdMap.build(doc.structure.assets)
         self.protections = IdMap.build(doc.structure.protectionConfigurations)
+        self._geometry: dict[int, Mesh] | None = None
+        self._b2a: bool | None = None
         self.data_by_uri: dict[str, DataItem] = {}
         for item in doc.data:
             self.data_by_uri.setdefault(item.uri, item)
@@ -123,37 +125,109 @@ class DocumentIndex:
         return None
 
     def shape_items(self, bset: BlendshapeSet) -> list[Resolution[DataItem] | None]:
-        """Each shape's data item, in set order (that order is the AAU blendshape index)."""
-        base = self.meshes.get(bset.baseMesh)
+        """Each shape's data item, in set order (that order is the AAU blendshape index).
+
+        A reference is taken by id when it names a GLB that is no mesh's own geometry. One
+        that names something else (a tensor, another mesh's GLB: blender2arf's counter ids hit
+        whatever item has that number, ARF-RESEARCH.md 7.4 defect 2) falls back to the
+        producer's naming, `blendshapes/<mesh>_<shape>.glb`, and `how` names both items.
+        libarf's one-tensor form (`shape_delta_item`) is not a list of shapes: None for it.
+        """
         out: list[Resolution[DataItem] | None] = []
         for pos, entry in enumerate(bset.shapes):
             ref = entry.shape if isinstance(entry, ShapeRef) else entry
             item = self.data.get(ref)
-            if item is not None and item.type == DataType.GLB:
+            fallback = self.shape_by_pattern(bset, pos)
+            fits = item is not None and item.type == DataType.GLB and not self.is_mesh_geometry(item)
+            # In a blender2arf document the ids are counters and hashes: only the uri identifies
+            # a shape, so a GLB found by id that is not the one its naming gives is the wrong one.
+            if item is not None and fits and not (self.blender2arf and fallback is not None and fallback is not item):
                 out.append(Resolution(item, "object form (IDCC)" if isinstance(entry, ShapeRef) else None))
                 continue
-            out.append(self._shape_by_uri(bset, base, pos))
+            if fallback is None:
+                out.append(None)
+                continue
+            out.append(Resolution(fallback, f"by blender2arf's naming to {fallback.uri!r}, since "
+                                            f"{self.describe_misfit(ref, item)}"))
         return out
 
-    def _shape_by_uri(
-        self, bset: BlendshapeSet, base: Mesh | None, pos: int
-    ) -> Resolution[DataItem] | None:
-        # blender2arf defect 2: shape ids are random hashes; its data items live at
-        # blendshapes/<mesh>_<key>.glb, in the same order as the set's shapes list.
+    def describe_misfit(self, ref: int, item: DataItem | None) -> str:
+        """Why a shape reference does not fit, naming the item it hit (for warnings)."""
+        if item is None:
+            return f"id {ref} names no data item"
+        owner = self.mesh_of_geometry(item)
+        if owner is not None:
+            what = f"the geometry of mesh {owner.id} ({owner.name})"
+        elif item.type == DataType.GLB:
+            what = "a GLB whose uri is another shape's"
+        else:
+            what = f"type {item.type}"
+        return f"id {ref} names data item {item.id} ({item.uri}, {what}), not this shape"
+
+    @property
+    def blender2arf(self) -> bool:
+        """The document shows blender2arf's marks (ARF-RESEARCH.md 7.4, detection heuristic).
+
+        Pair-form weights, nodes with both `transform` and TRS, or data items carrying
+        `transform`/`level`. (Its LOD names are not a mark: arfsec's sample uses them too.)
+        """
+        if self._b2a is None:
+            c = self.doc.components
+            self._b2a = (any(isinstance(s.weights, list) for s in c.skins or [])
+                         or any(n.transform is not None and (n.translation is not None or n.rotation is not None)
+                                for n in c.nodes or [])
+                         or any(k in d.unknown_members() for d in self.doc.data for k in ("transform", "level")))
+        return self._b2a
+
+    def shape_by_pattern(self, bset: BlendshapeSet, pos: int) -> DataItem | None:
+        """Shape `pos` found by blender2arf's naming, or None when the files do not line up.
+
+        blender2arf writes the set's shapes and their items in shape-key order, at
+        `blendshapes/<mesh>_<key>.glb` (ARF-RESEARCH.md 7.1); only when exactly as many such
+        items exist as the set has shapes is position `pos` taken to be shape `pos`.
+        """
+        base = self.meshes.get(bset.baseMesh)
         if base is None:
             return None
         prefix = f"blendshapes/{base.name}_"
         candidates = [d for d in self.doc.data if d.uri.startswith(prefix) and d.type == DataType.GLB]
-        # Only when the files line up one to one with the set; otherwise the id is just dangling.
-        if len(candidates) == len(bset.shapes) and pos < len(candidates):
-            return Resolution(candidates[pos], "by uri blendshapes/<mesh>_<shape>.glb (blender2arf)")
+        if len(candidates) == len(bset.shapes) and 0 <= pos < len(candidates):
+            return candidates[pos]
         return None
+
+    def shape_delta_item(self, bset: BlendshapeSet) -> DataItem | None:
+        """libarf's form: the set's one shape entry names a dense `[S, V, 3]` delta tensor.
+
+        ARFPlayer's `arf_format.h` stores all of a set's shapes as raw deltas in one tensor
+        (`data/face_blendshapes.bin`) instead of one GLB of absolute positions per shape; the
+        number of shapes is the tensor's first dimension.
+        """
+        if len(bset.shapes) != 1:
+            return None
+        entry = bset.shapes[0]
+        item = self.data.get(entry.shape if isinstance(entry, ShapeRef) else entry)
+        return item if item is not None and item.type == DataType.DENSE else None
+
+    def mesh_of_geometry(self, item: DataItem) -> Mesh | None:
+        """The mesh whose own geometry `item` is (its resolved `data[0]`), if any."""
+        if self._geometry is None:
+            self._geometry = {}
+            for mesh in self.doc.components.meshes or []:
+                res = self.mesh_glb(mesh)
+                if res is not None:
+                    self._geometry.setdefault(id(res.target), mesh)
+        return self._geometry.get(id(item))
+
+    def is_mesh_geometry(self, item: DataItem) -> bool:
+        return self.mesh_of_geometry(item) is not None
 
     def shape_name(self, bset: BlendshapeSet, pos: int) -> str:
         """Readable name of shape `pos`: the object form's name, else its data item's name."""
         entry = bset.shapes[pos]
         if isinstance(entry, ShapeRef) and entry.name:
             return entry.name
+        if self.shape_delta_item(bset) is not None:
+            return f"shape{pos}"
         res = self.shape_items(bset)[pos]
         if res is not None and res.target.name:
             name = res.target.name
@@ -238,7 +312,8 @@ class DocumentIndex:
         for bid in lod.blendshapeSets:
             bset = self.blendshape_sets.get(bid)
             if bset is not None:
-                add(r.target if r else None for r in self.shape_items(bset))
+                delta = self.shape_delta_item(bset)
+                add([delta] if delta is not None else (r.target if r else None for r in self.shape_items(bset)))
         for lid in lod.landmarkSets:
             ls = self.landmark_sets.get(lid)
             if ls is not None:

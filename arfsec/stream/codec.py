@@ -26,7 +26,9 @@ byte offset (from the start of the stream) of the field at fault:
 
 CONFIG: profile must fit and be UTF-8, timescale finite and > 0, nothing left over. A repeated
 CONFIG (IDCC allows one anywhere, for tune-in) must repeat the first exactly: a new time base or
-profile mid-stream would silently reinterpret every later sample. Unknown types are skipped by
+profile mid-stream would silently reinterpret every later sample. With lenient constraints (a
+stored stream read leniently) a differing one is reported instead and replaced by the first, as
+libarf's reader ignores it. Unknown types are skipped by
 their length and reported in `skipped` and `warnings`. Reserved bits (header bit 0, undefined
 flag bits) are warned about, not refused, so a producer that sets them is still read; a bit that
 added fields would change the entry size, which check 6 catches. Within a unit, warnings come in
@@ -392,10 +394,10 @@ class _Reader:
         self.report_cap = report_cap
 
     # Reports are bounded for live use (a hostile live stream could send unknown units forever).
-    def warn(self, offset: int, message: str) -> None:
+    def warn(self, offset: int, message: str, code: str = "stream") -> None:
         self.warning_count += 1
         if self.report_cap is None or len(self.warnings) < self.report_cap:
-            self.warnings.append(StreamWarning(offset, self.count, message))
+            self.warnings.append(StreamWarning(offset, self.count, message, code))
 
     def problem(self, offset: int, message: str) -> None:
         """A constraint finding: an error when strict, a warning otherwise."""
@@ -418,7 +420,7 @@ class _Reader:
                 "max_aau_units", self.count + 1, self.max_units, where=f"byte offset {at}"
             )
         if h & layout.RESERVED_HEADER_MASK:
-            self.warn(at, msg_reserved_header(h))
+            self.warn(at, msg_reserved_header(h), "reserved_header")
 
     def unit(self, buf: bytes, pos: int, h: int, length: int, at: int) -> Unit:
         """Decode the complete unit at buf[pos:]; `at` is its offset in the whole stream."""
@@ -478,20 +480,22 @@ class _Reader:
         unit: ConfigUnit = ConfigUnit._trusted(timestamp=ts, profile=profile, timescale=timescale)
         if self.config is None:
             self.config = unit
-        elif profile != self.config.profile:
-            raise StreamError(
-                f"repeated CONFIG changes the profile from {self.config.profile!r} to {profile!r}",
-                offset=base + p + layout.PROFILE_LENGTH_AT,
-                unit=self.count,
-            )
+            return unit
+        change: tuple[str, int] | None = None
+        if profile != self.config.profile:
+            change = (f"repeated CONFIG changes the profile from {self.config.profile!r} to {profile!r}",
+                      base + p + layout.PROFILE_LENGTH_AT)
         elif timescale != self.config.timescale:
-            raise StreamError(
-                f"repeated CONFIG changes the timescale from {self.config.timescale} "
-                f"to {timescale}",
-                offset=base + ts_at,
-                unit=self.count,
-            )
-        return unit
+            change = (f"repeated CONFIG changes the timescale from {self.config.timescale} to {timescale}",
+                      base + ts_at)
+        if change is None:
+            return unit
+        if self.constraints is None or self.constraints.strict:
+            raise StreamError(change[0], offset=change[1], unit=self.count)
+        # Lenient reading of a stored stream follows libarf's reader: the first CONFIG governs,
+        # and the later one is reported and replaced by it, so no consumer sees two time bases.
+        self.warn(change[1], f"{change[0]}; ignored, the first CONFIG governs (libarf's reader)", "later_config")
+        return self.config
 
     def sample(self, buf: bytes, pos: int, code: int, length: int, at: int) -> Unit:
         u = self.count

@@ -400,6 +400,9 @@ class StreamWarning:
     offset: int
     unit: int
     message: str
+    #: What kind of deviation: "reserved_header" and "later_config" are the ones a strict
+    #: validation of a stored stream refuses (docs/format-decisions.md, I1); "stream" otherwise.
+    code: str = "stream"
 
     def __str__(self) -> str:
         return f"{self.message} at byte offset {self.offset} (unit {self.unit})"

@@ -86,7 +86,8 @@ def _package_sets(pkg: Package, limits: Limits) -> dict[tuple[str, int], int]:
     for sid, skel in ix.skeletons.items.items():
         _put(sets, "joint", sid, len(skel.joints))
     for bid, bset in ix.blendshape_sets.items.items():
-        _put(sets, "blendshape", bid, len(bset.shapes))
+        delta = ix.shape_delta_item(bset)
+        _put(sets, "blendshape", bid, len(bset.shapes) if delta is None else _first_dim(pkg, delta, limits))
     for lid, ls in ix.landmark_sets.items.items():
         _put(sets, "landmark", lid, _landmark_count(pkg, ls, limits))
     for tid, ts in ix.texture_sets.items.items():
@@ -106,6 +107,17 @@ def _landmark_count(pkg: Package, ls: LandmarkSet, limits: Limits) -> int:
         return tensor_header(_item_prefix(pkg, item, limits), limits=limits, where=item.uri).element_count
     except ArfError:
         return UNKNOWN_COUNT  # the item check reports the broken tensor itself
+
+
+def _first_dim(pkg: Package, item: DataItem, limits: Limits) -> int:
+    """A tensor's first dimension from its header (libarf's [S, V, 3] deltas); unknown if unreadable."""
+    if item.protection is not None or item.uri not in pkg.reader:
+        return UNKNOWN_COUNT
+    try:
+        dims = tensor_header(_item_prefix(pkg, item, limits), limits=limits, where=item.uri).dims
+    except ArfError:
+        return UNKNOWN_COUNT
+    return dims[0] if dims else UNKNOWN_COUNT
 
 
 def _item_prefix(pkg: Package, item: DataItem, limits: Limits) -> bytes:
@@ -260,7 +272,7 @@ def check_stored_streams(pkg: Package, *, mode: Mode = "lenient", limits: Limits
             continue
         check = _check_against(data, pkg, mode == "strict", limits)
         found.checked += 1
-        _report(found, s.entry, check)
+        _report(found, s.entry, check, strict=mode == "strict")
         if check.ok:
             ranges[s.entry] = (check.first, check.last)
     if STREAM_INDEX in pkg.reader:
@@ -276,10 +288,21 @@ def check_stored_streams(pkg: Package, *, mode: Mode = "lenient", limits: Limits
     return found
 
 
-def _report(found: StreamFindings, entry: str, check: TrackCheck) -> None:
+#: Stream deviations a strict validation refuses although the decoder reads past them: a set
+#: reserved header bit is not what a conforming writer emits (lenient: reported, not fatal).
+_STRICT_REFUSES = frozenset({"reserved_header"})
+
+
+def _report(found: StreamFindings, entry: str, check: TrackCheck, *, strict: bool = False) -> None:
     if check.error is not None:
         found.errors.append(Problem(entry, check.error.message, "error", check.error.code))
         return
+    if strict:
+        for w in check.warnings:
+            if w.code in _STRICT_REFUSES:
+                found.errors.append(Problem(entry, f"{w.message} at byte offset {w.offset} (unit {w.unit})",
+                                            "error", w.code))
+        check.warnings = [w for w in check.warnings if w.code not in _STRICT_REFUSES]
     if check.units == 0:
         found.warnings.append(Problem(entry, "empty track (no units)", "warning", "stream"))
     elif check.config is None:
