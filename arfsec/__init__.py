@@ -44,6 +44,8 @@ _EXPORTS: dict[str, str] = {
     "open_verified": "arfsec.security.verified",
     "PartialResult": "arfsec.security.partial",
     "extract_partial": "arfsec.security.partial",
+    "LibarfExport": "arfsec.exchange.libarf",
+    "export_libarf": "arfsec.exchange.libarf",
 }
 
 __all__ = [
@@ -53,6 +55,7 @@ __all__ = [
     "Document",
     "DocumentIndex",
     "DocumentInvalid",
+    "LibarfExport",
     "LimitExceeded",
     "Limits",
     "MalformedError",
@@ -65,6 +68,7 @@ __all__ = [
     "VerifiedPackage",
     "__version__",
     "build_package",
+    "export_libarf",
     "extract_partial",
     "generate_sample",
     "open_verified",
@@ -81,6 +85,7 @@ __getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)
 if TYPE_CHECKING:
     from arfsec.avatar import Avatar
     from arfsec.errors import ArfError, DocumentInvalid, LimitExceeded, MalformedError, Problem, UsageError
+    from arfsec.exchange.libarf import LibarfExport, export_libarf
     from arfsec.limits import DEFAULT_LIMITS, Limits
     from arfsec.model import Document, DocumentIndex, parse_document, serialize_document
     from arfsec.package import Package, build_package, pack_directory

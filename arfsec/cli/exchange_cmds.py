@@ -55,13 +55,22 @@ def import_(
 
 def export(
     package: Path = typer.Argument(..., help="ARF package to export."),
-    output: Path = typer.Option(..., "-o", "--output", help="glTF binary to write (.glb)."),
+    output: Path = typer.Option(..., "-o", "--output", help="glTF binary to write (.glb), or with "
+                                "--profile libarf a package (.arfz)."),
     asset: str | None = typer.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
     lod: str | None = typer.Option(None, "--lod", help="LOD name or position (default: the first)."),
+    profile: str = typer.Option("gltf", "--profile", help="gltf (a .glb), or libarf: a package libarf reads "
+                                "(ARF.md section 9): one asset, one LOD, lengths in centimetres, mesh and "
+                                "weight tensors, every joint in every frame. It DROPS protection (the output "
+                                "is in the clear), the other assets and LODs, signatures (a signed package "
+                                "becomes a new, unsigned one), texture sets, UVs/normals/materials, mappings "
+                                "(face weights written mapped) and every track but one."),
+    track: str | None = typer.Option(None, "--track", help="With --profile libarf: the stored track to write "
+                                     "as the streams (default: the first with joint samples)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Export one asset/LOD as a glTF 2.0 binary with skin, morph targets and the stored
-    tracks as animations."""
+    tracks as animations, or (--profile libarf) as a package libarf reads."""
     from arfsec.exchange import export_file
 
     if not package.is_file():
@@ -70,6 +79,16 @@ def export(
 
     def pick(value: str | None) -> str | int | None:
         return int(value) if value is not None and value.isdigit() else value
+
+    if profile not in ("gltf", "libarf"):
+        err.print(f"[bold red]error:[/] --profile must be gltf or libarf, not {profile!r}")
+        raise typer.Exit(2)
+    if profile == "libarf":
+        _export_libarf(package, output, pick(asset), pick(lod), track, as_json)
+        return
+    if track is not None:
+        err.print("[bold red]error:[/] --track goes with --profile libarf")
+        raise typer.Exit(2)
 
     with errors_handled(as_json), progress("exporting", not as_json):
         result = export_file(package, output, asset=pick(asset), lod=pick(lod))
@@ -81,6 +100,25 @@ def export(
     c = result.counts
     out.print(f"wrote {output} ({human_size(len(result.glb))}): {c['meshes']} meshes, {c['skins']} skins, "
               f"{c['morph_targets']} morph targets, {c['animations']} animations")
+
+
+def _export_libarf(package: Path, output: Path, asset: str | int | None, lod: str | int | None,
+                   track: str | None, as_json: bool) -> None:
+    from arfsec import export_libarf
+
+    with errors_handled(as_json), progress("exporting for libarf", not as_json):
+        result = export_libarf(package, output, asset=asset, lod=lod, track=track)
+    if as_json:
+        emit_json({"ok": True, "input": str(package), **result.summary()})
+        return
+    for w in result.warnings:
+        err.print(f"[yellow]warning:[/] {w}")
+    for d in result.dropped:
+        err.print(f"[yellow]dropped:[/] {d}")
+    c = result.counts
+    out.print(f"wrote {output} ({human_size(output.stat().st_size)}) for libarf: {c['vertices']} vertices, "
+              f"{c['joints']} joints, {c['shapes']} blendshapes, {c['landmarks']} landmarks, {c['frames']} frames"
+              + (f" of track {result.track!r}" if result.track else " (rest pose)"))
 
 
 def register(app: typer.Typer) -> None:

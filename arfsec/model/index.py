@@ -96,6 +96,7 @@ class DocumentIndex:
         self.protections = IdMap.build(doc.structure.protectionConfigurations)
         self._geometry: dict[int, Mesh] | None = None
         self._b2a: bool | None = None
+        self._patterns: dict[int, list[DataItem]] = {}
         self.data_by_uri: dict[str, DataItem] = {}
         for item in doc.data:
             self.data_by_uri.setdefault(item.uri, item)
@@ -186,14 +187,15 @@ class DocumentIndex:
         `blendshapes/<mesh>_<key>.glb` (ARF-RESEARCH.md 7.1); only when exactly as many such
         items exist as the set has shapes is position `pos` taken to be shape `pos`.
         """
-        base = self.meshes.get(bset.baseMesh)
-        if base is None:
-            return None
-        prefix = f"blendshapes/{base.name}_"
-        candidates = [d for d in self.doc.data if d.uri.startswith(prefix) and d.type == DataType.GLB]
-        if len(candidates) == len(bset.shapes) and 0 <= pos < len(candidates):
-            return candidates[pos]
-        return None
+        key = id(bset)
+        if key not in self._patterns:
+            base = self.meshes.get(bset.baseMesh)
+            prefix = f"blendshapes/{base.name}_" if base is not None else None
+            found = [d for d in self.doc.data if prefix is not None and d.uri.startswith(prefix)
+                     and d.type == DataType.GLB]
+            self._patterns[key] = found if len(found) == len(bset.shapes) else []
+        candidates = self._patterns[key]
+        return candidates[pos] if 0 <= pos < len(candidates) else None
 
     def shape_delta_item(self, bset: BlendshapeSet) -> DataItem | None:
         """libarf's form: the set's one shape entry names a dense `[S, V, 3]` delta tensor.
