@@ -498,7 +498,7 @@ class _Loader:
             if pos.shape != md.positions.shape:
                 # The reference may have hit an item of the right type but not this mesh's shape:
                 # blender2arf's items are identified by their uri (ARF-RESEARCH.md 7.4 defect 2).
-                fallback = self.ix.shape_by_pattern(bset, k)
+                fallback = self.ix.shape_by_pattern(bset, k) if self.pkg.mode == "lenient" else None
                 if fallback is None or fallback is item:
                     raise MalformedError(f"{item.uri}: {pos.shape[0]} vertices, but the base mesh has "
                                          f"{md.vertex_count} (topology must match)")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from arfsec import Avatar, validate_package
+from arfsec import Avatar, MalformedError, validate_package
 from arfsec.cli import app
 from arfsec.package import Package
 from arfsec.tracks import check_stored_streams
@@ -259,3 +259,36 @@ def test_b2a_animates_a_stream(b2a, tmp_path: Path) -> None:  # type: ignore[no-
     assert np.allclose(pos[0], b2a.body_positions, atol=1e-5)
     assert np.allclose(pos[1], _lbs(b2a.body_positions, dense_w, bent, (-1, 0, 1), ibm), atol=1e-5)
     assert not np.allclose(pos[1], pos[0], atol=1e-3)
+
+
+def test_shape_id_hitting_a_glb_of_another_topology_falls_back_at_load(tmp_path: Path) -> None:
+    """No blender2arf marks, so the id is taken; the loader finds 8 vertices where the base has 12
+    and takes the item the naming pattern gives instead, naming both (lenient only)."""
+    from tests.interop.producers import column_mesh, glb_b2a
+
+    base, tri = column_mesh((0.0, 1.0, 2.0), 0.5)
+    other, other_tri = column_mesh((0.0, 1.0), 0.5)
+    smile = base.copy()
+    smile[8:, 2] += 0.1
+    n12, uv12 = np.tile([[0.0, 1.0, 0.0]], (12, 1)), np.zeros((12, 2))
+    doc = {"preamble": {"signature": "ARF", "version": "1.0", "supportedAnimations": {}},
+           "metadata": {"name": "x", "id": "x", "age": 30, "gender": "f"},
+           "structure": {"assets": [{"id": 0, "name": "a", "lods": [{"name": "l", "meshes": [0],
+                                                                        "blendshapeSets": [0]}]}]},
+           "components": {"meshes": [{"id": 0, "name": "Body", "data": [0]}],
+                          "blendshapeSets": [{"id": 0, "name": "s", "baseMesh": 0, "shapes": [7]}]},
+           "data": [{"id": 0, "name": "Body", "type": "model/gltf-binary", "uri": "meshes/Body.glb"},
+                    {"id": 7, "name": "prop", "type": "model/gltf-binary", "uri": "props/prop.glb"},
+                    {"id": 9, "name": "Smile", "type": "model/gltf-binary", "uri": "blendshapes/Body_Smile.glb"}]}
+    path = tmp_path / "x.arf"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("arf.json", json.dumps(doc))
+        zf.writestr("meshes/Body.glb", glb_b2a("Body", base, n12, uv12, tri, material=False))
+        zf.writestr("props/prop.glb", glb_b2a("prop", other, n12[:8], uv12[:8], other_tri, material=False))
+        zf.writestr("blendshapes/Body_Smile.glb", glb_b2a("Body", smile, n12, uv12, tri, material=False))
+    avatar = Avatar.load(path)
+    assert np.allclose(avatar.meshes[0].blendshapes.deltas[0], smile - base)  # type: ignore[union-attr]
+    w = [x for x in avatar.warnings if x.path == "$.components.blendshapeSets[?(@.id==0)].shapes[0]"]
+    assert w and "props/prop.glb has 8 vertices" in w[0].message and "blendshapes/Body_Smile.glb" in w[0].message
+    with pytest.raises(MalformedError, match="topology must match"):
+        Avatar.load(Package.open(path, mode="strict"))
