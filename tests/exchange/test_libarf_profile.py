@@ -254,3 +254,22 @@ def test_cli_json_summary_lists_dropped(source: Path, tmp_path: Path) -> None:
     summary = json.loads(r.stdout)
     assert summary["profile"] == "libarf" and summary["track"] == "body" and summary["scale"] == 100.0
     assert any("low_quality" in d for d in summary["dropped"])
+
+
+def test_rest_pose_of_every_joint_survives_by_name(exported: Path, source: Path) -> None:
+    """Node TRS carry the rest pose (intermediate nodes folded in), x 100, parents first."""
+
+    def rest_globals(sk: Any) -> dict[str, np.ndarray]:
+        g: dict[int, np.ndarray] = {}
+        for j in sk.order:
+            m = sk.pre[j] @ sk.rest_local[j]
+            g[j] = m if sk.parents[j] < 0 else g[sk.parents[j]] @ m
+        return {sk.names[j]: g[j] for j in g}
+
+    src = rest_globals(next(iter(Avatar.load(source).skeletons.values())))
+    out = rest_globals(next(iter(Avatar.load(exported).skeletons.values())))
+    assert set(src) <= set(out)
+    for name, m in src.items():
+        expected = m.copy()
+        expected[:3, 3] *= 100
+        assert np.allclose(out[name], expected, atol=1e-9 * 200), name
