@@ -17,6 +17,9 @@ Ordered list of derivations (path, producer that omits it, value derived):
    or the next free id when that position is taken by another asset.
 5. `components.nodes[i].id` (the Annex A schema omits it from `required`, libarf reports) ->
    the node's position, likewise.
+6. a mesh component for a LOD's `meshes` entry that names no mesh but a GLB data item carrying
+   `level` (blender2arf's `--lods`: its decimated `lods/<mesh>_LOD<n>.glb` items are listed by
+   data id and get no mesh component) -> `{id, name, data: [id]}` from that item.
 
 The caller's object is never modified: a document needing a derivation is copied first.
 """
@@ -68,8 +71,29 @@ def _needs(obj: dict[str, Any]) -> bool:
         return True
     assets = (obj.get("structure") or {}).get("assets") if isinstance(obj.get("structure"), dict) else None
     nodes = (obj.get("components") or {}).get("nodes") if isinstance(obj.get("components"), dict) else None
-    return any(isinstance(x, dict) and "id" not in x for coll in (assets, nodes) if isinstance(coll, list)
-               for x in coll)
+    if any(isinstance(x, dict) and "id" not in x for coll in (assets, nodes) if isinstance(coll, list)
+           for x in coll):
+        return True
+    return bool(_lod_meshes(obj))
+
+
+def _lod_meshes(obj: dict[str, Any]) -> list[tuple[int, dict[str, Any]]]:
+    """LOD mesh references that name no mesh but a GLB item with `level` (derivation 6)."""
+    structure, components, data = obj.get("structure"), obj.get("components"), obj.get("data")
+    if not (isinstance(structure, dict) and isinstance(data, list)):
+        return []
+    meshes = components.get("meshes") if isinstance(components, dict) else None
+    known = {m.get("id") for m in meshes if isinstance(m, dict)} if isinstance(meshes, list) else set()
+    items = {d["id"]: d for d in reversed(data) if isinstance(d, dict) and type(d.get("id")) is int}
+    out: dict[int, dict[str, Any]] = {}
+    for a in structure.get("assets") or []:
+        for lod in (a.get("lods") or []) if isinstance(a, dict) else []:
+            for ref in (lod.get("meshes") or []) if isinstance(lod, dict) else []:
+                item = items.get(ref) if type(ref) is int else None
+                if (ref not in known and item is not None and item.get("type") == "model/gltf-binary"
+                        and "level" in item and isinstance(item.get("name", ""), str)):
+                    out.setdefault(ref, item)
+    return sorted(out.items(), key=lambda kv: kv[0])
 
 
 def derive_missing(obj: dict[str, Any]) -> tuple[dict[str, Any], list[Derived]]:
@@ -110,4 +134,15 @@ def derive_missing(obj: dict[str, Any]) -> tuple[dict[str, Any], list[Derived]]:
     components = obj.get("components")
     if isinstance(components, dict):
         _derive_ids(components.get("nodes"), "$.components.nodes", "node", "the Annex A schema omits it", out)
+    lod_meshes = _lod_meshes(obj)
+    if lod_meshes:
+        if not isinstance(components, dict):
+            return obj, out
+        meshes = components.setdefault("meshes", [])
+        if isinstance(meshes, list):
+            for ref, item in lod_meshes:
+                meshes.append({"id": ref, "name": item.get("name") or f"lod_mesh{ref}", "data": [ref]})
+                out.append(Derived(f"$.components.meshes[{len(meshes) - 1}]",
+                                   f"LODs list data item {ref} ({item.get('uri')}, level {item.get('level')}) as a "
+                                   "mesh (blender2arf --lods); a mesh component was derived from it"))
     return obj, out

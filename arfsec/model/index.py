@@ -112,6 +112,13 @@ class DocumentIndex:
             return None
         ref = mesh.data[0]
         item = self.data.get(ref)
+        own = self.data.get(mesh.id)
+        if (item is not None and self.blender2arf and own is not None and own is not item
+                and own.type == DataType.GLB):
+            # blender2arf writes an array position that can equal another item's id; its mesh id
+            # is the GLB's data id (ARF-RESEARCH.md 7.4 defect 1).
+            return Resolution(own, f"mesh id equals data id (blender2arf), since data[0] = {ref} names "
+                                   f"data item {item.id} ({item.uri}), another item")
         if item is not None:
             return Resolution(item)
         # blender2arf defect 1: an array position instead of an id.

@@ -377,8 +377,12 @@ def _flat(m: np.ndarray) -> list[float]:
     return [float(x) for x in m.reshape(16)]
 
 
-def build_b2a(directory: Path, shape_ids: tuple[int, ...] = B2A_SHAPE_IDS) -> B2APackage:
-    """blender2arf's export of a body (3 shape keys) and a shirt on a 3-bone armature."""
+def build_b2a(directory: Path, shape_ids: tuple[int, ...] = B2A_SHAPE_IDS, *, lods: bool = False) -> B2APackage:
+    """blender2arf's export of a body (3 shape keys) and a shirt on a 3-bone armature.
+
+    `lods=True` is its `--lods` option: decimated `lods/<mesh>_LOD2.glb` and `_LOD3.glb` items
+    (with `level`) whose data ids the medium and low LODs list as mesh ids.
+    """
     temp = directory / "arf_temp"
     body_pos, body_tri = column_mesh((0.8, 1.25, 1.7), 0.15)
     V = body_pos.shape[0]
@@ -442,27 +446,49 @@ def build_b2a(directory: Path, shape_ids: tuple[int, ...] = B2A_SHAPE_IDS) -> B2
     files["data/Shirt_skin_weights.bin"] = dense(shirt_weights.astype("<f4"), 5126)
 
     ident = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-    data: list[dict[str, object]] = [
-        {"id": 0, "name": "Body", "type": "model/gltf-binary", "uri": "meshes/Body.glb", "transform": ident},
-        {"id": 1, "name": "Body_skin_joints", "type": "application/mpeg.arf.dense",
-         "uri": "data/Body_skin_joints.bin"},
-        {"id": 2, "name": "Body_skin_weights", "type": "application/mpeg.arf.dense",
-         "uri": "data/Body_skin_weights.bin"},
-    ]
-    for key, hid in zip(B2A_SHAPES, shape_ids, strict=True):
-        data.append({"id": hid, "name": key, "type": "model/gltf-binary", "uri": f"blendshapes/Body_{key}.glb"})
-    data.append({"id": 3, "name": "Shirt", "type": "model/gltf-binary", "uri": "meshes/Shirt.glb",
-                 "transform": ident})
-    shirt_pos_in_data = len(data) - 1
-    data += [{"id": 4, "name": "Shirt_skin_joints", "type": "application/mpeg.arf.dense",
-              "uri": "data/Shirt_skin_joints.bin"},
-             {"id": 5, "name": "Shirt_skin_weights", "type": "application/mpeg.arf.dense",
-              "uri": "data/Shirt_skin_weights.bin"}]
+    # blender2arf's _data_counter: every GLB and tensor takes the next number (shapes take hashes).
+    counter = iter(range(100))
+    data: list[dict[str, object]] = []
+    ids: dict[str, int] = {}
+    lod_ids: dict[str, list[int]] = {"Body": [], "Shirt": []}
+    positions: dict[str, int] = {}
 
-    def lods(skins: list[int], meshes: list[int], sets: list[int]) -> list[dict[str, object]]:
-        return [{"name": "high_quality", "skins": skins, "meshes": meshes, "skeletons": [0], "blendshapeSets": sets},
-                {"name": "medium_quality", "skins": skins, "meshes": [], "skeletons": [0], "blendshapeSets": sets},
-                {"name": "low_quality", "skins": skins, "meshes": [], "skeletons": [0], "blendshapeSets": sets}]
+    def add(name: str, mime: str, uri: str, **extra: object) -> int:
+        ids[name] = next(counter)
+        data.append({"id": ids[name], "name": name, "type": mime, "uri": uri, **extra})
+        return ids[name]
+
+    for mesh in ("Body", "Shirt"):
+        add(mesh, "model/gltf-binary", f"meshes/{mesh}.glb", transform=ident)
+        positions[mesh] = len(data) - 1
+        add(f"{mesh}_skin_joints", "application/mpeg.arf.dense", f"data/{mesh}_skin_joints.bin")
+        add(f"{mesh}_skin_weights", "application/mpeg.arf.dense", f"data/{mesh}_skin_weights.bin")
+        if mesh == "Body":
+            for key, hid in zip(B2A_SHAPES, shape_ids, strict=True):
+                data.append({"id": hid, "name": key, "type": "model/gltf-binary",
+                             "uri": f"blendshapes/Body_{key}.glb"})
+        if lods:  # create_lod(mesh, 2) and (mesh, 3): decimated GLBs with a `level`
+            for level in (2, 3):
+                lod_ids[mesh].append(add(f"{mesh}_LOD{level}", "model/gltf-binary", f"lods/{mesh}_LOD{level}.glb",
+                                         level=level))
+    body_id, shirt_id = ids["Body"], ids["Shirt"]
+    if lods:
+        files["lods/Body_LOD2.glb"] = glb_b2a("Body_LOD2", body_pos[:8], nrm[:8], uv[:8], body_tri[:8], material=True)
+        files["lods/Body_LOD3.glb"] = glb_b2a("Body_LOD3", body_pos[:8], nrm[:8], uv[:8], body_tri[:4], material=True)
+        files["lods/Shirt_LOD2.glb"] = glb_b2a("Shirt_LOD2", shirt_pos, shirt_nrm, shirt_uv, shirt_tri[:6],
+                                               material=True)
+        files["lods/Shirt_LOD3.glb"] = glb_b2a("Shirt_LOD3", shirt_pos, shirt_nrm, shirt_uv, shirt_tri[:4],
+                                               material=True)
+
+    def lods_of(mesh: str, skins: list[int], sets: list[int]) -> list[dict[str, object]]:
+        # medium/low list the LOD GLBs' *data* ids as meshes (no mesh component is written for them).
+        medium, low = (lod_ids[mesh] or [None, None])
+        return [{"name": "high_quality", "skins": skins, "meshes": [ids[mesh]], "skeletons": [0],
+                 "blendshapeSets": sets},
+                {"name": "medium_quality", "skins": skins, "meshes": [] if medium is None else [medium],
+                 "skeletons": [0], "blendshapeSets": sets},
+                {"name": "low_quality", "skins": skins, "meshes": [] if low is None else [low], "skeletons": [0],
+                 "blendshapeSets": sets}]
 
     face_link = {"id": 8, "name": "OpenXR_Face_Tracking_Link",
                  "animationStandard": "urn:khronos:openxr:facial-animation:fb-tracking2", "version": "1.0",
@@ -485,18 +511,21 @@ def build_b2a(directory: Path, shape_ids: tuple[int, ...] = B2A_SHAPE_IDS) -> B2
         "metadata": {"name": "Imed", "id": "1b4e28ba-2fa1-41d2-883f-0016d3cca427", "age": 25,
                      "gender": "unspecified"},
         "structure": {"assets": [
-            {"name": "body", "id": 0, "lods": lods([0], [0], [0])},
-            {"name": "shirt", "id": 1, "lods": lods([1], [3], [])},
+            {"name": "body", "id": 0, "lods": lods_of("Body", [0], [0])},
+            {"name": "shirt", "id": 1, "lods": lods_of("Shirt", [1], [])},
         ]},
         "components": {
             "skeletons": [{"name": "Armature", "id": 0, "root": 0, "joints": [0, 1, 2], "transform": ident}],
-            "skins": [{"id": 0, "name": "Body_skin", "mapping": [], "skeleton": 0, "mesh": 0, "weights": [1, 2]},
-                      {"id": 1, "name": "Shirt_skin", "mapping": [], "skeleton": 0, "mesh": 3, "weights": [4, 5]}],
-            "meshes": [{"name": "Body", "id": 0, "path": "meshes/Body", "data": [0]},
-                       {"name": "Shirt", "id": 3, "path": "meshes/Shirt", "data": [shirt_pos_in_data]}],
+            "skins": [{"id": 0, "name": "Body_skin", "mapping": [], "skeleton": 0, "mesh": body_id,
+                       "weights": [ids["Body_skin_joints"], ids["Body_skin_weights"]]},
+                      {"id": 1, "name": "Shirt_skin", "mapping": [], "skeleton": 0, "mesh": shirt_id,
+                       "weights": [ids["Shirt_skin_joints"], ids["Shirt_skin_weights"]]}],
+            # `data` holds the GLB's array position (len(data) - 1 when it was appended), not its id.
+            "meshes": [{"name": "Body", "id": body_id, "path": "meshes/Body", "data": [positions["Body"]]},
+                       {"name": "Shirt", "id": shirt_id, "path": "meshes/Shirt", "data": [positions["Shirt"]]}],
             "nodes": nodes,
             # The set and its shapes share one counter: set 0, shapes 1, 2, 3 (matching no shape item).
-            "blendshapeSets": [{"name": "Body_blendshapes", "id": 0, "shapes": [1, 2, 3], "baseMesh": 0}],
+            "blendshapeSets": [{"name": "Body_blendshapes", "id": 0, "shapes": [1, 2, 3], "baseMesh": body_id}],
             "animationLinks": [face_link, body_link],
         },
         "data": data,

@@ -292,3 +292,26 @@ def test_shape_id_hitting_a_glb_of_another_topology_falls_back_at_load(tmp_path:
     assert w and "props/prop.glb has 8 vertices" in w[0].message and "blendshapes/Body_Smile.glb" in w[0].message
     with pytest.raises(MalformedError, match="topology must match"):
         Avatar.load(Package.open(path, mode="strict"))
+
+
+def test_b2a_with_lods_loads_every_lod(tmp_path: Path) -> None:
+    """`--lods`: LOD GLBs listed by data id as meshes, one of them at the Shirt's array position."""
+    pkg = build_b2a(tmp_path, lods=True)
+    report = validate_package(pkg.path)
+    assert report.ok, _messages(report.errors)
+    assert report.lods_checked == 6
+    reasons = {
+        "$.components.meshes[2]": "lods/Body_LOD2.glb, level 2) as a mesh (blender2arf --lods)",
+        "$.components.meshes[1].data[0]": "names data item 8 (lods/Shirt_LOD2.glb)",
+        "$.components.blendshapeSets[0].shapes[2]": "lods/Body_LOD2.glb, the geometry of mesh 3",
+    }
+    strict = validate_package(pkg.path, mode="strict")
+    for path, fragment in reasons.items():
+        assert any(w.path == path and fragment in w.message for w in report.warnings), path
+        assert any(e.path == path and fragment in e.message for e in strict.errors), path
+    assert Avatar.load(pkg.path, asset="shirt").meshes[0].vertex_count == 8  # Shirt.glb, not its LOD
+    medium = Avatar.load(pkg.path, asset="body", lod="medium_quality")
+    assert [m.name for m in medium.meshes] == ["Body_LOD2"] and medium.meshes[0].vertex_count == 8
+    body = Avatar.load(pkg.path, asset="body").mesh("Body")
+    assert np.allclose(body.blendshapes.deltas[2],  # type: ignore[union-attr]
+                       pkg.shape_positions["Jaw_Open"] - pkg.body_positions, atol=1e-6)
