@@ -10,7 +10,8 @@ describe, cross-checked against their published writers:
   tensor, face blendshapes as one dense `[S, V, 3]` delta tensor (`arf_format.h`: "raw deltas
   here, GLB targets in the spec"), undeclared streams at `animations/joints.bin`, `face.bin`,
   `landmarks.bin` with one CONFIG, every joint/shape/landmark in every frame, profiles
-  `arf-body-v1`/`arf-face-v1`/`arf-landmark-v1`, set ids 0, LANDMARK flags 0x20. Its document
+  `arf-body-v1`/`arf-face-v1`/`arf-landmark-v1`, set ids 0, LANDMARK flags 0x20, and a texture
+  set of opaque PNG bytes at `data/texture_material.bin`/`texture_target_<i>.bin`. Its document
   has no `Asset.id`, no `metadata.age`/`gender` and `supportedAnimations` as a list of profiles.
 - **blender2arf** (b3760f6): `json.dump(indent=4)`, a Python `zipfile` of the export directory
   (everything DEFLATEd, `arf.json` first as `os.walk` lists it), GLBs as its SimpleGLBGenerator
@@ -32,6 +33,7 @@ import json
 import os
 import struct
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -131,7 +133,7 @@ class LibarfPackage:
 
 
 def _libarf_json(n_verts_bytes: dict[str, int], nodes: list[tuple[str, int, tuple[float, ...]]],
-                 *, with_face: bool, with_landmarks: bool) -> str:
+                 *, with_face: bool, with_landmarks: bool, targets: int = 0) -> str:
     s = "{\n"
     sa = '["arf-body-v1"' + (', "arf-face-v1"' if with_face else "") + (
         ', "arf-landmark-v1"' if with_landmarks else "") + "]"
@@ -143,6 +145,8 @@ def _libarf_json(n_verts_bytes: dict[str, int], nodes: list[tuple[str, int, tupl
         s += ', "blendshapeSets": [0]'
     if with_landmarks:
         s += ', "landmarkSets": [0]'
+    if targets:
+        s += ', "textureSets": [0]'
     s += "}\n  ]}]},\n"
     s += '  "components": {\n'
     s += '    "nodes": [\n'
@@ -158,12 +162,19 @@ def _libarf_json(n_verts_bytes: dict[str, int], nodes: list[tuple[str, int, tupl
     joints = ", ".join(str(j) for j in range(len(nodes)))
     s += f'    "skeletons": [{{"id": 0, "name": "skeleton0", "root": 0, "joints": [{joints}], ' \
          '"inverseBindMatrix": 3}],\n'
-    s += '    "skins": [{"id": 0, "name": "skin0", "mapping": "skin0", "skeleton": 0, "mesh": 0, "weights": 2}],\n'
+    s += '    "skins": [{"id": 0, "name": "skin0", "mapping": "skin0", "skeleton": 0, "mesh": 0, "weights": 2'
+    s += ', "textureSet": 0}],\n' if targets else '}],\n'
     s += '    "meshes": [{"id": 0, "name": "mesh0", "path": "mesh0", "data": [0, 1]}]'
     if with_face:
         s += ',\n    "blendshapeSets": [{"id": 0, "name": "face_expression", "baseMesh": 0, "shapes": [4]}]'
     if with_landmarks:
         s += ',\n    "landmarkSets": [{"id": 0, "name": "landmarks", "baseMesh": 0, "vertices": 5}]'
+    if targets:
+        s += ',\n    "textureSets": [{"id": 0, "name": "skin", "animationInfo": [], "material": 6, ' \
+             '"materialPath": "", "targets": ['
+        s += ", ".join(f'{{"id": {t}, "name": "tint{t}", "texture": {7 + t}, "texturePath": ""}}'
+                       for t in range(targets))
+        s += "]}]"
     s += "\n  },\n"
     s += '  "data": [\n'
     items = [(0, "mesh_positions", "data/mesh_positions.bin", "application/mpeg.arf.dense"),
@@ -174,6 +185,9 @@ def _libarf_json(n_verts_bytes: dict[str, int], nodes: list[tuple[str, int, tupl
         items.append((4, "face_blendshape_deltas", "data/face_blendshapes.bin", "application/mpeg.arf.dense"))
     if with_landmarks:
         items.append((5, "landmark_vertices", "data/landmark_vertices.bin", "application/mpeg.arf.dense"))
+    if targets:
+        items.append((6, "texture_material", "data/texture_material.bin", "image/png"))
+        items += [(7 + t, f"texture_target_{t}", f"data/texture_target_{t}.bin", "image/png") for t in range(targets)]
     for i, (id_, name, uri, mime) in enumerate(items):
         s += f'    {{"id": {id_}, "name": "{name}", "uri": "{uri}", "type": "{mime}", ' \
              f'"byteLength": {n_verts_bytes[uri]}' + ("}\n" if i + 1 == len(items) else "},\n")
@@ -190,7 +204,16 @@ def libarf_rest() -> np.ndarray:
     return g
 
 
-def build_libarf(path: Path, *, with_face: bool = True, with_landmarks: bool = True,
+def png(width: int, height: int, rgb: tuple[int, int, int]) -> bytes:
+    """A solid-colour 8-bit RGB PNG (the opaque image bytes libarf stores for a texture set)."""
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+    rows = b"".join(b"\x00" + bytes(rgb) * width for _ in range(height))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
+
+
+def build_libarf(path: Path, *, with_face: bool = True, with_landmarks: bool = True, texture_targets: int = 2,
                  later_config: float | None = 60.0, frames: int = 4) -> LibarfPackage:
     """A libarf `.arfz`: the JSON text, tensors, streams and zip as its writer emits them.
 
@@ -246,21 +269,29 @@ def build_libarf(path: Path, *, with_face: bool = True, with_landmarks: bool = T
         entries["data/landmark_vertices.bin"] = dense(lm.astype("<u4"), 5125)
         entries["animations/landmarks.bin"] = aau_config("arf-landmark-v1", 30.0) + b"".join(
             aau_landmark(f, 0, pos[lm] + np.float32(f)) for f in range(frames))
+    if texture_targets:
+        entries["data/texture_material.bin"] = png(4, 4, (200, 160, 140))
+        for t in range(texture_targets):
+            entries[f"data/texture_target_{t}.bin"] = png(4, 4, (200, 100 + 40 * t, 140))
     nodes = [(LIBARF_JOINTS[j], LIBARF_PARENTS[j], LIBARF_REST_CM[j]) for j in range(J)]
     text = _libarf_json({k: len(v) for k, v in entries.items()}, nodes, with_face=with_face,
-                        with_landmarks=with_landmarks)
+                        with_landmarks=with_landmarks, targets=texture_targets)
     id_map = "".join(f"node\t{j}\t{n}\n" for j, n in enumerate(LIBARF_JOINTS))
     id_map += "mesh\t0\tmesh0\nskin\t0\tskin0\nskeleton\t0\tskeleton0\n"
     if with_face:
         id_map += "blendshapeSet\t0\tface_expression\n"
     if with_landmarks:
         id_map += "landmarkSet\t0\tlandmarks\n"
+    if texture_targets:
+        id_map += "textureSet\t0\tskin\n" + "".join(f"textureTarget\t{t}\ttint{t}\n" for t in range(texture_targets))
     order = ["arf.json", "id_map.txt", "data/mesh_positions.bin", "data/mesh_indices.bin",
              "data/skin_weights.bin", "data/inv_bind_pose.bin", "animations/joints.bin"]
     if with_face:
         order += ["data/face_blendshapes.bin", "animations/face.bin"]
     if with_landmarks:
         order += ["data/landmark_vertices.bin", "animations/landmarks.bin"]
+    if texture_targets:
+        order += ["data/texture_material.bin"] + [f"data/texture_target_{t}.bin" for t in range(texture_targets)]
     entries["arf.json"] = text.encode()
     entries["id_map.txt"] = id_map.encode()
     with zipfile.ZipFile(path, "w") as zf:

@@ -138,6 +138,8 @@ def test_libarf_avatar_loads_in_metres_with_scale(libarf) -> None:  # type: igno
     assert np.allclose(body.blendshapes.deltas, libarf.deltas * 0.01, atol=1e-7)
     assert body.landmarks and body.landmarks[0].vertices is not None
     assert body.landmarks[0].vertices.tolist() == libarf.landmarks.tolist()
+    assert body.textures and body.textures[0].target_names == ["tint0", "tint1"]
+    assert all(mime == "image/png" and data.startswith(b"\x89PNG") for mime, data in body.textures[0].images)
     assert any("centimetres" in w.message for w in Avatar.load(libarf.path).warnings)
 
 
