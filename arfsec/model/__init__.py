@@ -127,6 +127,8 @@ def parse_document(
         problems = _shape_problems(e, obj)
         raise DocumentInvalid([Problem(d.path, d.message, "error", "derived") for d in derived] + problems) from None
     report = check_document(doc, mode)
+    if any(d.path == "$.metadata.age" for d in derived):  # the derivation already says -1 is unknown
+        report.warnings = [w for w in report.warnings if w.code != "age_unknown"]
     for d in derived:
         report.deviation(d.path, d.message, "derived")
     if entry_names is not None:

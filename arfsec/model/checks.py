@@ -305,8 +305,11 @@ def _check_skins(doc: Document, ix: DocumentIndex, r: Report) -> None:
             r.deviation(f"{base}.weights", "two tensors (joint indices, weights); canonical is one dense [V, J]")
             if len(s.weights) != 2:
                 r.error(f"{base}.weights", f"pair form needs 2 data ids, got {len(s.weights)}")
-            for j, w in enumerate(s.weights):
-                _check_data_ref(r, ix, f"{base}.weights[{j}]", w, {DataType.DENSE})
+            for j, (w, res) in enumerate(zip(s.weights, ix.skin_weight_resolutions(s), strict=False)):
+                if res is not None and res.how is not None:
+                    r.deviation(f"{base}.weights[{j}]", f"id {w} resolved {res.how}", "fallback")
+                else:
+                    _check_data_ref(r, ix, f"{base}.weights[{j}]", w, {DataType.DENSE})
         else:
             item = ix.data.get(s.weights)
             if item is not None and item.type == DataType.SPARSE:

@@ -247,8 +247,29 @@ class DocumentIndex:
         return f"shape{pos}"
 
     def skin_weight_items(self, skin: Skin) -> list[DataItem | None]:
+        return [r.target if r is not None else None for r in self.skin_weight_resolutions(skin)]
+
+    def skin_weight_resolutions(self, skin: Skin) -> list[Resolution[DataItem] | None]:
+        """The skin's weight tensors; blender2arf's pair falls back to its naming.
+
+        blender2arf writes `data/<mesh>_skin_joints.bin` and `..._weights.bin` (ARF-RESEARCH.md
+        7.1) under counter ids that its hash-derived shape ids can collide with, so in a document
+        with its marks an id whose item is not the tensor that naming gives is replaced by it.
+        """
         ids = skin.weights if isinstance(skin.weights, list) else [skin.weights]
-        return [self.data.get(i) for i in ids]
+        out: list[Resolution[DataItem] | None] = []
+        mesh = self.meshes.get(skin.mesh)
+        for k, ref in enumerate(ids):
+            item = self.data.get(ref)
+            named = None
+            if isinstance(skin.weights, list) and len(ids) == 2 and mesh is not None and self.blender2arf:
+                named = self.data_by_uri.get(f"data/{mesh.name}_skin_{('joints', 'weights')[k]}.bin")
+            if named is not None and named is not item and named.type == DataType.DENSE:
+                out.append(Resolution(named, f"by blender2arf's naming to {named.uri!r}, since "
+                                             f"{self.describe_misfit(ref, item).replace('this shape', 'this tensor')}"))
+            else:
+                out.append(Resolution(item) if item is not None else None)
+        return out
 
     # --- LOD selection and partial access ----------------------------------------------------
 

@@ -317,3 +317,17 @@ def test_b2a_with_lods_loads_every_lod(tmp_path: Path) -> None:
     body = Avatar.load(pkg.path, asset="body").mesh("Body")
     assert np.allclose(body.blendshapes.deltas[2],  # type: ignore[union-attr]
                        pkg.shape_positions["Jaw_Open"] - pkg.body_positions, atol=1e-6)
+
+
+def test_b2a_weight_id_hit_by_a_shape_hash_resolves_by_naming(tmp_path: Path) -> None:
+    # The second shape's hash id is 4, the Shirt's joint tensor's counter id; the shape item comes
+    # first in data[], so by id the Shirt's skin would get a GLB for its joint indices.
+    pkg = build_b2a(tmp_path, shape_ids=(7730, 4, 5183))
+    report = validate_package(pkg.path)
+    assert report.ok, _messages(report.errors)
+    w = next(w for w in report.warnings if w.path == "$.components.skins[1].weights[0]")
+    assert "'data/Shirt_skin_joints.bin'" in w.message and "blendshapes/Body_Eye_Blink_L.glb" in w.message
+    strict = validate_package(pkg.path, mode="strict")
+    assert any(e.path == "$.components.skins[1].weights[0]" for e in strict.errors)
+    shirt = Avatar.load(pkg.path, asset="shirt")
+    assert any("6 rows but the mesh has 8 vertices" in x.message for x in shirt.warnings)
