@@ -273,3 +273,54 @@ def test_rest_pose_of_every_joint_survives_by_name(exported: Path, source: Path)
         expected = m.copy()
         expected[:3, 3] *= 100
         assert np.allclose(out[name], expected, atol=1e-9 * 200), name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["RiggedSimple", "RiggedFigure", "SimpleSkin", "SimpleMorph"])
+def test_real_gltf_round_trip_through_the_profile(model: str, tmp_path: Path) -> None:
+    """Khronos sample models (../shared): import, export for libarf, read back, same poses x 100."""
+    from arfsec.exchange import import_file
+    from arfsec.tracks import list_tracks
+    from tests.conftest import shared_path
+
+    src = tmp_path / "model.arf"
+    import_file(shared_path("data", "gltf", model, f"{model}.gltf"), src)
+    track = list_tracks(src).tracks[0].name
+    out = tmp_path / "model.arfz"
+    result = export_libarf(src, out, track=track)
+    assert result.track == track and validate_package(out).ok
+    original = Avatar.load(src)
+    mesh = next((m for m in original.meshes if m.skin_weights is not None), original.meshes[0])
+    expected = np.stack([f.positions.copy() for f in Animator(original, mesh=mesh.mesh_id).play(
+        extract_track(src, track))]) * 100
+    entries = Read(out).entries
+    stream = entries["animations/joints.bin"] if mesh.skin_weights is not None else entries["animations/face.bin"]
+    back = Avatar.load(out)
+    got = np.stack([f.positions.copy() for f in Animator(back).play(stream)])
+    assert len(original.meshes) == 1  # one mesh, so the merged mesh is that mesh, vertex for vertex
+    size = float(np.linalg.norm(np.ptp(mesh.positions, axis=0))) * 100
+    assert got.shape == expected.shape
+    assert float(np.abs(got - expected).max()) <= 1e-6 * size
+    assert float(np.abs(expected - expected[0]).max()) > 1e-3 * size  # the track moves the mesh
+
+
+def test_meshes_of_a_lod_are_merged_into_one(tmp_path: Path) -> None:
+    """A VRM with three unskinned meshes (../shared): one mesh, one identity root, rest pose."""
+    from arfsec.exchange import import_file
+    from tests.conftest import shared_path
+
+    src = tmp_path / "m.arf"
+    import_file(shared_path("data", "vrm", "VRMC_materials_mtoon_UV_Animation_Test.vrm"), src)
+    out = tmp_path / "m.arfz"
+    result = export_libarf(src, out)
+    original = Avatar.load(src)
+    assert len(original.meshes) == 3 and any("merged" in w for w in result.warnings)
+    back = Avatar.load(out, scale=0.01)
+    merged = back.meshes[0]
+    assert np.allclose(merged.positions, np.concatenate([m.positions for m in original.meshes]), atol=1e-6)
+    base = np.cumsum([0] + [m.vertex_count for m in original.meshes])
+    faces = np.concatenate([m.faces + base[i] for i, m in enumerate(original.meshes)])
+    assert np.array_equal(merged.faces, faces)
+    assert back.skeletons[0].names == ["arfsec_root"]
+    frames = list(Animator(back).play(Read(out).entries["animations/joints.bin"]))
+    assert len(frames) == 1 and np.allclose(frames[0].positions, merged.positions, atol=1e-6)
