@@ -304,6 +304,7 @@ def test_real_gltf_round_trip_through_the_profile(model: str, tmp_path: Path) ->
     assert float(np.abs(expected - expected[0]).max()) > 1e-3 * size  # the track moves the mesh
 
 
+@pytest.mark.slow
 def test_meshes_of_a_lod_are_merged_into_one(tmp_path: Path) -> None:
     """A VRM with three unskinned meshes (../shared): one mesh, one identity root, rest pose."""
     from arfsec.exchange import import_file
