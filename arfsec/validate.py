@@ -79,6 +79,19 @@ def _check_glb(data: bytes, item: DataItem, limits: Limits) -> None:
         gl.mesh_primitives(m)
 
 
+def _check_texcoords(data: bytes, item: DataItem, path: str, report: ValidationReport, limits: Limits) -> bool:
+    """A material texture reading a TEXCOORD set its primitive lacks: an error when strict (the
+    Khronos validator refuses it), a warning when lenient (viewers fall back to set 0)."""
+    from arfsec.codec._gltf_validate import texcoord_mismatches
+
+    found = texcoord_mismatches(load_gltf(data, limits=limits, where=item.uri).json)
+    for where, message in found:
+        problem = Problem(f"{path} ({item.uri}) {where}", message, "error" if report.mode == "strict" else "warning",
+                          "texcoord_missing")
+        (report.errors if report.mode == "strict" else report.warnings).append(problem)
+    return not (found and report.mode == "strict")
+
+
 def _check_dense(data: bytes, item: DataItem, limits: Limits) -> None:
     decode_tensor(data, limits=limits, where=item.uri)
 
@@ -170,10 +183,14 @@ def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool
         if check is None:
             continue
         try:
-            check(pkg.read_item(item), item, limits)
+            data = pkg.read_item(item)
+            check(data, item, limits)
         except ArfError as e:
             report.errors.append(_problem(f"{path} ({item.uri})", e))
             ok = False
+        else:
+            if item.type == DataType.GLB:
+                ok = _check_texcoords(data, item, path, report, limits) and ok
         report.items_checked += 1
     return ok
 

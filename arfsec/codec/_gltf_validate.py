@@ -448,3 +448,51 @@ class _Validator:
             f.index(tex, "sampler", f"textures[{t}]", len(samplers), "samplers")
 
 
+
+
+# --- material / primitive agreement ---------------------------------------------------------
+
+
+def _texture_infos(value: Any, path: str, out: list[tuple[str, int]]) -> None:
+    """(path, texCoord) of every textureInfo in a material subtree (core and extensions)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if k.endswith("Texture") and isinstance(v, dict) and "index" in v:
+                tc = v.get("texCoord", 0)
+                ext = v.get("extensions")
+                tt = ext.get("KHR_texture_transform") if isinstance(ext, dict) else None
+                if isinstance(tt, dict) and "texCoord" in tt:  # the transform's set overrides
+                    tc = tt["texCoord"]
+                if isinstance(tc, int) and not isinstance(tc, bool):
+                    out.append((f"{path}.{k}", tc))
+            _texture_infos(v, f"{path}.{k}", out)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _texture_infos(v, f"{path}[{i}]", out)
+
+
+def texcoord_mismatches(doc: dict[str, Any]) -> list[tuple[str, str]]:
+    """(JSON path, message) for every material texture whose `texCoord` names a TEXCOORD set
+    the primitive using the material does not have.
+
+    The Khronos validator refuses such a file (MESH_PRIMITIVE_TOO_FEW_TEXCOORDS); a loaded
+    asset may still have it (readers fall back to set 0), so strict package validation and the
+    importer ask for it here rather than `load_gltf` refusing it.
+    """
+    materials = doc.get("materials") or []
+    infos: dict[int, list[tuple[str, int]]] = {}
+    out: list[tuple[str, str]] = []
+    for m, mesh in enumerate(doc.get("meshes") or []):
+        for p, prim in enumerate(mesh.get("primitives") or []):
+            mat = prim.get("material")
+            if not isinstance(mat, int) or isinstance(mat, bool) or not 0 <= mat < len(materials):
+                continue
+            if mat not in infos:
+                infos[mat] = []
+                _texture_infos(materials[mat], f"materials[{mat}]", infos[mat])
+            attrs = prim.get("attributes") or {}
+            for where, tc in infos[mat]:
+                if f"TEXCOORD_{tc}" not in attrs:
+                    out.append((f"meshes[{m}].primitives[{p}].material",
+                                f"{where} reads TEXCOORD_{tc}, which meshes[{m}].primitives[{p}] does not have"))
+    return out

@@ -21,6 +21,7 @@ the arfsec convention, and written column-major as glTF stores them.
 from __future__ import annotations
 
 import json
+import re
 import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -66,6 +67,10 @@ class PrimitiveData:
     targets: Sequence[Mapping[str, npt.ArrayLike]] = ()
     material: int | None = None
     mode: int = 4
+    #: Further vertex attributes by glTF name: `TEXCOORD_<n>` ([V, 2], n >= 1: set 0 is
+    #: `uvs`), `COLOR_<n>` ([V, 3] or [V, 4], linear RGB(A)), `TANGENT` ([V, 4], xyz unit,
+    #: w = +-1). Written as float32 in name order.
+    attributes: Mapping[str, npt.ArrayLike] = field(default_factory=dict)
 
 
 @dataclass(eq=False)
@@ -150,6 +155,7 @@ class AnimationData:
 
 
 _TARGET_ATTRIBUTES = {"POSITION": 3, "NORMAL": 3, "TANGENT": 3}
+_EXTRA_ATTRIBUTE = re.compile(r"^(TEXCOORD|COLOR)_(0|[1-9][0-9]{0,2})$|^TANGENT$")
 _INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 _PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 
@@ -218,6 +224,18 @@ def _write_primitive(b: _Builder, prim: PrimitiveData, path: str,
         attrs["NORMAL"] = b.accessor(_floats(prim.normals, 3, n, f"{path}.normals"), "VEC3", 5126)
     if prim.uvs is not None:
         attrs["TEXCOORD_0"] = b.accessor(_floats(prim.uvs, 2, n, f"{path}.uvs"), "VEC2", 5126)
+    for name in sorted(prim.attributes):
+        m = _EXTRA_ATTRIBUTE.match(name)
+        if m is None or name == "TEXCOORD_0" or name in attrs:
+            raise ValueError(f"{path}.attributes: {name!r} is not TEXCOORD_<n> (n >= 1), COLOR_<n> or TANGENT")
+        arr = np.asarray(prim.attributes[name])
+        if name == "TANGENT":
+            width = 4
+        elif m.group(1) == "COLOR":
+            width = arr.shape[1] if arr.ndim == 2 and arr.shape[1] in (3, 4) else 4
+        else:
+            width = 2
+        attrs[name] = b.accessor(_floats(arr, width, n, f"{path}.attributes.{name}"), f"VEC{width}", 5126)
     if (prim.joints is None) != (prim.weights is None):
         raise ValueError(f"{path}: joints and weights go together")
     if prim.joints is not None and prim.weights is not None:

@@ -37,6 +37,7 @@ from arfsec.avatar import Avatar
 from arfsec.codec.glb_writer import AnimationData, MeshData, NodeData, PrimitiveData, SkinData, write_glb
 from arfsec.codec.gltf import GltfAsset, load_gltf
 from arfsec.errors import ArfError, MalformedError
+from arfsec.exchange._attributes import extra_attributes
 from arfsec.exchange._materials import MaterialCopier
 from arfsec.exchange.animation import decompose, track_to_animation
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -180,9 +181,10 @@ class _Exporter:
                     positions, normals, uvs = p.positions, p.normals, p.uvs
                     indices = p.indices if p.indices is not None else np.arange(n, dtype=np.uint32)
                     material = copier.add(gl, p.material) if gl is not None and p.material is not None else None
+                    extra = extra_attributes(gl, p, f"{md.name} primitive {k}", self.warn) if gl is not None else {}
                 else:  # tensor geometry (libarf): one primitive from the loader's arrays
                     positions, normals, uvs = md.positions, md.normals, md.uvs
-                    indices, material = md.faces.reshape(-1), None
+                    indices, material, extra = md.faces.reshape(-1), None, {}
                 joints = weights = None
                 if md.skin_joints is not None and md.skin_weights is not None:
                     w = _unit_weights(md.skin_weights[a:b])
@@ -197,7 +199,8 @@ class _Exporter:
                             t["NORMAL"] = sn - normals
                         targets.append(t)
                 parts.append(PrimitiveData(positions=positions, indices=indices, normals=normals, uvs=uvs,
-                                           joints=joints, weights=weights, targets=targets, material=material))
+                                           joints=joints, weights=weights, targets=targets, material=material,
+                                           attributes=extra))
             defaults = None
             if bs is not None:
                 shape_counts[bs.id] = len(bs.names)

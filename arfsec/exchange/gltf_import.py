@@ -48,10 +48,12 @@ from pydantic import ValidationError
 
 from arfsec.animate.frameworks import ARKIT_BLENDSHAPES, ARKIT_URN
 from arfsec.animate.transforms import compose_trs, hierarchy_order
+from arfsec.codec._gltf_validate import texcoord_mismatches
 from arfsec.codec.glb_writer import MeshData, PrimitiveData, write_glb
 from arfsec.codec.gltf import GltfAsset, Primitive, load_gltf
 from arfsec.codec.tensor import encode_tensor
 from arfsec.errors import GltfError, LimitExceeded, UsageError
+from arfsec.exchange._attributes import extra_attributes, unit_vectors
 from arfsec.exchange._materials import MaterialCopier
 from arfsec.exchange.animation import (
     BLENDSHAPE_URN,
@@ -266,6 +268,7 @@ class _Part:
     material: int | None
     source: Primitive
     targets: list[tuple[F32, F32 | None]]  # (position delta, normal delta) per morph target
+    attributes: dict[str, F32] = field(default_factory=dict)  # TEXCOORD_n, COLOR_n, TANGENT
 
 
 class _Importer:
@@ -295,6 +298,8 @@ class _Importer:
         self.mesh_names = _Names()
         self.used_mesh_names: set[str] = set()
         self.animated = self._animated_nodes()
+        for path, message in texcoord_mismatches(self.doc):
+            self.warn(f"{path}: {message} (kept as written; the Khronos validator refuses it)")
 
     def warn(self, message: str) -> None:
         self.warnings.append(message)
@@ -503,8 +508,16 @@ class _Importer:
             if not len(tris):
                 self.warn(f"meshes[{mesh}].primitives[{p}] has no triangles; dropped")
                 continue
+            where = f"meshes[{mesh}].primitives[{p}]"
             pos = prim.positions.astype(np.float64)
-            nrm = prim.normals.astype(np.float64) if prim.normals is not None else None
+            nrm = None
+            if prim.normals is not None:
+                _finite(prim.normals, f"{where}.attributes.NORMAL")
+                nrm = unit_vectors(prim.normals, f"{where}.attributes.NORMAL", self.warn).astype(np.float64)
+            extra = extra_attributes(self.asset, prim, where, self.warn)
+            if "TANGENT" in extra:
+                tan = extra["TANGENT"]
+                tan[:, :3] = unit_vectors(tan[:, :3], f"{where}.attributes.TANGENT", self.warn)
             targets: list[tuple[F32, F32 | None]] = []
             for t in prim.targets:
                 dp = t.get("POSITION")
@@ -519,9 +532,13 @@ class _Importer:
                 pos = pos @ lin.T + g[:3, 3]
                 if nrm is not None:
                     nrm = _normalise(nrm @ normal_m.T)  # type: ignore[union-attr]
+                if "TANGENT" in extra:  # tangents follow the surface (lin); a mirror flips the bitangent
+                    tan = extra["TANGENT"]
+                    tan[:, :3] = _normalise(tan[:, :3].astype(np.float64) @ lin.T)
+                    if flip:
+                        tan[:, 3] = -tan[:, 3]
                 if flip:  # a mirroring transform turns the faces inside out; glTF flips the winding
                     tris = tris[:, [0, 2, 1]]
-            where = f"meshes[{mesh}].primitives[{p}]"
             pos32 = pos.astype(np.float32)
             _finite(pos32, f"{where}.attributes.POSITION")
             for arr, attr in ((nrm, "NORMAL"), (prim.uvs, "TEXCOORD_0")):
@@ -535,7 +552,8 @@ class _Importer:
             if prim.material is not None:
                 material = copier.add(self.asset, prim.material, self._resolve_image)
             out.append(_Part(pos32, None if nrm is None else nrm.astype(np.float32),
-                             prim.uvs, np.ascontiguousarray(tris, dtype=np.uint32), material, prim, targets))
+                             prim.uvs, np.ascontiguousarray(tris, dtype=np.uint32), material, prim, targets,
+                             extra))
         return out
 
     def _resolve_image(self, uri: str) -> bytes | None:
@@ -602,7 +620,7 @@ class _Importer:
             name = label if label not in self.used_mesh_names else stem
             self.used_mesh_names.add(name)
             prims = [PrimitiveData(positions=p.positions, indices=p.triangles, normals=p.normals, uvs=p.uvs,
-                                   material=p.material) for p in parts]
+                                   material=p.material, attributes=p.attributes) for p in parts]
             glb = write_glb([MeshData(primitives=prims, name=name)], images=copier.images,
                             materials=copier.materials, textures=copier.textures, samplers=copier.samplers,
                             extensions_used=sorted(copier.extensions))
