@@ -17,8 +17,8 @@ def import_(
     name: str | None = typer.Option(None, "--name", help="Avatar name (default: VRM meta, else the file name)."),
     age: float = typer.Option(-1, "--age", help="metadata.age; -1 means unknown (reported as a warning)."),
     gender: str = typer.Option("unspecified", "--gender", help="metadata.gender."),
-    rate: float | None = typer.Option(None, "--rate", help="Resample animations at this many frames per "
-                                      "second (default: at their key times)."),
+    rate: float = typer.Option(30.0, "--rate", help="Sample animations at this many frames per second and "
+                               "at every key time; 0 samples at the key times only."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Convert a glTF/GLB/VRM model into an ARF package: nodes, skins, meshes, morph targets,
@@ -31,10 +31,15 @@ def import_(
     if age != -1 and age < 0:
         err.print("[bold red]error:[/] --age must be -1 (unknown) or a non-negative number")
         raise typer.Exit(2)
-    if rate is not None and not rate > 0:
-        err.print("[bold red]error:[/] --rate must be a positive number of frames per second")
+    if model.suffix.lower() == ".vrma":
+        err.print(f"[bold red]error:[/] {model} is a VRM Animation (.vrma): it holds motion for a humanoid, not an "
+                  f"avatar. Add it to a VRM-based package as a track: arf tracks import {model} --avatar PACKAGE")
         raise typer.Exit(2)
-    options = ImportOptions(name=name, age=int(age) if float(age).is_integer() else age, gender=gender, rate=rate)
+    if not (rate >= 0 and rate < float("inf")):
+        err.print("[bold red]error:[/] --rate must be a number of frames per second (0: key times only)")
+        raise typer.Exit(2)
+    options = ImportOptions(name=name, age=int(age) if float(age).is_integer() else age, gender=gender,
+                            rate=rate or None)
     with errors_handled(as_json), progress("importing", not as_json):
         result = import_file(model, output, options=options)
     size = output.stat().st_size

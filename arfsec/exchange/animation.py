@@ -233,6 +233,22 @@ def read_sampler(asset: GltfAsset, anim: int, index: int, path: str, width: int)
     return Sampler(times, values if per_key == 3 else values[:, 0], interp, rotation)
 
 
+def _between_error(sampler: Sampler, t: F64, vector: bool = True) -> float:
+    """Largest deviation of the lerp (slerp for rotations, as degrees) of consecutive samples
+    at `t` from the curve, half-way between them (where a smooth curve strays furthest)."""
+    if len(t) < 2:
+        return 0.0
+    at = sampler.evaluate(t)
+    mid = sampler.evaluate((t[:-1] + t[1:]) / 2)
+    if sampler.rotation:
+        q = _slerp(at[:-1], at[1:], np.full(len(t) - 1, 0.5))
+        d = np.clip(np.abs(np.sum(q * mid, axis=1)), 0.0, 1.0)
+        return float(np.degrees(2 * np.arccos(d)).max())
+    lin = (at[:-1] + at[1:]) / 2
+    diff = np.abs(lin - mid)
+    return float((np.linalg.norm(diff, axis=1) if vector else diff).max())
+
+
 # --- glTF -> AAU --------------------------------------------------------------------------------
 
 
@@ -278,6 +294,13 @@ class Track:
     joints: int  # animated (skeleton, joint) pairs
     shapes: int  # animated blendshape weights
     source: int  # glTF animation index
+    #: Resampling rate (frames per second) besides the key times; None: key times only.
+    rate: float | None = None
+    keys: int = 0  # distinct key times of the glTF animation
+    #: Largest deviation, half-way between two consecutive samples, of their interpolation
+    #: (lerp / slerp) from the glTF curves: translation and scale in model units, rotation in
+    #: degrees, weights in weight units. What a player interpolating the samples can be off by.
+    between: dict[str, float] = field(default_factory=dict)
 
 
 def _timescale(times: F64) -> int:
@@ -288,25 +311,41 @@ def _timescale(times: F64) -> int:
     return FALLBACK_TIMESCALE
 
 
+def _resample_timescale(times: F64, rate: float) -> float:
+    """Ticks per second holding both the `rate` grid and every key: the smallest standard rate
+    that is a whole multiple of `rate` with every key on it, else the largest such rate (keys
+    then round to its ticks), else `rate` itself (a rate no standard rate is a multiple of)."""
+    cands = [fps for fps in sorted({rate, *FRAME_RATES, 240, 600, FALLBACK_TIMESCALE})
+             if fps >= rate and abs(fps / rate - round(fps / rate)) < 1e-9]
+    for fps in cands:
+        x = times * fps
+        if np.all(np.abs(x - np.round(x)) < 1e-3):
+            return float(fps)
+    return float(cands[-1]) if cands else float(rate)
+
+
 def _frame_ticks(times: F64, rate: float | None, limits: Limits, where: str) -> tuple[npt.NDArray[np.int64], float]:
+    """Sample ticks and timescale: every key time, plus (with `rate`) every `1 / rate` seconds
+    between the first and the last key."""
     t0, t1 = float(times.min()), float(times.max())
     if rate is not None:
         if not (math.isfinite(rate) and rate > 0):
             raise ValueError("rate must be a positive number of frames per second")
-        timescale = float(rate)
-        first, last = math.floor(t0 * rate + 1e-9), math.ceil(t1 * rate - 1e-9)
-        if last * 1.0 > layout.MAX_TIMESTAMP:
-            raise GltfError(f"{where}: time {t1} s does not fit a 32-bit tick at {rate} Hz")
+        scale = _resample_timescale(times, rate)
+        first, last = math.ceil(t0 * rate - 1e-9), math.floor(t1 * rate + 1e-9)
         if last - first + 1 > limits.max_aau_units:
             raise LimitExceeded("max_aau_units", last - first + 1, limits.max_aau_units, where)
-        return np.arange(first, last + 1, dtype=np.int64), timescale
-    scale = _timescale(times)
+        step = scale / rate
+        grid = np.round(np.arange(first, last + 1, dtype=np.float64) * step).astype(np.int64)
+    else:
+        scale = float(_timescale(times))
+        grid = np.zeros(0, dtype=np.int64)
     if t1 * scale > layout.MAX_TIMESTAMP:
-        raise GltfError(f"{where}: time {t1} s does not fit a 32-bit tick at {scale} Hz")
-    ticks = np.unique(np.round(times * scale).astype(np.int64))
+        raise GltfError(f"{where}: time {t1} s does not fit a 32-bit tick at {scale:g} Hz")
+    ticks = np.unique(np.concatenate([grid, np.round(times * scale).astype(np.int64)]))
     if len(ticks) > limits.max_aau_units:
         raise LimitExceeded("max_aau_units", len(ticks), limits.max_aau_units, where)
-    return ticks, float(scale)
+    return ticks, scale
 
 
 def _check_size(frames: int, entries: int, per_entry: int, limits: Limits, where: str) -> None:
@@ -400,6 +439,14 @@ def gltf_animations_to_tracks(
                 "resample them")
         frames = len(ticks)
         t = ticks.astype(np.float64) / timescale
+        n_keys = len(np.unique(all_times))
+        between: dict[str, float] = {}
+        for curves in joint_curves.values():
+            for path, smp in curves.items():
+                key = "rotation" if path == "rotation" else path
+                between[key] = max(between.get(key, 0.0), _between_error(smp, t))
+        for _, smp in morph_curves.values():
+            between["weights"] = max(between.get("weights", 0.0), _between_error(smp, t, vector=False))
         _check_size(frames, len(joint_curves), 16, limits, where)
         _check_size(frames, sum(k for k, _ in morph_curves.values()), 1, limits, where)
         # Per skeleton: sorted joint indices and their local matrices [F, n, 16].
@@ -438,8 +485,14 @@ def gltf_animations_to_tracks(
         tracks.append(Track(
             name=names[a], data=encode_stream(units), profile=profile, timescale=timescale,
             start=int(ticks[0]), end=int(ticks[-1]), frames=frames, joints=len(joint_curves),
-            shapes=sum(w.shape[1] for w in morph_weights.values()), source=a,
+            shapes=sum(w.shape[1] for w in morph_weights.values()), source=a, rate=rate, keys=n_keys,
+            between=between,
         ))
+        if rate is not None and frames > n_keys:
+            stated = ", ".join(f"{k} {v:.3g}{' degrees' if k == 'rotation' else ''}" for k, v in sorted(between.items()))
+            say(f"{label}: resampled at {rate:g} Hz and at its {n_keys} key times ({frames} frames, timescale "
+                f"{timescale:g}); each sample is the glTF pose at its time; half-way between two samples their "
+                f"interpolation is within {stated or 'nothing'} of the glTF curves")
     return tracks
 
 

@@ -112,8 +112,9 @@ class ImportOptions:
     name: str | None = None
     age: int | float = -1
     gender: str = "unspecified"
-    #: Resample animations at this many frames per second; None samples at the key times.
-    rate: float | None = None
+    #: Sample animations at this many frames per second *and* at every key time (default 30
+    #: Hz, so a sparse curve is not reduced to its keys); None samples at the key times only.
+    rate: float | None = 30.0
     limits: Limits = DEFAULT_LIMITS
 
 
