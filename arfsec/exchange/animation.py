@@ -489,7 +489,8 @@ def gltf_animations_to_tracks(
             between=between,
         ))
         if rate is not None and frames > n_keys:
-            stated = ", ".join(f"{k} {v:.3g}{' degrees' if k == 'rotation' else ''}" for k, v in sorted(between.items()))
+            stated = ", ".join(f"{k} {v:.3g}{' degrees' if k == 'rotation' else ''}"
+                               for k, v in sorted(between.items()))
             say(f"{label}: resampled at {rate:g} Hz and at its {n_keys} key times ({frames} frames, timescale "
                 f"{timescale:g}); each sample is the glTF pose at its time; half-way between two samples their "
                 f"interpolation is within {stated or 'nothing'} of the glTF curves")

@@ -157,7 +157,8 @@ class ImportResult:
             "license": md.license.model_dump(mode="json", exclude_none=True) if md.license else None,
             "counts": dict(self.counts),
             "tracks": [{"name": t.name, "profile": t.profile, "timescale": t.timescale, "frames": t.frames,
-                        "start": t.start, "end": t.end, "joints": t.joints, "shapes": t.shapes}
+                        "start": t.start, "end": t.end, "joints": t.joints, "shapes": t.shapes,
+                        "rate": t.rate, "keys": t.keys, "between": dict(t.between)}
                        for t in self.tracks],
             "warnings": list(self.warnings),
         }
@@ -600,6 +601,7 @@ class _Importer:
         set_of_mesh: dict[int, list[int]] = {}
         bindings = AnimationBindings()
         instances = self.scene_instances()
+        rigid: list[tuple[int, int, int, str, str, int, dict[str, Any]]] = []
         mesh_count = {m: 0 for _, m in instances}
         for _, m in instances:
             mesh_count[m] += 1
@@ -666,8 +668,11 @@ class _Importer:
                                       encode_tensor(dense))
                 skins.append(Skin.model_validate({"id": len(skins), "name": f"{name}_skin", "skeleton": skel.id,
                                                   "mesh": mesh_id, "weights": w_id, **skin_ref}))
+            elif (anchor := self._anchor(node)) is not None:
+                rigid.append((node, anchor, mesh_id, name, stem, sum(p.positions.shape[0] for p in parts), skin_ref))
             else:
                 self._check_rigid(node, label, bindings)
+        self._attach_rigid(rigid, skins)
         skeletons = [sk for sk, _ in self.skeletons.values()]
         for sk, joint_nodes in self.skeletons.values():
             for j, nd in enumerate(joint_nodes):
@@ -683,6 +688,88 @@ class _Importer:
             self.warn(f"{label}: {message}")
 
         return warn
+
+    # -- rigid attachments ---------------------------------------------------------------------
+
+    def _bones(self) -> set[int]:
+        """Nodes that move a mesh hanging below them: skin joints, VRM humanoid bones, and
+        nodes with TRS animation."""
+        if not hasattr(self, "_bone_set"):
+            bones = set(self.animated)
+            for skin in self.doc.get("skins") or []:
+                bones.update(skin.get("joints") or [])
+            if self.vrm is not None:
+                bones.update(self.vrm.humanoid.values())
+            self._bone_set = bones
+        return self._bone_set
+
+    def _anchor(self, node: int) -> int | None:
+        """The nearest bone at or above an unskinned mesh node: the mesh rides on it."""
+        bones = self._bones()
+        p = node
+        while p >= 0:
+            if p in bones:
+                return p
+            p = self.parent[p]
+        return None
+
+    def _attach_rigid(self, rigid: list[tuple[int, int, int, str, str, int, dict[str, Any]]],
+                      skins: list[Skin]) -> None:
+        """Skin each rigidly attached mesh to its anchor bone with weight 1.
+
+        The mesh is baked at its rest world transform, so the joint's inverse bind matrix is
+        the inverse of the bone's rest global transform and the mesh follows the bone exactly
+        as glTF moves it. An anchor that is a joint of an imported skeleton uses that
+        skeleton; the others share one more skeleton (id past the glTF skins) whose joints are
+        the anchors and every bone above them, so a track moving a parent bone moves them.
+        """
+        if not rigid:
+            return
+        owner: dict[int, tuple[int, int]] = {}
+        for sid, (_sk, joint_nodes) in sorted(self.skeletons.items()):
+            for j, nd in enumerate(joint_nodes):
+                owner.setdefault(nd, (sid, j))
+        extra: set[int] = set()
+        bones = self._bones()
+        for _node, anchor, *_ in rigid:
+            if anchor in owner:
+                continue
+            p = anchor
+            while p >= 0:
+                if p in bones and p not in owner:
+                    extra.add(p)
+                p = self.parent[p]
+        if extra:
+            joints = sorted(extra, key=lambda n: (self._depth(n), n))
+            sid = len(self.doc.get("skins") or [])
+            ibm = _inverse(self.globals[joints])
+            ibm_id = self.items.add("rigid_attachments_ibm", DataType.DENSE, "data", "rigid_attachments_ibm", ".bin",
+                                    encode_tensor(ibm.reshape(len(joints), 16).astype(np.float32)))
+            sk = Skeleton(id=sid, name="rigid_attachments", root=self._skeleton_root({}, joints), joints=joints,
+                          inverseBindMatrix=ibm_id)
+            self.skeletons[sid] = (sk, joints)
+            for j, nd in enumerate(joints):
+                owner[nd] = (sid, j)
+        for node, anchor, mesh_id, name, stem, n_vertices, skin_ref in rigid:
+            sid, j = owner[anchor]
+            count = len(self.skeletons[sid][1])
+            if n_vertices * count > self.limits.max_tensor_elements:
+                raise LimitExceeded("max_tensor_elements", n_vertices * count, self.limits.max_tensor_elements,
+                                    f"{name} skin weights [{n_vertices}, {count}]")
+            dense = np.zeros((n_vertices, count), dtype=np.float32)
+            dense[:, j] = 1.0
+            w_id = self.items.add(f"{name}_weights", DataType.DENSE, "data", f"{stem}_weights", ".bin",
+                                  encode_tensor(dense))
+            skins.append(Skin.model_validate({"id": len(skins), "name": f"{name}_skin", "skeleton": sid,
+                                              "mesh": mesh_id, "weights": w_id, **skin_ref}))
+            self.warn(f"{name}: unskinned mesh on nodes[{node}] rides on bone nodes[{anchor}]; skinned to it with "
+                      f"weight 1 (joint {j} of skeleton {sid}) so it follows the animation")
+
+    def _depth(self, node: int) -> int:
+        d, p = 0, self.parent[node]
+        while p >= 0:
+            d, p = d + 1, self.parent[p]
+        return d
 
     def _check_rigid(self, node: int, label: str, bindings: AnimationBindings) -> None:
         chain = []

@@ -216,8 +216,9 @@ def test_animated_non_joint_ancestor_becomes_a_zero_weight_joint(tmp_path: Path)
     assert frames_vs_reference(out, src) == 9
 
 
-def test_unconvertible_channels_are_reported(tmp_path: Path) -> None:
-    """Rigid animation of an unskinned mesh node has no AAU form: skipped, and said so."""
+def test_animated_unskinned_mesh_node_is_skinned_to_itself(tmp_path: Path) -> None:
+    """Rigid animation of an unskinned mesh node: the node becomes the one joint of a skeleton
+    and the mesh follows it (it used to be skipped)."""
     data = two_bone_model("LINEAR", [0.0, 1.0], [q_axis(0.0), q_axis(0.9)])
     gl = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
     bin_data = data[28 + int.from_bytes(data[12:16], "little"):]
@@ -225,7 +226,13 @@ def test_unconvertible_channels_are_reported(tmp_path: Path) -> None:
     del gl["skins"]
     attrs = gl["meshes"][0]["primitives"][0]["attributes"]
     del attrs["JOINTS_0"], attrs["WEIGHTS_0"]
+    gl["nodes"][0]["translation"] = [0.5, 0.0, 0.0]
     gl["animations"][0]["channels"][0]["target"]["node"] = 0
-    result = import_gltf(glb(gl, bin_data), options=ImportOptions(age=30))
-    assert result.tracks == []
-    assert any("unskinned mesh" in w for w in result.warnings)
+    src = glb(gl, bin_data)
+    result = import_gltf(src, options=ImportOptions(age=30, rate=8))
+    (skel,) = result.document.components.skeletons or []
+    assert skel.joints == [0] and skel.name == "rigid_attachments"
+    assert any("rides on bone nodes[0]" in w for w in result.warnings)
+    out = tmp_path / "rigid.arf"
+    result.write(out)
+    assert frames_vs_reference(out, src) == 9

@@ -26,7 +26,9 @@ def test_import_then_export_with_json(gltf_dir: Path, tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     summary = json.loads(res.stdout)
     assert summary["ok"] is True and summary["name"] == "Figure" and summary["format"] == "glTF 2.0"
-    assert summary["counts"]["joints"] == 19 and summary["tracks"][0]["frames"] == 2
+    assert summary["counts"]["joints"] == 19
+    # two keys 1.25 s apart: sampled at 30 Hz and at both keys, not reduced to a pose and a jump
+    assert summary["tracks"][0]["frames"] == 39 and summary["tracks"][0]["keys"] == 2
     with Package.open(pkg) as p:
         md = p.document.metadata
         assert (md.name, md.age, md.gender) == ("Figure", 30, "neutral")

@@ -114,15 +114,21 @@ def test_rest_pose_equals_the_gltf_rest_pose(gltf_dir: Path, converter: Converte
 
 
 @pytest.mark.parametrize("name", VRM_MODELS)
-def test_vrm_unskinned_meshes_are_baked_in_place(vrm_dir: Path, converter: Converter, name: str) -> None:
+def test_vrm_meshes_on_bones_are_rigidly_skinned_in_place(vrm_dir: Path, converter: Converter, name: str) -> None:
+    """These VRM meshes hang under humanoid bones without a skin: each becomes skinned to its
+    bone with weight 1 (so it would follow the bone), baked where glTF shows it."""
     src = vrm_dir / f"{name}.vrm"
     conv = converter.get(src)
     ref = Reference(src.read_bytes())
     avatar = Avatar.load(conv.package)
     nodes = ref.mesh_nodes()
-    assert len(avatar.meshes) == len(nodes) and all(m.skin_weights is None for m in avatar.meshes)
+    assert len(avatar.meshes) == len(nodes)
     for mesh, node in zip(avatar.meshes, nodes, strict=True):
+        assert mesh.skin_weights is not None and mesh.skeleton is not None
+        np.testing.assert_allclose(mesh.skin_weights[:, 0], 1.0)
         np.testing.assert_allclose(mesh.positions, ref.positions(node), atol=1e-6)
+        rest = Animator(avatar, mesh=mesh.name).frame().positions
+        np.testing.assert_allclose(rest, ref.positions(node), atol=1e-5)
         assert mesh.uvs is not None and mesh.normals is not None
         np.testing.assert_allclose(np.linalg.norm(mesh.normals, axis=1), 1.0, atol=1e-6)
 
