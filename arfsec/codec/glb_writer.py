@@ -113,6 +113,8 @@ class NodeData:
     skin: int | None = None
     weights: Sequence[float] | None = None
     extras: Mapping[str, Any] = field(default_factory=dict)
+    #: Node extensions, written as given (their names belong in `extensions_used`).
+    extensions: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(eq=False)
@@ -300,6 +302,7 @@ def write_glb(
     textures: Sequence[Mapping[str, Any]] | None = None,
     samplers: Sequence[Mapping[str, Any]] = (),
     extensions_used: Sequence[str] = (),
+    extensions: Mapping[str, Any] | None = None,
 ) -> bytes:
     """Write meshes as a GLB: each on its own root node of scene 0, or placed by `nodes`.
 
@@ -314,6 +317,7 @@ def write_glb(
             whose textures share images or use samplers; default one texture per image.
         samplers: raw glTF sampler objects the textures reference.
         extensions_used: extension names the materials use (glTF requires them declared).
+        extensions: root `extensions` objects, written as given (JSON-serialisable).
 
     Raises:
         ValueError: shapes, index ranges, non-finite values, inconsistent morph targets, a node
@@ -403,6 +407,8 @@ def write_glb(
     if b.views:
         doc["bufferViews"] = b.views
         doc["buffers"] = [{"byteLength": len(b.bin)}]
+    if extensions:
+        doc["extensions"] = dict(extensions)
     if extras:
         doc["extras"] = dict(extras)
     return _assemble(doc, bytes(b.bin) if b.views else None)
@@ -464,6 +470,8 @@ def _write_nodes(nodes: Sequence[NodeData], scene_nodes: Sequence[int] | None,
             if len(node.weights) != count:
                 raise ValueError(f"{path}.weights needs one value per morph target of its mesh")
             entry["weights"] = _vec(node.weights, count, f"{path}.weights")
+        if node.extensions:
+            entry["extensions"] = dict(node.extensions)
         if node.extras:
             entry["extras"] = dict(node.extras)
         out.append(entry)

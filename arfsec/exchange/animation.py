@@ -443,8 +443,7 @@ def gltf_animations_to_tracks(
         between: dict[str, float] = {}
         for curves in joint_curves.values():
             for path, smp in curves.items():
-                key = "rotation" if path == "rotation" else path
-                between[key] = max(between.get(key, 0.0), _between_error(smp, t))
+                between[path] = max(between.get(path, 0.0), _between_error(smp, t))
         for _, smp in morph_curves.values():
             between["weights"] = max(between.get("weights", 0.0), _between_error(smp, t, vector=False))
         _check_size(frames, len(joint_curves), 16, limits, where)

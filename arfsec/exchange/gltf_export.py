@@ -40,6 +40,7 @@ from arfsec.errors import ArfError, MalformedError
 from arfsec.exchange._attributes import extra_attributes
 from arfsec.exchange._materials import MaterialCopier
 from arfsec.exchange.animation import decompose, track_to_animation
+from arfsec.exchange.vrm_keep import MEMBER, WriteBack, write_back
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import Node
 from arfsec.package import Package, Source
@@ -161,6 +162,7 @@ class _Exporter:
         morph_nodes: dict[int, list[int]] = {}
         shape_counts: dict[int, int] = {}
         shape_names: dict[int, list[str]] = {}
+        exported: dict[int, tuple[int, int]] = {}  # ARF mesh id -> (glTF mesh, glTF node)
         for md in self.avatar.meshes:
             gl = self.mesh_asset(md.mesh_id)
             prims = [p for p in gl.mesh_primitives(0) if p.mode == 4] if gl is not None else []
@@ -215,21 +217,50 @@ class _Exporter:
             if md.skeleton is not None and md.skin_joints is not None:
                 skin = self.skin(md.skeleton, index, skins, skin_of, joint_nodes)
             nodes.append(NodeData(name=md.name, mesh=len(meshes) - 1, skin=skin))
+            exported[md.mesh_id] = (len(meshes) - 1, len(nodes) - 1)
             if bs is not None:
                 morph_nodes.setdefault(bs.id, []).append(len(nodes) - 1)
         animations = self.animations(joint_nodes, morph_nodes, shape_counts, shape_names)
         self._trs_for_animated(nodes, animations)
         md_json = self.doc.metadata.model_dump(mode="json", exclude_none=True)
+        vrm = self.vrm_write_back(index, exported, copier.materials)
+        for i, ext in vrm.node_extensions.items():
+            nodes[i].extensions = ext
         try:
             glb = write_glb(meshes, images=copier.images, materials=copier.materials, textures=copier.textures,
-                            samplers=copier.samplers, extensions_used=sorted(copier.extensions), nodes=nodes,
-                            skins=skins, animations=animations, extras={"arf": {"metadata": md_json}})
+                            samplers=copier.samplers,
+                            extensions_used=sorted(copier.extensions | set(vrm.extensions_used)),
+                            nodes=nodes, skins=skins, animations=animations, extras={"arf": {"metadata": md_json}},
+                            extensions=vrm.extensions)
         except ValueError as e:  # the package holds what glTF cannot (NaN, a node graph that is no tree)
             raise MalformedError(f"the package cannot be written as glTF: {e}") from e
         summary = {"nodes": len(nodes), "meshes": len(meshes), "skins": len(skins), "animations": len(animations),
                   "morph_targets": sum(shape_counts.values()), "materials": len(copier.materials),
                   "images": len(copier.images)}
         return ExportResult(glb, self.warnings, summary)
+
+    def vrm_write_back(self, index: dict[int, int], exported: dict[int, tuple[int, int]],
+                       materials: list[dict[str, Any]]) -> WriteBack:
+        """The VRM extensions an import kept (`arfsec.exchange.vrm_keep`), renumbered."""
+        kept = self.doc.unknown_members().get(MEMBER)
+        if not isinstance(kept, dict):
+            return WriteBack()
+        mesh_nodes: dict[int, int] = {}
+        gl_meshes: dict[int, int] = {}
+        for row in kept.get("meshes") or []:
+            if not isinstance(row, dict) or row.get("mesh") not in exported:
+                continue
+            mesh, node = exported[row["mesh"]]
+            if isinstance(row.get("node"), int):
+                mesh_nodes.setdefault(row["node"], node)
+            if isinstance(row.get("gltfMesh"), int):
+                gl_meshes.setdefault(row["gltfMesh"], mesh)
+        by_name: dict[str, int] = {}
+        for i, mat in enumerate(materials):
+            if isinstance(mat.get("name"), str):
+                by_name.setdefault(mat["name"], i)
+        mats = {i: by_name[n] for i, n in enumerate(kept.get("materials") or []) if isinstance(n, str) and n in by_name}
+        return write_back(kept, nodes=index, mesh_nodes=mesh_nodes, meshes=gl_meshes, materials=mats, warn=self.warn)
 
     def skin(self, sid: int, index: dict[int, int], skins: list[SkinData], skin_of: dict[int, int],
              joint_nodes: dict[int, list[int]]) -> int:

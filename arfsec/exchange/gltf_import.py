@@ -66,6 +66,7 @@ from arfsec.exchange.animation import (
     gltf_animations_to_tracks,
 )
 from arfsec.exchange.vrm import VRM_EXPRESSIONS_URN, VrmInfo, arkit_correspondences, read_vrm
+from arfsec.exchange.vrm_keep import MEMBER, keep_vrm_extensions
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import (
     Asset,
@@ -300,6 +301,8 @@ class _Importer:
         self.mesh_names = _Names()
         self.used_mesh_names: set[str] = set()
         self.animated = self._animated_nodes()
+        self.kept = keep_vrm_extensions(self.doc, self.vrm.version if self.vrm else None, self.warn)
+        self.mesh_sources: list[dict[str, int]] = []
         for path, message in texcoord_mismatches(self.doc):
             self.warn(f"{path}: {message} (kept as written; the Khronos validator refuses it)")
 
@@ -567,8 +570,24 @@ class _Importer:
             self.warn(f"image {uri!r} cannot be read ({e}); dropped")
             return None
 
+    def _primitive_target_names(self, mesh: int, count: int) -> list[str] | None:
+        """`primitives[p].extras.targetNames` (UniVRM's VRM 0.x place; all primitives of a mesh
+        share their targets, so the first list of the right length is taken)."""
+        for p, prim in enumerate(self.doc["meshes"][mesh].get("primitives") or []):
+            extras = prim.get("extras") if isinstance(prim, dict) else None
+            names = extras.get("targetNames") if isinstance(extras, dict) else None
+            if names is None:
+                continue
+            if isinstance(names, list) and len(names) == count and all(isinstance(n, str) for n in names):
+                return list(names)
+            if names != []:
+                self.warn(f"meshes[{mesh}].primitives[{p}].extras.targetNames is not {count} strings; ignored")
+        return None
+
     def target_names(self, mesh: int, count: int) -> list[str]:
         names = self.asset.morph_target_names(mesh)
+        if names is None:
+            names = self._primitive_target_names(mesh, count)
         if names is not None:
             return _unique_names([n or f"target_{k}" for k, n in enumerate(names)])
         by_target: dict[int, list[str]] = {}
@@ -629,6 +648,7 @@ class _Importer:
                             extensions_used=sorted(copier.extensions))
             glb_id = self.items.add(name, DataType.GLB, "meshes", stem, ".glb", glb)
             meshes.append(Mesh(id=mesh_id, name=name, path=f"meshes/{name}", data=[glb_id]))
+            self.mesh_sources.append({"mesh": mesh_id, "node": node, "gltfMesh": m})
             skin_ref: dict[str, Any] = {}
             n_targets = len(parts[0].targets)
             if n_targets:
@@ -913,6 +933,7 @@ class _Importer:
             components=Components(nodes=nodes, skeletons=skeletons, skins=skins, meshes=meshes,
                                   blendshapeSets=sets, mappings=mappings),
             data=self.items.items,
+            **({MEMBER: {**self.kept, "meshes": self.mesh_sources}} if self.kept else {}),
         )
         counts = {"nodes": len(nodes), "meshes": len(meshes), "skins": len(skins), "skeletons": len(skeletons),
                   "joints": sum(len(s.joints) for s in skeletons), "blendshapeSets": len(sets),
