@@ -1,4 +1,4 @@
-"""Stream commands: `arf stream encode|dump|validate` and `arf tracks list|add|extract`.
+"""Stream commands: `arf stream encode|dump|validate` and `arf tracks list|add|import|extract`.
 
 `stream` works on bare `.aau` files (ARF.md section 7); `tracks` on the tracks stored in a
 package (section 4). The JSON of `encode` and `dump --json` is the `decoded` shape of
@@ -172,6 +172,38 @@ def add(
         out.print(f"  sequence {s.name} [{s.start}, {s.end}]")
     for note in result.notes:
         err.print(f"[yellow]note:[/] {note}")
+
+
+@tracks_app.command("import")
+def import_(
+    animation: Path = typer.Argument(..., exists=True, dir_okay=False, help="VRM Animation file (.vrma)."),
+    avatar: Path = typer.Option(..., "--avatar", exists=True, dir_okay=False,
+                                help="VRM-based avatar package (.arf) to add the track to."),
+    name: str | None = typer.Option(None, "--name", help="Track name (default: the file's stem)."),
+    rate: float = typer.Option(30.0, "--rate", help="Sample at this many frames per second and at every key; "
+                               "0: at the key times only."),
+    replace: bool = typer.Option(False, "--replace", help="Overwrite an existing track of that name."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Retarget a VRM Animation onto the avatar through its humanoid map and store it as a track.
+
+    Bones move in world space as in the animation, whatever the two rest poses are; bones the
+    avatar lacks, expressions and look-at are reported, not converted.
+    """
+    from arfsec.exchange.vrma import import_vrma
+
+    if not (rate >= 0 and rate < float("inf")):
+        err.print("[bold red]error:[/] --rate must be a number of frames per second (0: key times only)")
+        raise typer.Exit(2)
+    with errors_handled(as_json), progress("importing animation", not as_json):
+        result = import_vrma(animation, avatar, name=name, rate=rate or None, replace=replace)
+    if as_json:
+        emit_json({"ok": True, "input": str(animation), "package": str(avatar), **result.to_dict()})
+        return
+    for w in result.warnings:
+        err.print(f"[yellow]warning:[/] {w}")
+    out.print(f"added track {result.name} to {avatar}: {result.frames} frames at {result.timescale:g} Hz, "
+              f"{len(result.bones)} bones ({', '.join(result.bones)})")
 
 
 @tracks_app.command("extract")

@@ -9,7 +9,9 @@ export_file("avatar.arf", "model.glb")  # skin, morph targets, tracks as animati
 
 `arf import` / `arf export` are the command line. docs/exchange.md describes every
 conversion decision; `arfsec.exchange.animation` converts glTF animations to AAU tracks and
-back, `arfsec.exchange.vrm` reads VRM meta, humanoid and expressions.
+back, `arfsec.exchange.vrm` reads VRM meta, humanoid and expressions, `arfsec.exchange.vrm_keep`
+keeps the VRM extensions arfsec does not model and writes them back, `arfsec.exchange.vrma`
+retargets a VRM Animation (.vrma) onto an avatar as a track (`arf tracks import`).
 """
 
 from arfsec.exchange.animation import (
@@ -22,6 +24,7 @@ from arfsec.exchange.animation import (
 from arfsec.exchange.gltf_export import ExportResult, export_file, export_gltf
 from arfsec.exchange.gltf_import import ImportOptions, ImportResult, import_file, import_gltf
 from arfsec.exchange.vrm import VRM_EXPRESSIONS_URN, VrmInfo, read_vrm
+from arfsec.exchange.vrma import VrmaResult, import_vrma, vrma_stream
 
 __all__ = [
     "BLENDSHAPE_URN",
@@ -32,11 +35,14 @@ __all__ = [
     "ImportResult",
     "Track",
     "VrmInfo",
+    "VrmaResult",
     "export_file",
     "export_gltf",
     "gltf_animations_to_tracks",
     "import_file",
     "import_gltf",
+    "import_vrma",
     "read_vrm",
     "track_to_animation",
+    "vrma_stream",
 ]

@@ -896,6 +896,10 @@ class _Importer:
     def assemble(self, nodes: list[Node], meshes: list[Mesh], skins: list[Skin], skeletons: list[Skeleton],
                  sets: list[BlendshapeSet], mappings: list[MappingModel], tracks: list[Track]) -> ImportResult:
         if not meshes:
+            if "VRMC_vrm_animation" in (self.doc.get("extensions") or {}):
+                raise GltfError("this is a VRM Animation (.vrma): motion for a humanoid, not an avatar; add it to a "
+                                "VRM-based package as a track (arf tracks import FILE.vrma --avatar PACKAGE)",
+                                path="extensions.VRMC_vrm_animation")
             raise GltfError("the scene shows no triangle mesh: there is nothing to make an avatar of")
         digest = hashlib.sha256(self.data).hexdigest()
         vrm = self.vrm
