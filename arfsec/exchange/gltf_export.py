@@ -247,8 +247,9 @@ class _Exporter:
             return WriteBack()
         mesh_nodes: dict[int, int] = {}
         gl_meshes: dict[int, int] = {}
-        for row in kept.get("meshes") or []:
-            if not isinstance(row, dict) or row.get("mesh") not in exported:
+        rows = kept.get("meshes")
+        for row in rows if isinstance(rows, list) else []:
+            if not isinstance(row, dict) or not isinstance(row.get("mesh"), int) or row["mesh"] not in exported:
                 continue
             mesh, node = exported[row["mesh"]]
             if isinstance(row.get("node"), int):
@@ -259,7 +260,9 @@ class _Exporter:
         for i, mat in enumerate(materials):
             if isinstance(mat.get("name"), str):
                 by_name.setdefault(mat["name"], i)
-        mats = {i: by_name[n] for i, n in enumerate(kept.get("materials") or []) if isinstance(n, str) and n in by_name}
+        names = kept.get("materials")
+        mats = {i: by_name[n] for i, n in enumerate(names if isinstance(names, list) else [])
+                if isinstance(n, str) and n in by_name}
         return write_back(kept, nodes=index, mesh_nodes=mesh_nodes, meshes=gl_meshes, materials=mats, warn=self.warn)
 
     def skin(self, sid: int, index: dict[int, int], skins: list[SkinData], skin_of: dict[int, int],

@@ -524,6 +524,10 @@ class _Importer:
                 tan = extra["TANGENT"]
                 tan[:, :3] = unit_vectors(tan[:, :3], f"{where}.attributes.TANGENT", self.warn)
             targets: list[tuple[F32, F32 | None]] = []
+            dropped = sorted({name for t in prim.targets for name in t if name not in ("POSITION", "NORMAL")})
+            if dropped:
+                self.warn(f"{where}.targets: {', '.join(dropped)} displacements are not carried (ARF blendshapes are "
+                          "positions and normals); dropped")
             for t in prim.targets:
                 dp = t.get("POSITION")
                 dn = t.get("NORMAL")

@@ -138,7 +138,7 @@ def _vrm1(ext: dict[str, Any], r: _Remap) -> None:
                 del hum[bone]
     groups = _obj(ext.get("expressions"))
     for kind in ("preset", "custom"):
-        for name, e in (groups.get(kind) or {}).items():
+        for name, e in _obj(groups.get(kind)).items():
             if not isinstance(e, dict):
                 continue
             where = f"VRMC_vrm.expressions.{kind}.{name}"
@@ -164,7 +164,7 @@ def _vrm0(ext: dict[str, Any], r: _Remap) -> None:
         hum["humanBones"] = r.each(hum["humanBones"], "VRM.humanoid.humanBones", lambda b, w: r.node(b, "node", w))
     master = ext.get("blendShapeMaster")
     if isinstance(master, dict):
-        for g, group in enumerate(master.get("blendShapeGroups") or []):
+        for g, group in enumerate(_list(master.get("blendShapeGroups"))):
             if isinstance(group, dict) and "binds" in group:
                 group["binds"] = r.each(group["binds"], f"VRM.blendShapeMaster.blendShapeGroups[{g}].binds",
                                         lambda b, w: r.ref(b, "mesh", r.meshes, w))
@@ -177,7 +177,7 @@ def _vrm0(ext: dict[str, Any], r: _Remap) -> None:
                                            lambda a, w: r.ref(a, "mesh", r.meshes, w))
     sec = ext.get("secondaryAnimation")
     if isinstance(sec, dict):
-        for g, group in enumerate(sec.get("boneGroups") or []):
+        for g, group in enumerate(_list(sec.get("boneGroups"))):
             if not isinstance(group, dict):
                 continue
             where = f"VRM.secondaryAnimation.boneGroups[{g}]"
@@ -187,7 +187,7 @@ def _vrm0(ext: dict[str, Any], r: _Remap) -> None:
                 r.warn(f"{where}.bones: {len(bones) - len(group['bones'])} bone(s) this export does not write; removed")
             if "center" in group and group["center"] != -1:
                 r.node(group, "center", where)
-        for c, coll in enumerate(sec.get("colliderGroups") or []):
+        for c, coll in enumerate(_list(sec.get("colliderGroups"))):
             r.node(coll, "node", f"VRM.secondaryAnimation.colliderGroups[{c}]")
     meta = ext.get("meta")
     if isinstance(meta, dict) and isinstance(meta.get("texture"), int) and meta["texture"] >= 0:
@@ -199,9 +199,9 @@ def _vrm0(ext: dict[str, Any], r: _Remap) -> None:
 
 
 def _springbone(ext: dict[str, Any], r: _Remap) -> None:
-    for c, coll in enumerate(ext.get("colliders") or []):
+    for c, coll in enumerate(_list(ext.get("colliders"))):
         r.node(coll, "node", f"VRMC_springBone.colliders[{c}]")
-    for s, spring in enumerate(ext.get("springs") or []):
+    for s, spring in enumerate(_list(ext.get("springs"))):
         if not isinstance(spring, dict):
             continue
         where = f"VRMC_springBone.springs[{s}]"
@@ -252,7 +252,7 @@ def write_back(kept: Mapping[str, Any], *, nodes: Mapping[int, int], mesh_nodes:
                     not _constraint(ext, r, f"nodes[{key}].{name}"):
                 continue
             out.node_extensions.setdefault(nodes[src], {})[name] = ext
-    used = {n for n in kept.get("extensionsUsed") or [] if isinstance(n, str)}
+    used = {n for n in _list(kept.get("extensionsUsed")) if isinstance(n, str)}
     used |= set(out.extensions) | {n for e in out.node_extensions.values() for n in e}
     out.extensions_used = sorted(used)
     return out

@@ -483,6 +483,17 @@ def test_vrma_refusals(tmp_path: Path) -> None:
     with pytest.raises(GltfError, match="no VRMC_vrm_animation"):
         import_vrma(DATA / "gltf/BoxVertexColors/BoxVertexColors.glb", pkg)
     assert pkg.read_bytes() == before
+    raw = VRMA.read_bytes()
+    n = int.from_bytes(raw[12:16], "little")
+    doc = json.loads(raw[20:20 + n])
+    for bad in (10**6, "0", None, -1):
+        hostile = copy.deepcopy(doc)
+        hostile["extensions"]["VRMC_vrm_animation"]["humanoid"]["humanBones"]["hips"] = {"node": bad}
+        f = tmp_path / "hostile.vrma"
+        f.write_bytes(glb(hostile, raw[28 + n:]))
+        with pytest.raises(GltfError, match=r"humanBones\.hips\.node"):
+            import_vrma(f, pkg)
+        assert pkg.read_bytes() == before
 
 
 def test_vrma_cli(tmp_path: Path) -> None:
@@ -496,3 +507,37 @@ def test_vrma_cli(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     summary = json.loads(res.stdout)
     assert summary["ok"] and summary["bones"] == ["rightUpperArm"] and summary["frames"] == 91
+
+
+def test_a_hostile_kept_vrm_member_never_crashes_the_export(tmp_path: Path) -> None:
+    """`arfsecVrm` comes from the package (outside input): every member of a wrong type is
+    skipped or reported, never a traceback, and references are never written unchecked."""
+    from arfsec.model import Document
+
+    result = import_file(CUBE, options=ImportOptions(age=30))
+    base = result.document.model_dump(mode="json", exclude_none=True)
+    hostile = [
+        {"extensions": {"VRMC_vrm": {"humanoid": {"humanBones": {"hips": {"node": 999}, "spine": 3}},
+                                     "expressions": {"preset": [1, 2], "custom": {"x": {"morphTargetBinds": 5}}},
+                                     "firstPerson": {"meshAnnotations": [{"node": "a"}]}},
+                        "VRM": {"secondaryAnimation": {"boneGroups": {"a": 1}, "colliderGroups": [None]},
+                                "blendShapeMaster": {"blendShapeGroups": [{"binds": [{"mesh": [1]}]}]}},
+                        "VRMC_springBone": {"springs": [{"joints": [{"node": -1}], "center": 1.5}], "colliders": 7}},
+         "nodeExtensions": {"x": {}, "2": {"VRMC_node_constraint": {"constraint": {"roll": {"source": 10**9}}}}},
+         "meshes": 5, "materials": {"a": 1}, "extensionsUsed": 3},
+        [1, 2, 3],
+        {"extensions": [], "nodeExtensions": [], "meshes": [[1], {"mesh": [0]}]},
+    ]
+    for k, member in enumerate(hostile):
+        doc = Document.model_validate({**base, "arfsecVrm": member})
+        result.document = doc
+        pkg = tmp_path / f"h{k}.arf"
+        result.write(pkg)
+        out = tmp_path / f"h{k}.glb"
+        exported = export_file(pkg, out)
+        gl = load_gltf(out.read_bytes()).json
+        n = len(gl["nodes"])
+        hb = gl.get("extensions", {}).get("VRMC_vrm", {}).get("humanoid", {}).get("humanBones", {})
+        assert all(not isinstance(b, dict) or 0 <= b.get("node", 0) < n for b in hb.values())
+        if k == 0:
+            assert any("refers to nothing this export writes" in w for w in exported.warnings)
