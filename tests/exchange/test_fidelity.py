@@ -22,6 +22,7 @@ from arfsec.codec.gltf import GltfAsset, load_gltf
 from arfsec.errors import GltfError, UsageError
 from arfsec.exchange import ImportOptions, export_file, import_file, import_gltf, import_vrma
 from arfsec.exchange.vrm import read_vrm
+from arfsec.package import Package
 from arfsec.tracks import extract_track, list_tracks
 from arfsec.validate import validate_package
 from tests.codec.gltf_factory import glb
@@ -104,6 +105,13 @@ def test_khronos_validator_finds_no_error_in_exports_and_mesh_glbs(tmp_path: Pat
                     f = tmp_path / f"{src.stem}__{n.replace('/', '_')}"
                     f.write_bytes(z.read(n))
                     files.append(f)
+    # A VRM avatar with a retargeted .vrma track: its export carries the animation.
+    pkg = tmp_path / "cube-vrma.arf"
+    import_file(DATA / "vrm/three-vrm-core-cube/cube.gltf", pkg, options=ImportOptions(age=30))
+    import_vrma(DATA / "vrm/vrma/test.vrma", pkg)
+    out = tmp_path / "cube-vrma.glb"
+    assert export_file(pkg, out).counts["animations"] == 1
+    files.append(out)
     reports = khronos_validate(files)
     assert len(reports) == len(files) > 2 * len(models)
     bad = {Path(r["file"]).name: [(e["code"], e.get("pointer")) for e in errors_of(r)] for r in reports
@@ -345,9 +353,16 @@ def test_primitive_level_target_names_name_the_shapes(tmp_path: Path) -> None:
     for b in src.parent.iterdir():
         if b.suffix != ".gltf":
             (tmp_path / b.name).write_bytes(b.read_bytes())
-    result = import_file(f, options=ImportOptions(age=30))
-    names = {it.name for it in result.document.data}
-    assert "Cube (Mouth)_m2_t1" in names or any(n.endswith("_m2_t1") for n in names)
+    pkg = tmp_path / "cube.arf"
+    import_file(f, pkg, options=ImportOptions(age=30))
+    with Package.open(pkg) as p:
+        source_mesh = {row["mesh"]: row["gltfMesh"] for row in p.document.unknown_members()["arfsecVrm"]["meshes"]}
+    sets = [m for m in Avatar.load(pkg).meshes if m.blendshapes is not None]
+    assert len(sets) == 18  # 18 mesh nodes show the 3 morphing meshes
+    for mesh in sets:
+        assert mesh.blendshapes is not None
+        m = source_mesh[mesh.mesh_id]
+        assert mesh.blendshapes.names == [f"m{m}_t{k}" for k in range(len(mesh.blendshapes.names))]
 
 
 def _vrm_of(data: bytes) -> tuple[dict, object]:  # type: ignore[type-arg]
