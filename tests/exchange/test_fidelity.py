@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import zipfile
 from pathlib import Path
 
@@ -31,8 +32,17 @@ from tests.exchange.conftest import ROOT, errors_of, khronos_validate
 from tests.exchange.reference import Reference
 from tests.exchange.test_animation import q_axis, two_bone_model
 
-DATA = ROOT / "tests" / "data"
 SHARED = ROOT.parent / "shared" / "data"
+#: The public models of tests/data/LICENSES.md: $ARFSEC_PUBLIC_MODELS, else ../shared/data/public,
+#: else tests/data (fetched third-party files are not committed to this repository).
+DATA = next((d for d in (Path(os.environ["ARFSEC_PUBLIC_MODELS"]) if os.environ.get("ARFSEC_PUBLIC_MODELS") else None,
+                         SHARED / "public", ROOT / "tests" / "data")
+             if d is not None and (d / "vrm" / "vrma" / "test.vrma").is_file()), None) or ROOT / "tests" / "data"
+VRMA = DATA / "vrm/vrma/test.vrma"
+CUBE = DATA / "vrm/three-vrm-core-cube/cube.gltf"
+needs_models = pytest.mark.skipif(not (DATA / "vrm" / "vrma" / "test.vrma").is_file(),
+                                  reason="the public models of tests/data/LICENSES.md are absent: put them in "
+                                         "../shared/data/public (or point ARFSEC_PUBLIC_MODELS at them)")
 #: The stored public models (tests/data/LICENSES.md): path relative to tests/data.
 STORED = (
     "gltf/AnimatedMorphCube/AnimatedMorphCube.gltf",  # morph targets + weights animation, TANGENT
@@ -71,14 +81,15 @@ def _asset(path: Path):  # type: ignore[no-untyped-def]
 
 
 def _all_models(shared: bool) -> list[Path]:
-    out = [DATA / p for p in STORED]
+    out = [DATA / p for p in STORED if (DATA / p).is_file()]
     if shared:
         out += [SHARED / p for p in SHARED_MODELS]
     return out
 
 
+@needs_models
 def test_stored_models_are_licensed_and_small() -> None:
-    licences = (DATA / "LICENSES.md").read_text()
+    licences = (ROOT / "tests" / "data" / "LICENSES.md").read_text()
     total = sum(f.stat().st_size for f in DATA.rglob("*") if f.is_file())
     assert total < 10 * 1024 * 1024
     for p in STORED:
@@ -105,13 +116,15 @@ def test_khronos_validator_finds_no_error_in_exports_and_mesh_glbs(tmp_path: Pat
                     f = tmp_path / f"{src.stem}__{n.replace('/', '_')}"
                     f.write_bytes(z.read(n))
                     files.append(f)
-    # A VRM avatar with a retargeted .vrma track: its export carries the animation.
-    pkg = tmp_path / "cube-vrma.arf"
-    import_file(DATA / "vrm/three-vrm-core-cube/cube.gltf", pkg, options=ImportOptions(age=30))
-    import_vrma(DATA / "vrm/vrma/test.vrma", pkg)
-    out = tmp_path / "cube-vrma.glb"
-    assert export_file(pkg, out).counts["animations"] == 1
-    files.append(out)
+    if CUBE.is_file() and VRMA.is_file():  # a VRM avatar with a retargeted .vrma track
+        pkg = tmp_path / "cube-vrma.arf"
+        import_file(CUBE, pkg, options=ImportOptions(age=30))
+        import_vrma(VRMA, pkg)
+        out = tmp_path / "cube-vrma.glb"
+        assert export_file(pkg, out).counts["animations"] == 1
+        files.append(out)
+    if not models:
+        pytest.skip("neither the public models nor ../shared are present")
     reports = khronos_validate(files)
     assert len(reports) == len(files) > 2 * len(models)
     bad = {Path(r["file"]).name: [(e["code"], e.get("pointer")) for e in errors_of(r)] for r in reports
@@ -122,6 +135,7 @@ def test_khronos_validator_finds_no_error_in_exports_and_mesh_glbs(tmp_path: Pat
 # --- vertex attributes ---------------------------------------------------------------------------
 
 
+@needs_models
 @pytest.mark.parametrize(("model", "names"), [
     ("gltf/BoxTexcoords/boxTexcoords.gltf", ["TEXCOORD_1"]),
     ("gltf/BoxVertexColors/BoxVertexColors.glb", ["COLOR_0"]),
@@ -173,6 +187,7 @@ def test_non_unit_normals_are_normalised_with_a_warning() -> None:
     np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-7)
 
 
+@needs_models
 def test_strict_validation_refuses_a_texcoord_the_primitive_lacks(tmp_path: Path) -> None:
     """The importer keeps the defect (and says so); strict validation refuses it, as the
     Khronos validator does; lenient validation reports it."""
@@ -269,6 +284,7 @@ def _key_times(path: Path) -> np.ndarray:
     return np.unique(np.concatenate([asset.accessor(s["input"]) for s in anim["samplers"]]))
 
 
+@needs_models
 @pytest.mark.parametrize(("model", "rate"), ANIMATED)
 def test_stored_animations_match_the_reference_between_keys(tmp_path: Path, model: str, rate: float) -> None:
     src = DATA / model
@@ -309,6 +325,7 @@ def test_sparse_two_key_animation_is_no_longer_a_pose_and_a_jump(tmp_path: Path)
     assert keys_only.tracks[0].frames == 2
 
 
+@needs_models
 def test_sparse_morph_accessor_and_single_key_weights(tmp_path: Path) -> None:
     """A sparse morph target (tinygltf's test file) is decoded with its substitutions; its
     one-key weights animation is one frame (there is nothing between keys)."""
@@ -341,6 +358,7 @@ def test_cubicspline_between_samples_error_is_stated() -> None:
 # --- VRM -----------------------------------------------------------------------------------------
 
 
+@needs_models
 def test_primitive_level_target_names_name_the_shapes(tmp_path: Path) -> None:
     """UniVRM (VRM 0.x) writes `primitives[].extras.targetNames`."""
     src = DATA / "vrm/three-vrm-core-cube/cube.gltf"
@@ -370,6 +388,7 @@ def _vrm_of(data: bytes) -> tuple[dict, object]:  # type: ignore[type-arg]
     return doc, read_vrm(doc, lambda _m: None)
 
 
+@needs_models
 @pytest.mark.parametrize("model", ["vrm/three-vrm-core-cube/cube.gltf", "vrm/EmissionMigration_v0.106.0.vrm",
                                    "shared:vrm/VRMC_vrm_expressions_isBinary_Overrides.vrm"])
 def test_vrm_round_trip_keeps_humanoid_expressions_meta_and_licence(tmp_path: Path, model: str) -> None:
@@ -406,6 +425,7 @@ def test_vrm_round_trip_keeps_humanoid_expressions_meta_and_licence(tmp_path: Pa
     assert again.document.metadata.license == result.document.metadata.license
 
 
+@needs_models
 def test_spring_bones_and_node_constraints_are_written_back(tmp_path: Path) -> None:
     for model, name in (("vrm/springbone-sphere-collider/sphere-collider.gltf", "VRMC_springBone"),
                         ("vrm/node-constraint-cubes/cubes.gltf", "VRMC_node_constraint")):
@@ -443,8 +463,6 @@ def test_a_non_vrm_root_extension_is_named() -> None:
 
 # --- .vrma ---------------------------------------------------------------------------------------
 
-VRMA = DATA / "vrm/vrma/test.vrma"
-CUBE = DATA / "vrm/three-vrm-core-cube/cube.gltf"
 
 
 def _rotation_of(m: list[list[float]]) -> np.ndarray:
@@ -452,6 +470,7 @@ def _rotation_of(m: list[list[float]]) -> np.ndarray:
     return a / np.linalg.norm(a, axis=0)
 
 
+@needs_models
 def test_vrma_track_turns_the_bone_as_the_animation_does(tmp_path: Path) -> None:
     """Retargeting, checked from its definition: the avatar's bone turns in world space by the
     rotation the .vrma's bone turns by (a mesh riding on it shows it), at 5 times between keys."""
@@ -483,6 +502,7 @@ def test_vrma_track_turns_the_bone_as_the_animation_does(tmp_path: Path) -> None
     assert [t.name for t in list_tracks(pkg).tracks] == ["test"]
 
 
+@needs_models
 def test_vrma_refusals(tmp_path: Path) -> None:
     plain = tmp_path / "plain.arf"
     import_file(DATA / "gltf/BoxVertexColors/BoxVertexColors.glb", plain, options=ImportOptions(age=30))
@@ -511,6 +531,7 @@ def test_vrma_refusals(tmp_path: Path) -> None:
         assert pkg.read_bytes() == before
 
 
+@needs_models
 def test_vrma_cli(tmp_path: Path) -> None:
     from tests.exchange.test_cli import run
 
@@ -524,6 +545,7 @@ def test_vrma_cli(tmp_path: Path) -> None:
     assert summary["ok"] and summary["bones"] == ["rightUpperArm"] and summary["frames"] == 91
 
 
+@needs_models
 def test_a_hostile_kept_vrm_member_never_crashes_the_export(tmp_path: Path) -> None:
     """`arfsecVrm` comes from the package (outside input): every member of a wrong type is
     skipped or reported, never a traceback, and references are never written unchecked."""
