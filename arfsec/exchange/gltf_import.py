@@ -48,10 +48,12 @@ from pydantic import ValidationError
 
 from arfsec.animate.frameworks import ARKIT_BLENDSHAPES, ARKIT_URN
 from arfsec.animate.transforms import compose_trs, hierarchy_order
+from arfsec.codec._gltf_validate import texcoord_mismatches
 from arfsec.codec.glb_writer import MeshData, PrimitiveData, write_glb
 from arfsec.codec.gltf import GltfAsset, Primitive, load_gltf
 from arfsec.codec.tensor import encode_tensor
 from arfsec.errors import GltfError, LimitExceeded, UsageError
+from arfsec.exchange._attributes import extra_attributes, unit_vectors
 from arfsec.exchange._materials import MaterialCopier
 from arfsec.exchange.animation import (
     BLENDSHAPE_URN,
@@ -64,6 +66,7 @@ from arfsec.exchange.animation import (
     gltf_animations_to_tracks,
 )
 from arfsec.exchange.vrm import VRM_EXPRESSIONS_URN, VrmInfo, arkit_correspondences, read_vrm
+from arfsec.exchange.vrm_keep import MEMBER, keep_vrm_extensions
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import (
     Asset,
@@ -110,8 +113,9 @@ class ImportOptions:
     name: str | None = None
     age: int | float = -1
     gender: str = "unspecified"
-    #: Resample animations at this many frames per second; None samples at the key times.
-    rate: float | None = None
+    #: Sample animations at this many frames per second *and* at every key time (default 30
+    #: Hz, so a sparse curve is not reduced to its keys); None samples at the key times only.
+    rate: float | None = 30.0
     limits: Limits = DEFAULT_LIMITS
 
 
@@ -154,7 +158,8 @@ class ImportResult:
             "license": md.license.model_dump(mode="json", exclude_none=True) if md.license else None,
             "counts": dict(self.counts),
             "tracks": [{"name": t.name, "profile": t.profile, "timescale": t.timescale, "frames": t.frames,
-                        "start": t.start, "end": t.end, "joints": t.joints, "shapes": t.shapes}
+                        "start": t.start, "end": t.end, "joints": t.joints, "shapes": t.shapes,
+                        "rate": t.rate, "keys": t.keys, "between": dict(t.between)}
                        for t in self.tracks],
             "warnings": list(self.warnings),
         }
@@ -266,6 +271,7 @@ class _Part:
     material: int | None
     source: Primitive
     targets: list[tuple[F32, F32 | None]]  # (position delta, normal delta) per morph target
+    attributes: dict[str, F32] = field(default_factory=dict)  # TEXCOORD_n, COLOR_n, TANGENT
 
 
 class _Importer:
@@ -295,6 +301,10 @@ class _Importer:
         self.mesh_names = _Names()
         self.used_mesh_names: set[str] = set()
         self.animated = self._animated_nodes()
+        self.kept = keep_vrm_extensions(self.doc, self.vrm.version if self.vrm else None, self.warn)
+        self.mesh_sources: list[dict[str, int]] = []
+        for path, message in texcoord_mismatches(self.doc):
+            self.warn(f"{path}: {message} (kept as written; the Khronos validator refuses it)")
 
     def warn(self, message: str) -> None:
         self.warnings.append(message)
@@ -503,9 +513,21 @@ class _Importer:
             if not len(tris):
                 self.warn(f"meshes[{mesh}].primitives[{p}] has no triangles; dropped")
                 continue
+            where = f"meshes[{mesh}].primitives[{p}]"
             pos = prim.positions.astype(np.float64)
-            nrm = prim.normals.astype(np.float64) if prim.normals is not None else None
+            nrm = None
+            if prim.normals is not None:
+                _finite(prim.normals, f"{where}.attributes.NORMAL")
+                nrm = unit_vectors(prim.normals, f"{where}.attributes.NORMAL", self.warn).astype(np.float64)
+            extra = extra_attributes(self.asset, prim, where, self.warn)
+            if "TANGENT" in extra:
+                tan = extra["TANGENT"]
+                tan[:, :3] = unit_vectors(tan[:, :3], f"{where}.attributes.TANGENT", self.warn)
             targets: list[tuple[F32, F32 | None]] = []
+            dropped = sorted({name for t in prim.targets for name in t if name not in ("POSITION", "NORMAL")})
+            if dropped:
+                self.warn(f"{where}.targets: {', '.join(dropped)} displacements are not carried (ARF blendshapes are "
+                          "positions and normals); dropped")
             for t in prim.targets:
                 dp = t.get("POSITION")
                 dn = t.get("NORMAL")
@@ -519,9 +541,13 @@ class _Importer:
                 pos = pos @ lin.T + g[:3, 3]
                 if nrm is not None:
                     nrm = _normalise(nrm @ normal_m.T)  # type: ignore[union-attr]
+                if "TANGENT" in extra:  # tangents follow the surface (lin); a mirror flips the bitangent
+                    tan = extra["TANGENT"]
+                    tan[:, :3] = _normalise(tan[:, :3].astype(np.float64) @ lin.T)
+                    if flip:
+                        tan[:, 3] = -tan[:, 3]
                 if flip:  # a mirroring transform turns the faces inside out; glTF flips the winding
                     tris = tris[:, [0, 2, 1]]
-            where = f"meshes[{mesh}].primitives[{p}]"
             pos32 = pos.astype(np.float32)
             _finite(pos32, f"{where}.attributes.POSITION")
             for arr, attr in ((nrm, "NORMAL"), (prim.uvs, "TEXCOORD_0")):
@@ -535,7 +561,8 @@ class _Importer:
             if prim.material is not None:
                 material = copier.add(self.asset, prim.material, self._resolve_image)
             out.append(_Part(pos32, None if nrm is None else nrm.astype(np.float32),
-                             prim.uvs, np.ascontiguousarray(tris, dtype=np.uint32), material, prim, targets))
+                             prim.uvs, np.ascontiguousarray(tris, dtype=np.uint32), material, prim, targets,
+                             extra))
         return out
 
     def _resolve_image(self, uri: str) -> bytes | None:
@@ -547,8 +574,24 @@ class _Importer:
             self.warn(f"image {uri!r} cannot be read ({e}); dropped")
             return None
 
+    def _primitive_target_names(self, mesh: int, count: int) -> list[str] | None:
+        """`primitives[p].extras.targetNames` (UniVRM's VRM 0.x place; all primitives of a mesh
+        share their targets, so the first list of the right length is taken)."""
+        for p, prim in enumerate(self.doc["meshes"][mesh].get("primitives") or []):
+            extras = prim.get("extras") if isinstance(prim, dict) else None
+            names = extras.get("targetNames") if isinstance(extras, dict) else None
+            if names is None:
+                continue
+            if isinstance(names, list) and len(names) == count and all(isinstance(n, str) for n in names):
+                return list(names)
+            if names != []:
+                self.warn(f"meshes[{mesh}].primitives[{p}].extras.targetNames is not {count} strings; ignored")
+        return None
+
     def target_names(self, mesh: int, count: int) -> list[str]:
         names = self.asset.morph_target_names(mesh)
+        if names is None:
+            names = self._primitive_target_names(mesh, count)
         if names is not None:
             return _unique_names([n or f"target_{k}" for k, n in enumerate(names)])
         by_target: dict[int, list[str]] = {}
@@ -581,6 +624,7 @@ class _Importer:
         set_of_mesh: dict[int, list[int]] = {}
         bindings = AnimationBindings()
         instances = self.scene_instances()
+        rigid: list[tuple[int, int, int, str, str, int, dict[str, Any]]] = []
         mesh_count = {m: 0 for _, m in instances}
         for _, m in instances:
             mesh_count[m] += 1
@@ -602,12 +646,13 @@ class _Importer:
             name = label if label not in self.used_mesh_names else stem
             self.used_mesh_names.add(name)
             prims = [PrimitiveData(positions=p.positions, indices=p.triangles, normals=p.normals, uvs=p.uvs,
-                                   material=p.material) for p in parts]
+                                   material=p.material, attributes=p.attributes) for p in parts]
             glb = write_glb([MeshData(primitives=prims, name=name)], images=copier.images,
                             materials=copier.materials, textures=copier.textures, samplers=copier.samplers,
                             extensions_used=sorted(copier.extensions))
             glb_id = self.items.add(name, DataType.GLB, "meshes", stem, ".glb", glb)
             meshes.append(Mesh(id=mesh_id, name=name, path=f"meshes/{name}", data=[glb_id]))
+            self.mesh_sources.append({"mesh": mesh_id, "node": node, "gltfMesh": m})
             skin_ref: dict[str, Any] = {}
             n_targets = len(parts[0].targets)
             if n_targets:
@@ -647,8 +692,11 @@ class _Importer:
                                       encode_tensor(dense))
                 skins.append(Skin.model_validate({"id": len(skins), "name": f"{name}_skin", "skeleton": skel.id,
                                                   "mesh": mesh_id, "weights": w_id, **skin_ref}))
+            elif (anchor := self._anchor(node)) is not None:
+                rigid.append((node, anchor, mesh_id, name, stem, sum(p.positions.shape[0] for p in parts), skin_ref))
             else:
                 self._check_rigid(node, label, bindings)
+        self._attach_rigid(rigid, skins)
         skeletons = [sk for sk, _ in self.skeletons.values()]
         for sk, joint_nodes in self.skeletons.values():
             for j, nd in enumerate(joint_nodes):
@@ -664,6 +712,88 @@ class _Importer:
             self.warn(f"{label}: {message}")
 
         return warn
+
+    # -- rigid attachments ---------------------------------------------------------------------
+
+    def _bones(self) -> set[int]:
+        """Nodes that move a mesh hanging below them: skin joints, VRM humanoid bones, and
+        nodes with TRS animation."""
+        if not hasattr(self, "_bone_set"):
+            bones = set(self.animated)
+            for skin in self.doc.get("skins") or []:
+                bones.update(skin.get("joints") or [])
+            if self.vrm is not None:
+                bones.update(self.vrm.humanoid.values())
+            self._bone_set = bones
+        return self._bone_set
+
+    def _anchor(self, node: int) -> int | None:
+        """The nearest bone at or above an unskinned mesh node: the mesh rides on it."""
+        bones = self._bones()
+        p = node
+        while p >= 0:
+            if p in bones:
+                return p
+            p = self.parent[p]
+        return None
+
+    def _attach_rigid(self, rigid: list[tuple[int, int, int, str, str, int, dict[str, Any]]],
+                      skins: list[Skin]) -> None:
+        """Skin each rigidly attached mesh to its anchor bone with weight 1.
+
+        The mesh is baked at its rest world transform, so the joint's inverse bind matrix is
+        the inverse of the bone's rest global transform and the mesh follows the bone exactly
+        as glTF moves it. An anchor that is a joint of an imported skeleton uses that
+        skeleton; the others share one more skeleton (id past the glTF skins) whose joints are
+        the anchors and every bone above them, so a track moving a parent bone moves them.
+        """
+        if not rigid:
+            return
+        owner: dict[int, tuple[int, int]] = {}
+        for sid, (_sk, joint_nodes) in sorted(self.skeletons.items()):
+            for j, nd in enumerate(joint_nodes):
+                owner.setdefault(nd, (sid, j))
+        extra: set[int] = set()
+        bones = self._bones()
+        for _node, anchor, *_ in rigid:
+            if anchor in owner:
+                continue
+            p = anchor
+            while p >= 0:
+                if p in bones and p not in owner:
+                    extra.add(p)
+                p = self.parent[p]
+        if extra:
+            joints = sorted(extra, key=lambda n: (self._depth(n), n))
+            sid = len(self.doc.get("skins") or [])
+            ibm = _inverse(self.globals[joints])
+            ibm_id = self.items.add("rigid_attachments_ibm", DataType.DENSE, "data", "rigid_attachments_ibm", ".bin",
+                                    encode_tensor(ibm.reshape(len(joints), 16).astype(np.float32)))
+            sk = Skeleton(id=sid, name="rigid_attachments", root=self._skeleton_root({}, joints), joints=joints,
+                          inverseBindMatrix=ibm_id)
+            self.skeletons[sid] = (sk, joints)
+            for j, nd in enumerate(joints):
+                owner[nd] = (sid, j)
+        for node, anchor, mesh_id, name, stem, n_vertices, skin_ref in rigid:
+            sid, j = owner[anchor]
+            count = len(self.skeletons[sid][1])
+            if n_vertices * count > self.limits.max_tensor_elements:
+                raise LimitExceeded("max_tensor_elements", n_vertices * count, self.limits.max_tensor_elements,
+                                    f"{name} skin weights [{n_vertices}, {count}]")
+            dense = np.zeros((n_vertices, count), dtype=np.float32)
+            dense[:, j] = 1.0
+            w_id = self.items.add(f"{name}_weights", DataType.DENSE, "data", f"{stem}_weights", ".bin",
+                                  encode_tensor(dense))
+            skins.append(Skin.model_validate({"id": len(skins), "name": f"{name}_skin", "skeleton": sid,
+                                              "mesh": mesh_id, "weights": w_id, **skin_ref}))
+            self.warn(f"{name}: unskinned mesh on nodes[{node}] rides on bone nodes[{anchor}]; skinned to it with "
+                      f"weight 1 (joint {j} of skeleton {sid}) so it follows the animation")
+
+    def _depth(self, node: int) -> int:
+        d, p = 0, self.parent[node]
+        while p >= 0:
+            d, p = d + 1, self.parent[p]
+        return d
 
     def _check_rigid(self, node: int, label: str, bindings: AnimationBindings) -> None:
         chain = []
@@ -770,6 +900,10 @@ class _Importer:
     def assemble(self, nodes: list[Node], meshes: list[Mesh], skins: list[Skin], skeletons: list[Skeleton],
                  sets: list[BlendshapeSet], mappings: list[MappingModel], tracks: list[Track]) -> ImportResult:
         if not meshes:
+            if "VRMC_vrm_animation" in (self.doc.get("extensions") or {}):
+                raise GltfError("this is a VRM Animation (.vrma): motion for a humanoid, not an avatar; add it to a "
+                                "VRM-based package as a track (arf tracks import FILE.vrma --avatar PACKAGE)",
+                                path="extensions.VRMC_vrm_animation")
             raise GltfError("the scene shows no triangle mesh: there is nothing to make an avatar of")
         digest = hashlib.sha256(self.data).hexdigest()
         vrm = self.vrm
@@ -807,6 +941,7 @@ class _Importer:
             components=Components(nodes=nodes, skeletons=skeletons, skins=skins, meshes=meshes,
                                   blendshapeSets=sets, mappings=mappings),
             data=self.items.items,
+            **({MEMBER: {**self.kept, "meshes": self.mesh_sources}} if self.kept else {}),
         )
         counts = {"nodes": len(nodes), "meshes": len(meshes), "skins": len(skins), "skeletons": len(skeletons),
                   "joints": sum(len(s.joints) for s in skeletons), "blendshapeSets": len(sets),
