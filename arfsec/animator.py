@@ -11,6 +11,10 @@ for frame in animator.play(open("smile.aau", "rb").read()):
 `Animator(package, lod=...)` loads the LOD itself; given a `VerifiedPackage` (arfsec.security),
 every entry it loads is checked against the signed manifest as it is read.
 
+`play` is a generator over a stream decoded a piece at a time, so its memory does not grow
+with the number of frames; `play_into(stream, sink)` hands every frame to a sink, such as a
+file writer from `arfsec.framesink` (what `arf animate` does).
+
 The seam for policy is explicit: `Animator(avatar, gate=...)` calls `gate.check(avatar)`
 before any state is built, and a gate that raises stops everything (deny by default is
 the gate's job; no gate means the caller has already decided).
@@ -24,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -43,18 +47,22 @@ from arfsec.stream import (
     ConfigUnit,
     JointUnit,
     LandmarkUnit,
+    LiveParser,
     StreamConstraints,
     TextureUnit,
     Unit,
     UnknownUnit,
-    decode_stream,
     decode_unit,
 )
 from arfsec.stream.layout import HEADER, HEADER_SIZE
 
+if TYPE_CHECKING:
+    from arfsec.framesink import FrameSink
+
 __all__ = ["Animator", "Frame", "Gate"]
 
 F32 = npt.NDArray[np.float32]
+_DECODE_PIECE = 1 << 18  # stream bytes parsed at a time
 
 
 class Gate(Protocol):
@@ -278,7 +286,22 @@ class Animator:
         if pending is not None and wanted(pending):
             yield self.frame(pending)
 
-    def _decode(self, data: bytes, strict: bool) -> list[Unit]:
+    def play_into(
+        self, stream: bytes | Iterable[Unit], sink: FrameSink, *, strict: bool = True,
+        window: tuple[int, int] | None = None,
+    ) -> int:
+        """`play` with every frame handed to `sink` (e.g. `arfsec.framesink.open_frame_writer`);
+        returns the number of frames. Memory does not grow with the stream's length."""
+        count = 0
+        for frame in self.play(stream, strict=strict, window=window):
+            sink.write(frame)
+            count += 1
+        return count
+
+    def _decode(self, data: bytes, strict: bool) -> Iterator[Unit]:
+        """Units one at a time: the live parser runs the reference decoder's checks (same errors,
+        same offsets) on a piece at a time, so no list of every unit is built. A malformed unit
+        raises when it is reached, after the frames before it."""
         # The first CONFIG decides whether indices are framework parameters, which changes
         # the entry counts the decoder checks: configure from it before decoding the rest.
         if len(data) >= HEADER_SIZE:
@@ -286,7 +309,11 @@ class Animator:
             try:
                 first = decode_unit(data[: HEADER_SIZE + length])
             except ArfError:
-                first = None  # decode_stream reports it with its offset
+                first = None  # the parser reports it with its offset
             if isinstance(first, ConfigUnit):
                 self._configure(first)
-        return decode_stream(data, constraints=self.constraints(strict)).units
+        parser = LiveParser(self.constraints(strict), report_cap=0)
+        view = memoryview(data)
+        for start in range(0, len(data), _DECODE_PIECE):
+            yield from parser.feed(view[start : start + _DECODE_PIECE])
+        parser.close()

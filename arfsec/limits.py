@@ -84,6 +84,12 @@ class Limits:
     # float32 values, speaker embeddings 192-512; 65,536 is generous and caps a decrypt at 256 KiB.
     max_feature_elements: int = 65_536
 
+    # arf animate (arfsec.framesink). Deformed frames held in memory at once: frames stream to
+    # the output as they are made, in writes of about 4 MiB, never more than this; one frame
+    # larger than this is refused. Issue 10: a 200 KB stream once made animate hold 10,000
+    # frames (1.4 GiB). 64 MiB is one frame of 5.5M vertices, 20x a 100k-vertex body's frame.
+    max_animate_held_bytes: int = 64 * MiB
+
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
         return replace(self, **changes)  # type: ignore[arg-type]

@@ -3,14 +3,26 @@
 The stream is an `.aau` file or a track stored in the package (a declared
 `application/mpeg.arf.aau` item, or libarf's undeclared `animations/<name>.bin`). Frames
 go to `.npz` (positions `[frames, V, 3]`, timestamps in seconds and ticks) or `.glb` (the
-rest mesh with one morph target per frame and a STEP animation over them), written
-atomically; `--preview` adds PNG renders of evenly spaced frames.
+rest mesh with one morph target per frame, frame times in `extras.arfsec.frameTimes`),
+streamed as they are deformed and renamed into place at the end (`arfsec.framesink`): peak
+memory does not depend on the number of frames. `--preview` adds PNG renders of evenly
+spaced frames (read back from the output), from each of `--view front|side|three-quarter`.
+
+```python
+from arfsec.playback import AnimateRequest, open_animation, run_animation
+run_animation(AnimateRequest(Path("a.arf"), "body", Path("out.npz")))   # the CLI's job
+for frame in open_animation(AnimateRequest(Path("a.arf"), "body", Path("-"))).frames():
+    ...                                                                   # or frames one by one
+```
+
+Order: the policy (`animate`, then `get-key` for a protected LOD) before the LOD is loaded;
+views and the output's suffix before the first frame; the frame budget when the writer opens.
 """
 
 from __future__ import annotations
 
-import io
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,16 +31,18 @@ import numpy as np
 import numpy.typing as npt
 
 from arfsec._internal.atomic import atomic_write
-from arfsec.animator import Animator
+from arfsec.animator import Animator, Frame
 from arfsec.avatar import Avatar
 from arfsec.errors import PolicyDenied, UsageError
+from arfsec.framesink import FrameSink, FrameWriter, open_frame_writer
+from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import Metadata
 from arfsec.package import STREAM_INDEX, Package
 from arfsec.policy import AccessSettings, Claims, Decision, Policy, decide
-from arfsec.preview import render_png
+from arfsec.preview import VIEWS, render_png
 from arfsec.tracks import extract_track, read_index, stored_streams
 
-__all__ = ["AnimateRequest", "PolicyCheck", "read_stream", "run_animation"]
+__all__ = ["AnimateRequest", "Playback", "PolicyCheck", "open_animation", "read_stream", "run_animation"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +66,10 @@ class AnimateRequest:
     #: Makes the key ring from the opened (with `trust`: verified) document, so the wrapped
     #: keys are read from the signed `arf.json`, not from a second, unverified open.
     key_source: Any = None
+    #: Preview views (`arfsec.preview.VIEWS`): each picked frame is rendered from each.
+    views: tuple[str, ...] = ("front",)
+    #: `max_animate_held_bytes` bounds the frames held while they stream to `output`.
+    limits: Limits = DEFAULT_LIMITS
 
 
 @dataclass(frozen=True)
@@ -107,7 +125,31 @@ def _open(req: AnimateRequest) -> Package:
     return VerifiedPackage.open(req.package, policy=req.trust)
 
 
-def run_animation(req: AnimateRequest) -> dict[str, Any]:
+@dataclass
+class Playback:
+    """An animation ready to play: the policy has decided, the avatar is loaded, the stream read.
+
+    `frames()` is the iterator form (each frame's positions are a view of a reused buffer: copy
+    to keep); `play_into(sink)` the sink form, e.g. with `arfsec.framesink.open_frame_writer`.
+    """
+
+    animator: Animator
+    stream: bytes
+    source: str
+    window: tuple[int, int] | None
+    strict: bool
+    decisions: list[dict[str, Any]]
+    warnings: list[dict[str, Any]]
+
+    def frames(self) -> Iterator[Frame]:
+        return self.animator.play(self.stream, strict=self.strict, window=self.window)
+
+    def play_into(self, sink: FrameSink) -> int:
+        return self.animator.play_into(self.stream, sink, strict=self.strict, window=self.window)
+
+
+def open_animation(req: AnimateRequest) -> Playback:
+    """Everything before the first frame: open, ask the policy, load the LOD, read the stream."""
     decisions: list[dict[str, Any]] = []
     with _open(req) as pkg:
         data, source = read_stream(pkg, req.stream)
@@ -124,69 +166,88 @@ def run_animation(req: AnimateRequest) -> dict[str, Any]:
         keys = req.key_source(pkg.document) if req.key_source is not None else req.keys
         avatar = Avatar.load(pkg, asset=asset, lod=lod, keys=keys)
     animator = Animator(avatar, mesh=req.mesh)
-    positions: list[npt.NDArray[np.float32]] = []
-    ticks: list[int] = []
-    seconds: list[float] = []
+    return Playback(animator, data, source, window, req.strict, decisions,
+                    [w.to_dict() for w in avatar.warnings])
+
+
+def run_animation(req: AnimateRequest) -> dict[str, Any]:
+    """`arf animate`: frames stream to `req.output` (and previews are rendered from what was
+    written), so memory does not grow with the number of frames (`arfsec.framesink`)."""
+    for view in req.views:
+        if view not in VIEWS:
+            raise UsageError(f"view {view!r} is not one of {', '.join(VIEWS)}", field="view")
+    play = open_animation(req)
+    mesh = play.animator.mesh
+    motion = _Motion(mesh.positions) if req.preview else None
     started = time.perf_counter()
-    for frame in animator.play(data, strict=req.strict, window=window):
-        positions.append(frame.positions.copy())
-        ticks.append(frame.timestamp)
-        seconds.append(frame.time)
-    compute = time.perf_counter() - started
-    if not positions:
-        raise UsageError("the stream produced no frames" + (f" in sequence {req.sequence!r}" if window else ""))
-    stack = np.stack(positions)
-    mesh = animator.mesh
-    if req.output.suffix.lower() == ".npz":
-        buf = io.BytesIO()
-        np.savez(buf, positions=stack, times=np.asarray(seconds), ticks=np.asarray(ticks, dtype=np.int64),
-                 faces=mesh.faces)
-        payload = buf.getvalue()
-    else:
-        payload = _frames_glb(mesh.positions, mesh.faces, stack, np.asarray(seconds, dtype=np.float32))
-    with atomic_write(req.output, mode=0o644) as f:
-        f.write(payload)
-    previews = _previews(req, stack, mesh.faces, ticks) if req.preview else []
-    duration = seconds[-1] - seconds[0] if len(seconds) > 1 else 0.0
+    with open_frame_writer(req.output, mesh.positions, mesh.faces, limits=req.limits) as writer:
+        for frame in play.frames():
+            writer.write(frame)
+            if motion is not None:
+                motion.write(frame)
+        compute = time.perf_counter() - started
+        if not writer.count:
+            raise UsageError("the stream produced no frames" + (f" in sequence {req.sequence!r}" if play.window
+                                                                 else ""))
+        writer.finish()
+        previews = _previews(req, writer, motion, mesh.faces) if motion is not None else []
+    times = writer.times
+    duration = float(times[-1] - times[0]) if len(times) > 1 else 0.0
     return {
-        "output": str(req.output), "stream": source, "frames": len(positions), "vertices": int(stack.shape[1]),
-        "duration": duration, "fps": len(positions) / compute if compute > 0 else float("inf"),
+        "output": str(req.output), "stream": play.source, "frames": writer.count, "vertices": writer.vertices,
+        "duration": duration, "fps": writer.count / compute if compute > 0 else float("inf"),
         "previews": [str(p) for p in previews],
-        "policy": decisions,
-        "warnings": [w.to_dict() for w in avatar.warnings],
+        "policy": play.decisions,
+        "warnings": play.warnings,
     }
 
 
-def _previews(req: AnimateRequest, frames: npt.NDArray[np.float32], faces: npt.NDArray[np.uint32],
-              ticks: list[int]) -> list[Path]:
-    """Full-body renders of evenly spaced frames, plus close-ups when the motion is local (a face)."""
-    assert req.preview is not None
+class _Motion:
+    """Per-vertex range over every frame ([V, 3] min and max): the previews' framing, and which
+    vertices move, without keeping the frames."""
+
+    def __init__(self, rest: npt.NDArray[np.float32]) -> None:
+        self.first: npt.NDArray[np.float32] | None = None
+        self.lo = np.empty_like(rest)
+        self.hi = np.empty_like(rest)
+
+    def write(self, frame: Frame) -> None:
+        if self.first is None:
+            self.first = frame.positions.copy()
+            np.copyto(self.lo, frame.positions)
+            np.copyto(self.hi, frame.positions)
+        else:
+            np.minimum(self.lo, frame.positions, out=self.lo)
+            np.maximum(self.hi, frame.positions, out=self.hi)
+
+
+def _previews(req: AnimateRequest, writer: FrameWriter, motion: _Motion,
+              faces: npt.NDArray[np.uint32]) -> list[Path]:
+    """Renders of evenly spaced frames from every view asked for, plus close-ups when the motion
+    is local (a face). The frames are read back from the output as written."""
+    assert req.preview is not None and motion.first is not None
     req.preview.mkdir(parents=True, exist_ok=True)
-    lo, hi = frames.min(axis=(0, 1)), frames.max(axis=(0, 1))
-    views = [("", (lo, hi))]
-    moving = np.any(np.abs(frames - frames[:1]).max(axis=0) > 1e-5, axis=1)
+    lo, hi = motion.lo.min(axis=0), motion.hi.max(axis=0)
+    framings = [("", (lo, hi))]
+    # max over frames of |frame - first|, from the per-vertex range
+    spread = np.maximum(motion.hi - motion.first, motion.first - motion.lo)
+    moving = np.any(spread > 1e-5, axis=1)
     if moving.any():
-        mlo, mhi = frames[:, moving].min(axis=(0, 1)), frames[:, moving].max(axis=(0, 1))
+        mlo, mhi = motion.lo[moving].min(axis=0), motion.hi[moving].max(axis=0)
         if np.linalg.norm(mhi - mlo) < 0.5 * np.linalg.norm(hi - lo):
             pad = 0.25 * float(np.max(mhi - mlo)) + 0.01
-            views.append(("_closeup", (mlo - pad, mhi + pad)))
-    picks = np.unique(np.linspace(0, len(frames) - 1, min(req.preview_frames, len(frames))).round().astype(int))
+            framings.append(("_closeup", (mlo - pad, mhi + pad)))
+    n = writer.count
+    picks = np.unique(np.linspace(0, n - 1, min(req.preview_frames, n)).round().astype(int))
+    ticks = writer.ticks
     written = []
     for i in picks:
-        for suffix, bounds in views:
-            path = req.preview / f"frame_{ticks[i]:06d}{suffix}.png"
-            with atomic_write(path, mode=0o644) as f:
-                f.write(render_png(frames[i], faces, size=512, bounds=bounds))
-            written.append(path)
+        positions = writer.read(int(i))
+        for view in req.views:
+            name = "" if view == "front" else f"_{view}"
+            for suffix, bounds in framings:
+                path = req.preview / f"frame_{int(ticks[i]):06d}{name}{suffix}.png"
+                with atomic_write(path, mode=0o644) as f:
+                    f.write(render_png(positions, faces, size=512, view=view, bounds=bounds))
+                written.append(path)
     return written
-
-
-def _frames_glb(base: npt.NDArray[np.float32], faces: npt.NDArray[np.uint32], frames: npt.NDArray[np.float32],
-                times: npt.NDArray[np.float32]) -> bytes:
-    """The rest mesh with one morph target per frame, animated with STEP weights."""
-    from arfsec.codec.glb_writer import MeshData, PrimitiveData, write_glb
-
-    deltas = frames - base[None]
-    prim = PrimitiveData(positions=base, indices=faces.reshape(-1), targets=[{"POSITION": d} for d in deltas])
-    mesh = MeshData(primitives=[prim], name="frames", target_names=[f"frame{i}" for i in range(len(frames))])
-    return write_glb([mesh], extras={"arfsec": {"frameTimes": [float(t) for t in times]}})
