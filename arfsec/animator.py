@@ -62,7 +62,7 @@ if TYPE_CHECKING:
 __all__ = ["Animator", "Frame", "Gate"]
 
 F32 = npt.NDArray[np.float32]
-_DECODE_PIECE = 1 << 18  # stream bytes parsed at a time
+_DECODE_PIECE = 1 << 15  # stream bytes parsed at a time: bounds the units decoded ahead of their frames
 
 
 class Gate(Protocol):

@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from arfsec._internal.atomic import atomic_write
+from arfsec.animate.skin import Backend
 from arfsec.animator import Animator, Frame
 from arfsec.avatar import Avatar
 from arfsec.errors import PolicyDenied, UsageError
@@ -70,6 +71,9 @@ class AnimateRequest:
     views: tuple[str, ...] = ("front",)
     #: `max_animate_held_bytes` bounds the frames held while they stream to `output`.
     limits: Limits = DEFAULT_LIMITS
+    #: Skinning kernel (`arfsec.animate.skin`): numba's threads cost more than they gain on
+    #: small meshes or busy machines.
+    backend: Backend = "auto"
 
 
 @dataclass(frozen=True)
@@ -165,7 +169,7 @@ def open_animation(req: AnimateRequest) -> Playback:
                 decisions.append(req.policy.require(metadata, "get-key").to_dict())
         keys = req.key_source(pkg.document) if req.key_source is not None else req.keys
         avatar = Avatar.load(pkg, asset=asset, lod=lod, keys=keys)
-    animator = Animator(avatar, mesh=req.mesh)
+    animator = Animator(avatar, mesh=req.mesh, backend=req.backend)
     return Playback(animator, data, source, window, req.strict, decisions,
                     [w.to_dict() for w in avatar.warnings])
 

@@ -3,7 +3,7 @@ import pytest
 
 from arfsec.animate.frameworks import ARKIT_URN, FB_FACE2_EXPRESSIONS, FB_FACE2_URN
 from arfsec.animate.transforms import compose_trs
-from arfsec.animator import Animator
+from arfsec.animator import _DECODE_PIECE, Animator
 from arfsec.avatar import Avatar
 from arfsec.errors import MalformedError, StreamError, UsageError
 from arfsec.stream import BlendshapeUnit, ConfigUnit, JointUnit, LandmarkUnit, TextureUnit, encode_stream
@@ -126,3 +126,35 @@ def test_policy_gate_runs_first(avatar):
 
     Animator(avatar, gate=Allow())
     assert seen == [avatar.avatar_id]
+
+
+def test_play_into_hands_every_frame_to_the_sink_and_decodes_lazily(avatar):
+    from arfsec.stream import decode_stream
+
+    m = avatar.meshes[0]
+    units = [ConfigUnit(0, "urn:unmapped", 30.0)] + [BlendshapeUnit(t, 0, [t % 52], [0.5]) for t in range(40)]
+    data = encode_stream(units)
+    kept = []
+
+    class Sink:
+        def write(self, frame):
+            kept.append((frame.timestamp, frame.positions.copy()))
+
+    assert Animator(avatar, backend="numpy").play_into(data, Sink()) == 40
+    want = [f.positions.copy() for f in Animator(avatar, backend="numpy").play(units)]
+    assert [t for t, _ in kept] == list(range(40))
+    assert all(np.array_equal(p, w) for (_, p), w in zip(kept, want, strict=True))
+    assert kept[0][1].shape == (m.vertex_count, 3)
+    # A broken unit at the end of a long stream: the frames of the pieces before it come out
+    # (the stream is parsed a piece at a time), then the reference decoder's error.
+    long = encode_stream([units[0]] + [BlendshapeUnit(t, 0, [t % 52], [0.5]) for t in range(4000)])
+    assert len(long) > 2 * _DECODE_PIECE
+    broken = long[:-4] + b"\xff\xff\xff\xff"
+    with pytest.raises(StreamError) as ref:
+        decode_stream(broken, constraints=Animator(avatar).constraints())
+    seen = []
+    with pytest.raises(StreamError) as got:
+        for f in Animator(avatar, backend="numpy").play(broken):
+            seen.append(f.timestamp)
+    assert got.value.context == ref.value.context and str(got.value) == str(ref.value)
+    assert len(seen) > 2000 and seen == list(range(len(seen)))

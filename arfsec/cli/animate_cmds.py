@@ -22,6 +22,8 @@ def animate(
     sequence: str | None = typer.Option(None, "--sequence", help="Play only this named sequence of the track."),
     preview: Path | None = typer.Option(None, "--preview", help="Directory for PNG renders of chosen frames."),
     preview_frames: int = typer.Option(4, "--preview-frames", min=1, max=64, help="How many frames to render."),
+    view: list[str] = typer.Option(["front"], "--view", help="Preview camera: front, side or three-quarter "
+                                   "(repeat for several; framed to the mesh bounds)."),
     lenient: bool = typer.Option(False, "--lenient", help="Warn about out-of-range indices instead of refusing."),
     key: str | None = typer.Option(None, "--key", help="Your keystore X25519 key, to open protected items."),
     grant: Path | None = typer.Option(None, "--grant", help="A grant file holding content keys."),
@@ -40,6 +42,10 @@ def animate(
     as_json: bool = typer.Option(False, "--json", help="Machine-readable summary on stdout."),
 ) -> None:
     """Decode the stream, deform the mesh frame by frame, write the frames and a summary.
+
+    Frames stream to the output as they are made (memory does not grow with their number);
+    previews are filled, shaded renders of evenly spaced frames, named
+    frame_TICK[_VIEW][_closeup].png.
 
     With --claims, the policy must allow `animate` (and `get-key` when the LOD is protected)
     before anything is decrypted or deformed; a refusal exits 5 with the deciding rule.
@@ -63,7 +69,8 @@ def animate(
         policy_check = _policy(claims, access, owner, allow, policy) if claims is not None else None
         req = AnimateRequest(package=package, stream=stream, output=output, asset=asset, lod=lod, mesh=mesh,
                              sequence=sequence, preview=preview, preview_frames=preview_frames, strict=not lenient,
-                             keys=keys, policy=policy_check, trust=trust_policy, key_source=key_source)
+                             keys=keys, policy=policy_check, trust=trust_policy, key_source=key_source,
+                             views=tuple(dict.fromkeys(view)))
         started = time.perf_counter()
         summary = run_animation(req)
         summary["wall_seconds"] = round(time.perf_counter() - started, 3)

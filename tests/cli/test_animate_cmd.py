@@ -100,3 +100,35 @@ def test_animate_protected_lod_needs_policy_and_key(tmp_path, monkeypatch):
     no_key = runner.invoke(app, [*base, "--claims", str(licensee), "-o", str(tmp_path / "n.npz")])
     assert no_key.exit_code == 5 and json.loads(no_key.stdout)["error"] == "not_licensed"
     assert not (tmp_path / "m.npz").exists() and not (tmp_path / "n.npz").exists()
+
+
+def test_animate_previews_from_each_view(small_sample, tmp_path):
+    stream = tmp_path / "body.aau"
+    stream.write_bytes(body_track(humanoid_joints(65), "urn:mpeg:avatar:animation:body:2024").data)
+    prev = tmp_path / "prev"
+    res = runner.invoke(app, ["animate", str(small_sample), str(stream), "-o", str(tmp_path / "f.glb"), "--preview",
+                              str(prev), "--preview-frames", "2", "--view", "front", "--view", "side",
+                              "--view", "three-quarter", "--json"])
+    assert res.exit_code == 0, res.output
+    names = sorted(p.name for p in prev.glob("*.png"))
+    assert names == sorted(f"frame_{t:06d}{v}.png" for t in (0, 180) for v in ("", "_side", "_three-quarter"))
+    assert sorted(json.loads(res.stdout)["previews"]) == sorted(str(prev / n) for n in names)
+    filled = {}
+    for n in names:
+        img = decode_png((prev / n).read_bytes())
+        body = np.any(img != 250, axis=2)
+        # solid: the rows through the figure are filled between its outline, not speckled
+        rows = body.any(axis=1)
+        filled[n] = body.sum() / max(1, rows.sum())
+        assert body.sum() > 3000
+    assert filled["frame_000000.png"] > filled["frame_000000_side.png"]  # arms out: wider from the front
+
+
+def test_animate_refuses_an_unknown_view(small_sample, tmp_path):
+    stream = tmp_path / "face.aau"
+    stream.write_bytes(face_track(52).data)
+    res = runner.invoke(app, ["animate", str(small_sample), str(stream), "-o", str(tmp_path / "x.npz"), "--preview",
+                              str(tmp_path / "prev"), "--view", "top", "--json"])
+    assert res.exit_code == 2
+    assert "top" in json.loads(res.stdout)["message"]
+    assert not (tmp_path / "x.npz").exists() and not (tmp_path / "prev").exists()
