@@ -43,7 +43,7 @@ VIEWS: dict[str, tuple[float, float]] = {
 _LIGHT = np.array([0.35, 0.55, 0.75])  # in camera space: from the upper right, in front
 _LIGHT = _LIGHT / np.linalg.norm(_LIGHT)
 _AMBIENT, _DIFFUSE = 0.25, 0.75
-_BATCH = 1 << 18  # candidate pixels filled at once (a few MB of temporaries)
+_BATCH = 1 << 16  # candidate pixels filled at once (about 6 MB of temporaries)
 _MARGIN = 1.1
 
 
