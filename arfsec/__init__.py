@@ -46,6 +46,7 @@ _EXPORTS: dict[str, str] = {
     "extract_partial": "arfsec.security.partial",
     "LibarfExport": "arfsec.exchange.libarf",
     "export_libarf": "arfsec.exchange.libarf",
+    "open_frame_writer": "arfsec.framesink",
 }
 
 __all__ = [
@@ -71,6 +72,7 @@ __all__ = [
     "export_libarf",
     "extract_partial",
     "generate_sample",
+    "open_frame_writer",
     "open_verified",
     "pack_directory",
     "parse_document",
@@ -86,6 +88,7 @@ if TYPE_CHECKING:
     from arfsec.avatar import Avatar
     from arfsec.errors import ArfError, DocumentInvalid, LimitExceeded, MalformedError, Problem, UsageError
     from arfsec.exchange.libarf import LibarfExport, export_libarf
+    from arfsec.framesink import open_frame_writer
     from arfsec.limits import DEFAULT_LIMITS, Limits
     from arfsec.model import Document, DocumentIndex, parse_document, serialize_document
     from arfsec.package import Package, build_package, pack_directory
