@@ -2,9 +2,10 @@
 
 Why: N frames of a V-vertex mesh are N x V x 12 bytes; `arf animate` once stacked them all
 before writing, so a 200 KB stream of 10,000 frames cost 1.4 GiB (issue 10). A writer here holds
-at most `Limits.max_animate_held_bytes` of frames (whole frames, at least one) plus 40 bytes of
-numbers per frame (tick, time, bounds), and writes to a temporary file next to its output that
-replaces the output only when everything is written (nothing half-written on any error).
+at most `Limits.max_animate_held_bytes` of frames (whole frames, in writes of about 4 MiB) plus
+40 bytes of numbers per frame (tick, time, bounds), and writes to a temporary file next to its
+output that replaces the output only when everything is written (nothing half-written on any
+error).
 
 ```python
 from arfsec.framesink import open_frame_writer
@@ -24,9 +25,12 @@ with open_frame_writer("out.npz", animator.mesh.positions, animator.mesh.faces) 
   in the output's directory and are copied behind the JSON at the end, a chunk at a time: the
   frame data is written twice, never held.
 
-Checks, in order, per frame: its positions are `[V, 3]` of the rest mesh (`UsageError`
-otherwise); for `.glb`, every displacement is finite (`MalformedError` naming the tick: glTF
-has no NaN). At construction: one frame fits `max_animate_held_bytes` (`LimitExceeded`).
+Checks, in order. At construction: rest positions `[V, 3]`, one frame fits
+`max_animate_held_bytes` (`LimitExceeded`); for `.glb`, a finite rest mesh and triangle
+indices inside it. Per frame: its positions are `[V, 3]` of the rest mesh (`UsageError`);
+for `.glb`, every displacement is finite (`MalformedError` naming the tick: glTF has no NaN)
+and the file stays within `max_glb_size`, what our own reader accepts (`LimitExceeded`,
+checked again with the JSON at the end).
 """
 
 from __future__ import annotations
@@ -357,6 +361,7 @@ def _central_directory(entries: list[tuple[bytes, int, int, int]], cd_offset: in
 # --- .glb ------------------------------------------------------------------------------------------
 
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+_JSON_PER_FRAME = 160  # at least this much JSON per frame (accessor, view, target, name, time)
 
 
 def _dumps(value: object) -> str:
@@ -382,6 +387,9 @@ class GlbFrameWriter(FrameWriter):
         self._delta = np.empty_like(self.rest)
         self._spillfile: BinaryIO = tempfile.TemporaryFile(dir=self.path.absolute().parent)  # noqa: SIM115
         self._out: _AtomicOutput | None = None
+        self._max_size = limits.max_glb_size
+        # GLB and chunk headers, the rest mesh, the indices and the JSON that does not grow per frame.
+        self._fixed = 28 + self.frame_bytes + self._indices.nbytes + 3 + 256
 
     def _spill(self) -> BinaryIO:
         return self._spillfile
@@ -395,6 +403,9 @@ class GlbFrameWriter(FrameWriter):
         if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
             raise MalformedError(f"frame at tick {tick} has NaN or infinite positions", tick=tick)
         self._bounds.extend(lo.tolist() + hi.tolist())
+        size = self._fixed + (self.count + 1) * (self.frame_bytes + _JSON_PER_FRAME)
+        if size > self._max_size:
+            raise LimitExceeded("max_glb_size", size, self._max_size, f"frame at tick {tick}")
 
     def _json(self, bin_length: int) -> Iterator[str]:
         """The JSON chunk `write_glb` makes for this mesh, in pieces (key order as it writes them)."""
@@ -469,6 +480,8 @@ class GlbFrameWriter(FrameWriter):
             left -= k
         f.write(b"\0" * (-bin_length % 4))
         total = 12 + 8 + json_length + 8 + bin_length + (-bin_length % 4)
+        if total > self._max_size:
+            raise LimitExceeded("max_glb_size", total, self._max_size, str(self.path))
         f.seek(0)
         f.write(struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<II", json_length, 0x4E4F534A))
         f.flush()

@@ -87,7 +87,7 @@ class Limits:
     # arf animate (arfsec.framesink). Deformed frames held in memory at once: frames stream to
     # the output as they are made, in writes of about 4 MiB, never more than this; one frame
     # larger than this is refused. Issue 10: a 200 KB stream once made animate hold 10,000
-    # frames (1.4 GiB). 64 MiB is one frame of 5.5M vertices, 20x a 100k-vertex body's frame.
+    # frames (1.4 GiB). 64 MiB is one frame of 5.5M vertices, or 55 frames of a 100k-vertex body.
     max_animate_held_bytes: int = 64 * MiB
 
     def with_(self, **changes: int | float) -> Limits:

@@ -212,6 +212,16 @@ def test_glb_refuses_non_finite_frames_and_wrong_shapes(tmp_path):
         w.write(Frame(1, 0.0, np.zeros((4, 3), np.float32)))
     with pytest.raises(UsageError, match=r"\.txt"):
         open_frame_writer(tmp_path / "x.txt", rest, [[0, 1, 2]])
+    # never a GLB our own reader refuses: past max_glb_size while streaming, or with the JSON at the end
+    small = DEFAULT_LIMITS.with_(max_glb_size=1000)
+    with pytest.raises(LimitExceeded, match=r"max_glb_size.*tick 3"), open_frame_writer(out, rest, [[0, 1, 2]],
+                                                                                        limits=small) as w:
+        for t in range(10):
+            w.write(Frame(t, t / 30, rest))
+    with pytest.raises(LimitExceeded, match="max_glb_size"), open_frame_writer(out, rest, [[0, 1, 2]],
+                                                                                limits=small) as w:
+        for t in range(3):
+            w.write(Frame(t, t / 30, rest))
     assert _leftovers(tmp_path, set()) == []
 
 
