@@ -130,8 +130,8 @@ class FrameWriter:
     # -- input ------------------------------------------------------------------------------------
 
     def write(self, frame: FrameLike) -> None:
-        if self._finished:
-            raise UsageError("frames written after finish()")
+        if self._finished or self._done:
+            raise UsageError("frames written after finish() or abort()")
         pos = frame.positions
         if pos.shape != self.rest.shape:
             raise UsageError(f"frame at tick {frame.timestamp} has shape {list(pos.shape)}, "
@@ -168,11 +168,13 @@ class FrameWriter:
 
     @property
     def ticks(self) -> npt.NDArray[np.int64]:
-        return np.frombuffer(self._ticks, dtype=np.int64) if self._ticks else np.zeros(0, np.int64)
+        """Each frame's timestamp (a copy: a view would pin the growing buffer)."""
+        return np.array(self._ticks, dtype=np.int64)
 
     @property
     def times(self) -> npt.NDArray[np.float64]:
-        return np.frombuffer(self._times, dtype=np.float64) if self._times else np.zeros(0, np.float64)
+        """Each frame's time in seconds (a copy)."""
+        return np.array(self._times, dtype=np.float64)
 
     def finish(self) -> None:
         """Write everything but do not rename yet (idempotent)."""

@@ -234,6 +234,7 @@ def test_frames_read_back_before_the_rename(tmp_path, writer):
     with writer(out, rest, [[0, 1, 2]], limits=DEFAULT_LIMITS.with_(max_animate_held_bytes=2 * 600)) as w:
         for i, f in enumerate(frames):
             w.write(Frame(i, i / 30, f))
+            assert w.ticks.tolist() == list(range(i + 1))  # numbers read while frames still come
         w.finish()
         assert not out.exists()
         for i in (0, 3, 6):
