@@ -138,7 +138,7 @@ def test_peak_memory_does_not_grow_with_the_frame_count(tmp_path, suffix):
                              preview_frames=2, backend="numpy")
         peaks[frames] = _peak(lambda req=req: run_animation(req))
     frame_bytes = Avatar.load(pkg).meshes[0].vertex_count * 12
-    # Holding the frames would add 1,900 x frame_bytes (27 MB here) to the 100-frame peak.
+    # Holding the frames would add 1,900 x frame_bytes (45 MB here, twice with the stack) to the 100-frame peak.
     assert peaks[2000] < 1.25 * peaks[100], (peaks, frame_bytes)
     assert peaks[2000] - peaks[100] < 100 * frame_bytes, peaks
     summary = run_animation(AnimateRequest(pkg, str(tmp_path / "s2000.aau"), tmp_path / f"again{suffix}",
@@ -149,7 +149,8 @@ def test_peak_memory_does_not_grow_with_the_frame_count(tmp_path, suffix):
 @pytest.mark.slow
 def test_the_10000_frame_stream_bomb_streams_in_bounded_memory(small_sample, tmp_path):
     # Issue 10: a 200 KB stream made `animate` hold 10,000 frames (1.4 GiB). Here holding them
-    # would take 10,000 x 3,000 vertices x 12 B = 343 MiB; streaming keeps the peak far below.
+    # would take 10,000 x V x 12 B (390 MiB for the 3,407 vertices of the sample); streaming keeps
+    # the peak far below (8 MiB measured).
     data = _shape_stream(10_000)
     assert len(data) < 250_000
     stream = tmp_path / "bomb.aau"
