@@ -11,7 +11,6 @@ from typer.testing import CliRunner
 
 from arfsec import Avatar, extract_partial, open_verified
 from arfsec.cli import app
-from arfsec.container import ZipReader
 from arfsec.errors import EntryNotFound, HashMismatch, MissingEntry, UsageError
 from arfsec.security import TrustPolicy, check_package, verify_package
 from arfsec.security.dsse import ENVELOPE_PATH
@@ -91,13 +90,13 @@ def test_a_tampered_entry_is_never_written(signed: Path, tmp_path: Path) -> None
     assert snapshot(tmp_path) == before
 
 
-def test_the_core_refuses_an_unlisted_name() -> None:
+def test_the_core_needs_the_envelope_first_and_knows_only_listed_names(signed: Path) -> None:
     from arfsec.errors import UnexpectedEntry
 
     core = VerificationCore(TRUST_ALICE)
-    with ZipReader(b"PK\x05\x06" + bytes(18)):
-        pass
     with pytest.raises(AssertionError):
         core.check_entry_set(["arf.json"], {}, complete=False)  # the envelope must come first
+    core.load_envelope(read_entries(signed)[ENVELOPE_PATH])
+    core.check_entry_set(LOW, {}, complete=False)
     with pytest.raises(UnexpectedEntry):
-        core.expected("arf.json")
+        core.expected("data/not-signed.bin")
