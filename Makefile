@@ -47,6 +47,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_partial_read.py --size-mib 256
 	$(BIN)/python benchmarks/bench_stream_decode.py
 	$(BIN)/python benchmarks/bench_sign_verify.py --size-mib 1024 --repeat 3
+	$(BIN)/python benchmarks/bench_verified_load.py
 
 clean:
 	rm -rf $(VENV) $(DEMO) $(TOOLS) .pytest_cache .mypy_cache .ruff_cache
