@@ -32,11 +32,12 @@ envelope must also be byte-identical to its canonical serialisation (step 2,
 
 A *partial* package holds `arf.json`, the envelope and a subset of the signed entries (what
 `arfsec.extract_partial` writes for one LOD): step 7 accepts it as valid and reports the
-entries it lacks (`VerificationResult.partial`, `.missing`); it is never reported complete,
-and `complete=True` (`arf verify --complete`) refuses it with `MissingEntry`.
+entries it lacks (`VerificationResult.partial`, `.missing`) when asked with `complete=False`
+(what `arf verify` does); it is never reported complete, and the library default
+`complete=True` (`arf verify --complete`) refuses it with `MissingEntry`.
 
 `check_package` is the report (returns a `VerificationResult`); `verify_package` is the gate
-(raises; complete packages only unless told otherwise); `verify_reader` runs the steps on a
+(raises); both want complete packages unless called with `complete=False`; `verify_reader` runs the steps on a
 reader the caller opened (signing's countersignature check). `verify_entry` checks one
 entry without the rest. For using what was verified, `arfsec.security.verified` gives a
 handle whose every read is checked against the manifest.
@@ -295,7 +296,7 @@ def _record_trust(res: VerificationResult, decision: TrustDecision) -> None:
 
 
 def check_package(source: Source, *, policy: TrustPolicy | None = None, limits: Limits = DEFAULT_LIMITS,
-                  workers: int | None = None, complete: bool = False) -> VerificationResult:
+                  workers: int | None = None, complete: bool = True) -> VerificationResult:
     """The report: run every step and return what was found; never raises for bad packages.
 
     Args:
@@ -303,7 +304,9 @@ def check_package(source: Source, *, policy: TrustPolicy | None = None, limits: 
             bytes, or a seekable binary file.
         policy: the trusted keys and threshold; None trusts nobody (validity is still checked).
         workers: hashing threads for a path source; default one per CPU, up to 8.
-        complete: refuse a partial package (`MissingEntry`) instead of reporting it.
+        complete: refuse a partial package (`MissingEntry`, the default: a caller that only
+            looks at `valid` never takes a part for the whole); False reports it as valid
+            and `partial`, with `missing` (what `arf verify` does unless `--complete`).
 
     Raises:
         UsageError: the path does not exist or cannot be opened.

@@ -59,7 +59,7 @@ TRUST_ALICE = TrustPolicy([ALICE.public_key])
 
 def assert_refused(path: Path, error: type[ArfError], *, policy: TrustPolicy = TRUST_ALICE,
                    entry: str | None = None, exit_code: int | None = None, exact: bool = True,
-                   complete: bool = False) -> ArfError:
+                   complete: bool = True) -> ArfError:
     """The package is refused with exactly `error` (or a subclass, `exact=False`); the directory
     is unchanged."""
     before = snapshot(path.parent)
@@ -158,9 +158,9 @@ def test_a2_flipped_byte_in_the_stored_envelope_is_refused(signed: Path) -> None
 
 def test_a3_removed_entry_is_missing_entry(signed: Path) -> None:
     rewrite(signed, lambda e: e.pop("data/skeleton_ibm.bin"))
-    assert_refused(signed, MissingEntry, entry="data/skeleton_ibm.bin", complete=True)
-    # Without --complete it is a partial package: valid, never reported complete, the gap named.
-    result = check_package(signed, policy=TRUST_ALICE)
+    assert_refused(signed, MissingEntry, entry="data/skeleton_ibm.bin")
+    # Asked to (arf verify without --complete), it is a partial package: valid, never complete.
+    result = check_package(signed, policy=TRUST_ALICE, complete=False)
     assert result.valid and result.partial and not result.complete
     assert result.missing == ["data/skeleton_ibm.bin"]
     assert result.to_dict()["partial"] is True
@@ -168,7 +168,7 @@ def test_a3_removed_entry_is_missing_entry(signed: Path) -> None:
 
 def test_a3_removed_document_is_missing_entry_even_for_a_partial_package(signed: Path) -> None:
     rewrite(signed, lambda e: e.pop("arf.json"))
-    assert_refused(signed, MissingEntry, entry="arf.json")
+    assert_refused(signed, MissingEntry, entry="arf.json", complete=False)
 
 
 @pytest.mark.parametrize("name", ["extra/payload.bin", "META-INF/arfsec/second.dsse.json", "META-INF/evil.txt"])

@@ -29,7 +29,8 @@ def test_one_lod_partial_package_verifies_as_partial_and_loads(signed: Path, tmp
     original = read_entries(signed)
     assert all(entries[n] == original[n] for n in LOW)  # same bytes, same envelope
     assert result.envelope_sha256 == hashlib.sha256(original[ENVELOPE_PATH]).hexdigest()
-    report = check_package(out, policy=TRUST_ALICE)
+    report = check_package(out, policy=TRUST_ALICE, complete=False)
+    assert check_package(out, policy=TRUST_ALICE).error.__class__ is MissingEntry  # strict by default
     assert report.valid and report.trusted and report.partial and not report.complete
     signed_names = {n for n in original if n != ENVELOPE_PATH}
     assert set(report.missing) == signed_names - set(LOW) == set(result.missing)
@@ -68,7 +69,7 @@ def test_a_partial_of_a_partial_and_by_names(signed: Path, tmp_path: Path) -> No
     skel = tmp_path / "skel.arf"
     result = extract_partial(low, skel, policy=TRUST_ALICE, names=["data/skeleton_ibm.bin"])
     assert list(result.entries) == ["arf.json", "data/skeleton_ibm.bin", ENVELOPE_PATH]
-    assert check_package(skel, policy=TRUST_ALICE).partial
+    assert check_package(skel, policy=TRUST_ALICE, complete=False).partial
     before = snapshot(tmp_path)
     with pytest.raises(EntryNotFound):  # the source no longer holds it
         extract_partial(low, tmp_path / "x.arf", policy=TRUST_ALICE, names=["meshes/body.glb"])
