@@ -21,12 +21,13 @@ from hypothesis import strategies as st
 from arfsec.client import HttpRangeFile
 from arfsec.container import ZipReader, ZipWriter, canonical_order
 from arfsec.errors import HashMismatch
-from arfsec.security import TrustPolicy, VerifiedPackage
+from arfsec.security import TrustPolicy, VerifiedPackage, verified
 from tests.security.helpers import ALICE, minimal_entries
 from tests.security.hostile import Site, forge_crc, serve
 from tests.security.test_properties import _signed_bytes
 
 POLICY = TrustPolicy([ALICE.public_key])
+verified_in_memory = verified.IN_MEMORY
 _names = st.from_regex(r"(extra|data|textures)/[a-z0-9_]{1,12}\.bin", fullmatch=True)
 
 
@@ -75,10 +76,15 @@ def _read_all_ways(vp: VerifiedPackage, name: str, signed: bytes, replaced: str,
 @settings(max_examples=25, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(extra=st.dictionaries(_names, st.binary(min_size=8, max_size=400), max_size=4),
-       how=st.sampled_from(["rewrite", "rename", "server"]), complete=st.booleans(), data=st.data())
+       how=st.sampled_from(["rewrite", "rename", "server"]), complete=st.booleans(), spool=st.booleans(),
+       data=st.data())
 @pytest.mark.slow
 def test_every_verified_read_is_the_signed_bytes_or_hash_mismatch(
-        site: tuple[Site, str], extra: dict[str, bytes], how: str, complete: bool, data: st.DataObject) -> None:
+        site: tuple[Site, str], monkeypatch: pytest.MonkeyPatch, extra: dict[str, bytes], how: str, complete: bool,
+        spool: bool, data: st.DataObject) -> None:
+    # spool: entries over 16 bytes go through the anonymous temporary file, as entries over
+    # IN_MEMORY (64 MiB) do
+    monkeypatch.setattr(verified, "IN_MEMORY", 16 if spool else verified_in_memory)
     entries = minimal_entries(extra)
     signed = _signed_bytes(entries)
     with ZipReader(signed) as r:
