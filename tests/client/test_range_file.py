@@ -162,3 +162,38 @@ def test_a_changed_entity_tag_is_refused_even_when_if_range_is_ignored(hostile):
         f.seek(1000)
         with pytest.raises(TransportError, match="changed since it was opened"):
             f.read(64)
+
+
+def test_cli_cat_with_trust_over_http_checks_the_entry(tmp_path):  # type: ignore[no-untyped-def]
+    from typer.testing import CliRunner
+
+    from arfsec.cli import app
+    from arfsec.sample.build import SampleOptions, generate_sample
+    from tests.security.helpers import ALICE, signed_copy
+    from tests.security.hostile import Site, entry_span, evil_twin, serve
+
+    signed = tmp_path / "s.arf"
+    generate_sample(tmp_path / "u.arf", SampleOptions(vertices=1200, seed=2))
+    signed_copy(tmp_path / "u.arf", signed)
+    pem = tmp_path / "alice.pem"
+    pem.write_bytes(ALICE.public_key.to_pem())
+    entry = "data/skeleton_ibm.bin"
+    site = Site(good=signed.read_bytes(), evil=evil_twin(signed, tmp_path / "e.arf", entry).read_bytes(),
+                span=entry_span(signed, entry), switch_after=0)  # the entry is forged from the first read
+    runner = CliRunner()
+    with serve(site) as url:
+        res = runner.invoke(app, ["cat", url, entry])
+        assert res.exit_code == 0 and res.stdout_bytes != _entry(signed, entry)  # CRC-32 is fooled
+        site.touched = 0
+        res = runner.invoke(app, ["cat", url, entry, "--trust-file", str(pem)])
+        assert res.exit_code == 4 and res.stdout_bytes == b""
+        site.evil = site.good
+        res = runner.invoke(app, ["cat", url, entry, "--trust-file", str(pem)])
+        assert res.exit_code == 0 and res.stdout_bytes == _entry(signed, entry)
+
+
+def _entry(path, name):  # type: ignore[no-untyped-def]
+    from arfsec.container import ZipReader
+
+    with ZipReader(path) as r:
+        return r.read(name)
