@@ -11,7 +11,6 @@ from typer.testing import CliRunner
 
 from arfsec import Avatar, extract_partial, open_verified
 from arfsec.cli import app
-from arfsec.container import ZipReader
 from arfsec.errors import EntryNotFound, HashMismatch, MissingEntry, UsageError
 from arfsec.security import TrustPolicy, check_package, verify_package
 from arfsec.security.dsse import ENVELOPE_PATH
@@ -30,7 +29,8 @@ def test_one_lod_partial_package_verifies_as_partial_and_loads(signed: Path, tmp
     original = read_entries(signed)
     assert all(entries[n] == original[n] for n in LOW)  # same bytes, same envelope
     assert result.envelope_sha256 == hashlib.sha256(original[ENVELOPE_PATH]).hexdigest()
-    report = check_package(out, policy=TRUST_ALICE)
+    report = check_package(out, policy=TRUST_ALICE, complete=False)
+    assert check_package(out, policy=TRUST_ALICE).error.__class__ is MissingEntry  # strict by default
     assert report.valid and report.trusted and report.partial and not report.complete
     signed_names = {n for n in original if n != ENVELOPE_PATH}
     assert set(report.missing) == signed_names - set(LOW) == set(result.missing)
@@ -69,7 +69,7 @@ def test_a_partial_of_a_partial_and_by_names(signed: Path, tmp_path: Path) -> No
     skel = tmp_path / "skel.arf"
     result = extract_partial(low, skel, policy=TRUST_ALICE, names=["data/skeleton_ibm.bin"])
     assert list(result.entries) == ["arf.json", "data/skeleton_ibm.bin", ENVELOPE_PATH]
-    assert check_package(skel, policy=TRUST_ALICE).partial
+    assert check_package(skel, policy=TRUST_ALICE, complete=False).partial
     before = snapshot(tmp_path)
     with pytest.raises(EntryNotFound):  # the source no longer holds it
         extract_partial(low, tmp_path / "x.arf", policy=TRUST_ALICE, names=["meshes/body.glb"])
@@ -91,13 +91,13 @@ def test_a_tampered_entry_is_never_written(signed: Path, tmp_path: Path) -> None
     assert snapshot(tmp_path) == before
 
 
-def test_the_core_refuses_an_unlisted_name() -> None:
+def test_the_core_needs_the_envelope_first_and_knows_only_listed_names(signed: Path) -> None:
     from arfsec.errors import UnexpectedEntry
 
     core = VerificationCore(TRUST_ALICE)
-    with ZipReader(b"PK\x05\x06" + bytes(18)):
-        pass
     with pytest.raises(AssertionError):
         core.check_entry_set(["arf.json"], {}, complete=False)  # the envelope must come first
+    core.load_envelope(read_entries(signed)[ENVELOPE_PATH])
+    core.check_entry_set(LOW, {}, complete=False)
     with pytest.raises(UnexpectedEntry):
-        core.expected("arf.json")
+        core.expected("data/not-signed.bin")
