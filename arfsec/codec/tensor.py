@@ -112,7 +112,7 @@ def tensor_header(
     """Read and check only the header; the data may be absent (a prefix is enough).
 
     Raises:
-        TensorError: truncated header, negative dimension, unknown componentType.
+        TensorError: truncated header, zero or negative dimension, unknown componentType.
         LimitExceeded: too many dimensions or elements (checked before any allocation).
     """
     mv = _as_bytes_view(buf)
@@ -138,9 +138,13 @@ def tensor_header(
         )
     dims = struct.unpack_from(f"<{ndims}i", mv, 4)
     for axis, d in enumerate(dims):
-        if d < 0:
+        if d <= 0:
+            # A zero dimension makes an empty array that later code indexes or reduces (max of
+            # nothing) with untyped errors; no ARF tensor is empty, so it is refused here.
+            what = "negative" if d < 0 else "zero"
             raise TensorError(
-                f"{at}tensor dims[{axis}] is negative ({d}) at byte offset {4 + 4 * axis}",
+                f"{at}tensor dims[{axis}] is {what} ({d}) at byte offset {4 + 4 * axis}; every "
+                "dimension must be at least 1",
                 offset=4 + 4 * axis,
             )
     (component_type,) = struct.unpack_from("<i", mv, data_offset - 4)
@@ -229,7 +233,7 @@ def encode_tensor(arr: npt.NDArray[Any], *, limits: Limits = DEFAULT_LIMITS) -> 
 
     Raises:
         TypeError: not an ndarray, or a dtype without a componentType.
-        ValueError: more dimensions than `max_tensor_dims`, or a dimension above int32.
+        ValueError: more dimensions than `max_tensor_dims`, a zero dimension or one above int32.
     """
     if not isinstance(arr, np.ndarray):
         raise TypeError(f"encode_tensor needs a numpy array, not {type(arr).__name__}")
@@ -238,6 +242,8 @@ def encode_tensor(arr: npt.NDArray[Any], *, limits: Limits = DEFAULT_LIMITS) -> 
         raise ValueError(f"{arr.ndim} dimensions exceed max_tensor_dims={limits.max_tensor_dims}")
     if any(d > _INT32_MAX for d in arr.shape):
         raise ValueError(f"dimension in shape {arr.shape} does not fit int32")
+    if any(d == 0 for d in arr.shape):
+        raise ValueError(f"shape {arr.shape} has a zero dimension, which decode_tensor refuses")
     header = struct.pack(f"<i{arr.ndim}ii", arr.ndim, *arr.shape, code)
     data = np.ascontiguousarray(arr, dtype=COMPONENT_DTYPES[code])
     return header + data.tobytes()
@@ -266,7 +272,8 @@ def decode_sparse_weights(
     skinning layer's business, as they are for dense tensors).
 
     Raises:
-        TensorError: wrong header constants, negative sizes, length mismatch, index out of range.
+        TensorError: wrong header constants, zero or negative sizes, length mismatch, index out of
+            range.
         LimitExceeded: `count` or `n_verts * n_joints` above `max_tensor_elements`.
     """
     mv = _as_bytes_view(buf)
@@ -285,9 +292,10 @@ def decode_sparse_weights(
         )
     for name, value, offset in (("n_verts", n_verts, 4), ("n_joints", n_joints, 8),
                                 ("count", count, 12)):
-        if value < 0:
+        if value < 0 or (value == 0 and name != "count"):
+            what = "negative" if value < 0 else "zero"
             raise TensorError(
-                f"{at}sparse tensor {name} is negative ({value}) at byte offset {offset}",
+                f"{at}sparse tensor {name} is {what} ({value}) at byte offset {offset}",
                 offset=offset,
             )
     if (index_type, value_type) != (5125, 5126):

@@ -182,9 +182,11 @@ def generate_sample(
             shape_ids.append(items.add(name, DataType.GLB, f"blendshapes/body_{name}.glb", glb))
 
     say("landmarks and textures")
-    lm_names, lm_idx = (landmark_vertices(body.positions, body.head_vertices, centre, HEAD_RADII)
-                        if "head" in names else ([], np.zeros(0, np.uint32)))
-    lm_id = items.add("face_landmarks", DataType.DENSE, "data/face_landmarks.bin", encode_tensor(lm_idx))
+    lm_names: list[str] = []
+    lm_id = -1  # no head, no face: no landmark tensor (an empty tensor is refused by decode_tensor)
+    if "head" in names:
+        lm_names, lm_idx = landmark_vertices(body.positions, body.head_vertices, centre, HEAD_RADII)
+        lm_id = items.add("face_landmarks", DataType.DENSE, "data/face_landmarks.bin", encode_tensor(lm_idx))
     t0 = items.add("skin_base", DataType.PNG, "textures/skin_base.png", tex_base)
     t1 = items.add("skin_blush", DataType.PNG, "textures/skin_blush.png", tex_blush)
 

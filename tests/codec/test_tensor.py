@@ -110,11 +110,32 @@ def test_lenient_float16_values_are_converted() -> None:
     np.testing.assert_array_equal(decode_tensor(buf, lenient=True), values.astype(np.float32))
 
 
-def test_scalar_and_empty_tensors() -> None:
+def test_scalar_tensor() -> None:
     scalar = decode_tensor(struct.pack("<ii", 0, 5126) + struct.pack("<f", 2.5))
     assert scalar.shape == () and float(scalar) == 2.5
-    empty = decode_tensor(header([0, 4], 5126))
-    assert empty.shape == (0, 4)
+
+
+@pytest.mark.parametrize(("dims", "axis", "value"), [([0, 4], 0, 0), ([4, 0], 1, 0), ([3, 2, -7], 2, -7),
+                                                      ([0], 0, 0)])
+def test_zero_or_negative_dimension_is_refused_at_its_offset(dims: list[int], axis: int, value: int) -> None:
+    # Issue 10: an empty tensor passed the parser and later code failed on it untyped (max of nothing).
+    what = "zero" if value == 0 else "negative"
+    with pytest.raises(TensorError, match=rf"dims\[{axis}\] is {what} \({value}\) at byte offset {4 + 4 * axis}"):
+        decode_tensor(header(dims, 5126))
+    with pytest.raises(TensorError):
+        tensor_header(header(dims, 5126))
+
+
+def test_empty_arrays_are_not_encoded() -> None:
+    with pytest.raises(ValueError, match="zero dimension"):
+        encode_tensor(np.zeros((0, 3), dtype=np.float32))
+
+
+@pytest.mark.parametrize(("n_verts", "n_joints", "name"), [(0, 4, "n_verts"), (4, 0, "n_joints")])
+def test_sparse_tensor_with_a_zero_size_is_refused(n_verts: int, n_joints: int, name: str) -> None:
+    buf = struct.pack("<6i", 2, n_verts, n_joints, 0, 5125, 5126)
+    with pytest.raises(TensorError, match=f"{name} is zero"):
+        decode_sparse_weights(buf)
 
 
 @pytest.mark.parametrize(
@@ -203,7 +224,7 @@ _DTYPES = st.sampled_from(["<i1", "<u1", "<i2", "<u2", "<u4", "<f4"])
 
 
 @settings(max_examples=60, deadline=None)
-@given(hnp.arrays(dtype=_DTYPES, shape=hnp.array_shapes(min_dims=0, max_dims=4, min_side=0,
+@given(hnp.arrays(dtype=_DTYPES, shape=hnp.array_shapes(min_dims=0, max_dims=4, min_side=1,
                                                         max_side=5)))
 def test_tensor_round_trip(arr: np.ndarray) -> None:
     buf = encode_tensor(arr)
