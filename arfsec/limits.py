@@ -90,6 +90,31 @@ class Limits:
     # frames (1.4 GiB). 64 MiB is one frame of 5.5M vertices, or 55 frames of a 100k-vertex body.
     max_animate_held_bytes: int = 64 * MiB
 
+    # Operation budgets (issue 10): totals per decode, not per item. A glTF asset's decoded
+    # bytes, summed over every accessor it is asked to decode (each primitive's attributes,
+    # indices and morph targets, each decode of a shared accessor again), refused before the
+    # first allocation. The absolute cap is the largest GLB we read (max_glb_size); the ratio
+    # is decoded bytes per byte of GLB: real meshes decode at 1-4x (normalized uint8 to float32
+    # is 4x), sparse morph targets on a body mesh at ~15x, while a 264-byte GLB of zero-filled
+    # accessors asked for 1.6 GiB (6 million x). Small assets are exempt from the ratio.
+    max_gltf_decoded_bytes: int = 2 * GiB
+    max_gltf_expansion: float = 64.0
+    # One Avatar.load: bytes of the items it reads plus what it decodes from them (glTF arrays,
+    # dense skin weights). Absolute cap: a 100k-vertex avatar with a few hundred blendshapes
+    # loads ~1.5 GB. Ratio: per byte of the package file, as for the glTF ratio (zip entries are
+    # capped at max_compression_ratio, decoding adds its own expansion on top).
+    max_load_bytes: int = 8 * GiB
+    max_load_expansion: float = 256.0
+    # Below this many decoded bytes neither ratio applies (a 100 KB package may load 64 MiB).
+    expansion_exempt_below: int = 64 * MiB
+    # Warnings kept per stream or validation; the rest are counted (4 million warnings from a
+    # 71 KB track cost 1.6 GiB). A human reads the first few hundred at most.
+    max_warnings_kept: int = 1000
+    # Units of an unknown type in one stream, each skipped one at a time in Python (~10 us and
+    # an object): 65,536 covers an extension sample at 90 Hz for 12 minutes interleaved with
+    # known ones; 2 million header-only units (10 MB, 71 KB deflated) took 25 s.
+    max_aau_skipped_units: int = 65_536
+
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
         return replace(self, **changes)  # type: ignore[arg-type]

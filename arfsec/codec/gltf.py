@@ -68,6 +68,7 @@ class GltfAsset:
         where: str | None,
         limits: Limits,
         warn: Warn | None,
+        budget: _Budget | None = None,
     ) -> None:
         self.json = doc
         self.buffers = buffers
@@ -75,6 +76,17 @@ class GltfAsset:
         self._limits = limits
         self._warn = warn
         self._f = _Fields(where)
+        self._budget = budget if budget is not None else _Budget(limits, 0, where)
+
+    @property
+    def decoded_bytes(self) -> int:
+        """Bytes decoded from this asset so far (every accessor decode counts, repeats too)."""
+        return self._budget.used
+
+    @property
+    def planned_bytes(self) -> int:
+        """What decoding every accessor once and every mesh primitive costs (checked at load)."""
+        return self._budget.planned
 
     # -- accessors -------------------------------------------------------------------------
 
@@ -98,6 +110,7 @@ class GltfAsset:
         """
         info = self.accessor_info(index)
         dtype = COMPONENT_DTYPES[info.component_type]
+        self._budget.charge(_decoded_size(info), f"accessors[{index}]")
         if info.buffer is None:
             out = np.zeros((info.count, info.columns, info.rows), dtype=dtype)
         else:
@@ -302,6 +315,60 @@ class GltfAsset:
         return out
 
 
+def _decoded_size(info: AccessorInfo) -> int:
+    return info.count * info.components * (4 if info.normalized else COMPONENT_DTYPES[info.component_type].itemsize)
+
+
+class _Budget:
+    """Decoded bytes of one asset against `max_gltf_decoded_bytes` and `max_gltf_expansion`.
+
+    The plan (every accessor once, plus every further decode a mesh primitive makes of a shared
+    accessor) is checked at load, before any array exists; each decode is then charged, so a
+    caller that decodes the same accessor again and again meets the same ceiling.
+    """
+
+    def __init__(self, limits: Limits, input_size: int, where: str | None) -> None:
+        self.limits = limits
+        self.input_size = input_size
+        self.where = where
+        self.used = 0
+        self.planned = 0
+        self.ceiling = limits.max_gltf_decoded_bytes
+        if limits.max_gltf_expansion * input_size < limits.max_gltf_decoded_bytes:
+            self.ceiling = max(limits.expansion_exempt_below, int(limits.max_gltf_expansion * input_size))
+
+    def _check(self, total: int, at: str) -> None:
+        if total <= self.ceiling:
+            return
+        loc = f"{self.where}#{at}" if self.where else at
+        if total > self.limits.max_gltf_decoded_bytes:
+            raise LimitExceeded("max_gltf_decoded_bytes", total, self.limits.max_gltf_decoded_bytes, loc)
+        ratio = round(total / max(self.input_size, 1), 1)
+        raise LimitExceeded("max_gltf_expansion", ratio, self.limits.max_gltf_expansion,
+                            f"{loc} ({total} bytes decoded from {self.input_size})")
+
+    def plan(self, accessors: list[AccessorInfo], doc: dict[str, Any]) -> None:
+        uses = [1] * len(accessors)  # every accessor may be decoded once (skins, animations, importers)
+        seen = [False] * len(accessors)
+        for mesh in doc.get("meshes", []):
+            for prim in mesh["primitives"]:
+                refs = list(prim["attributes"].values())
+                if "indices" in prim:
+                    refs.append(prim["indices"])
+                for target in prim.get("targets", []):
+                    refs.extend(target.values())
+                for acc in refs:
+                    if seen[acc]:
+                        uses[acc] += 1
+                    seen[acc] = True
+        self.planned = sum(n * _decoded_size(a) for n, a in zip(uses, accessors, strict=True))
+        self._check(self.planned, "accessors")
+
+    def charge(self, n: int, at: str) -> None:
+        self._check(self.used + n, at)
+        self.used += n
+
+
 def _normalize(arr: npt.NDArray[Any], component_type: int) -> npt.NDArray[np.float32]:
     """glTF 2.0 section 3.11: unsigned c / (2^n - 1), signed max(c / (2^(n-1) - 1), -1)."""
     scale = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}[component_type]
@@ -333,7 +400,8 @@ def load_gltf(
 
     Raises:
         GltfError: anything malformed, with the JSON path or byte offset.
-        LimitExceeded: size, count or depth above `limits`, before allocation.
+        LimitExceeded: size, count or depth above `limits`, before allocation; so is the total
+            the asset would decode (`max_gltf_decoded_bytes`, `max_gltf_expansion`).
     """
     mv = memoryview(data).cast("B") if not isinstance(data, bytes) else memoryview(data)
     f = _Fields(where)
@@ -361,4 +429,6 @@ def load_gltf(
     v.nodes(accessors)
     v.animations(accessors)
     v.images_and_textures(views)
-    return GltfAsset(doc, buffers, accessors, where=where, limits=limits, warn=warn)
+    budget = _Budget(limits, len(mv), where)
+    budget.plan(accessors, doc)
+    return GltfAsset(doc, buffers, accessors, where=where, limits=limits, warn=warn, budget=budget)
