@@ -40,7 +40,7 @@ import numpy.typing as npt
 from arfsec.animate.transforms import compose_trs, hierarchy_order
 from arfsec.codec.gltf import load_gltf
 from arfsec.codec.tensor import decode_sparse_weights, decode_tensor, sparse_to_dense
-from arfsec.errors import MalformedError, Problem
+from arfsec.errors import LimitExceeded, MalformedError, Problem
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DataItem, DataType, DocumentIndex, LodSelection, Mapping, Mesh, Metadata, Node
 from arfsec.model import Skeleton as SkeletonModel
@@ -229,6 +229,7 @@ class _Loader:
         self.warnings: list[Problem] = list(pkg.warnings)
         self.read: list[str] = []
         self.keys = keys
+        self.budget = _LoadBudget(limits, pkg.reader.file_size)
 
     def warn(self, path: str, message: str) -> None:
         self.warnings.append(Problem(path, message, "warning", "load"))
@@ -236,6 +237,10 @@ class _Loader:
     def bytes_of(self, item: DataItem) -> bytes:
         if item.uri not in self.read:
             self.read.append(item.uri)
+        if item.uri in self.pkg.reader:
+            size = self.pkg.reader.info(item.uri).size
+            self.budget.charge(item.byteLength if item.byteLength is not None else size - (item.offset or 0),
+                               item.uri)
         if item.protection is not None:
             keys = self.keys
             if keys is None:
@@ -303,6 +308,7 @@ class _Loader:
         if item.type == DataType.DENSE:
             return self._tensor_mesh(mesh)
         gl = load_gltf(self.bytes_of(item), limits=self.limits, where=item.uri)
+        self.budget.charge(gl.planned_bytes, item.uri)
         meshes = gl.json.get("meshes") or []
         if not meshes:
             raise MalformedError(f"{item.uri} holds no glTF mesh")
@@ -441,6 +447,7 @@ class _Loader:
         if any(i is None for i in items):
             raise MalformedError(f"skin {skin_id}: weight data item missing")
         V, J = md.vertex_count, skel.joint_count
+        self.budget.charge(4 * V * J, f"skin {skin_id}")  # the dense weight matrix
         if len(items) == 2:  # blender2arf pair form: [V, k] joint indices + [V, k] weights
             ji = self.tensor(items[0])  # type: ignore[arg-type]
             wi = self.tensor(items[1])  # type: ignore[arg-type]
@@ -515,6 +522,7 @@ class _Loader:
 
     def _shape_positions(self, item: DataItem) -> F32:
         gl = load_gltf(self.bytes_of(item), limits=self.limits, where=item.uri)
+        self.budget.charge(gl.planned_bytes, item.uri)
         return np.concatenate([p.positions for p in gl.mesh_primitives(0) if p.mode == 4])
 
     def _delta_tensor(self, bid: int, name: str, item: DataItem, md: MeshData) -> BlendshapeData:
@@ -569,6 +577,29 @@ class _Loader:
                 self.warn(f"$.components.meshes[?(@.id=={m.mesh_id})]",
                           "the mesh is over 25 units tall: it looks like centimetres (libarf); ARF uses "
                           "metres. Load with scale=0.01 to convert")
+
+
+class _LoadBudget:
+    """Bytes one load reads and decodes, against `max_load_bytes` and `max_load_expansion`
+    (per byte of the package file): charged before each read or allocation it covers."""
+
+    def __init__(self, limits: Limits, package_size: int) -> None:
+        self.limits = limits
+        self.package_size = package_size
+        self.used = 0
+        self.ceiling = limits.max_load_bytes
+        if limits.max_load_expansion * package_size < limits.max_load_bytes:
+            self.ceiling = max(limits.expansion_exempt_below, int(limits.max_load_expansion * package_size))
+
+    def charge(self, n: int, where: str) -> None:
+        total = self.used + n
+        if total > self.ceiling:
+            if total > self.limits.max_load_bytes:
+                raise LimitExceeded("max_load_bytes", total, self.limits.max_load_bytes, where)
+            raise LimitExceeded("max_load_expansion", round(total / max(self.package_size, 1), 1),
+                                self.limits.max_load_expansion,
+                                f"{where} ({total} bytes loaded from a {self.package_size}-byte package)")
+        self.used = total
 
 
 def top_k_influences(dense: npt.NDArray[np.floating], k: int) -> tuple[npt.NDArray[np.uint16], F32]:

@@ -5,6 +5,9 @@ should list everything it can: the container first (a hostile container ends the
 since nothing inside it can be trusted), then the document, then each data item on its
 own, then each asset/LOD as the loader would assemble it.
 
+Each entry is inflated once per validation: entries read again (several data items slicing
+one entry, an item every LOD loads) are kept after their first read until the run ends.
+
 Protected items (ARF.md section 5) cannot be decoded without their key, so they are
 reported as protected (`items_protected`, and `protected` lists each with its kid) and only
 their structure is checked: the configuration's scheme, the header (magic, segment size) and
@@ -152,15 +155,39 @@ def validate_package(
         report.warnings.extend(parsed.warnings)
         doc = parsed.document
         pkg = Package(reader, doc, raw, list(parsed.warnings), mode)
-        item_ok = _check_items(pkg, report, limits)
-        if item_ok:
-            _check_lods(pkg, report, limits)
-        covered = _check_streams(pkg, report, limits)
+        reader.keep_read(_read_again(pkg))
+        try:
+            item_ok = _check_items(pkg, report, limits)
+            if item_ok:
+                _check_lods(pkg, report, limits)
+            covered = _check_streams(pkg, report, limits)
+        finally:
+            reader.release_kept()
         for n in pkg.unreferenced_entries():
             if n in covered:
                 continue
             report.warnings.append(Problem(n, "entry is not a declared data item", "warning", "unreferenced_entry"))
     return report
+
+
+def _read_again(pkg: Package) -> set[str]:
+    """Entries this validation will read more than once: kept after their first read, so each is
+    inflated (and CRC-checked) once, however many data items are slices of it.
+
+    Reads are counted as the phases make them: one per data item, one per LOD that needs an
+    item (each LOD is loaded), so only what is needed again is held.
+    """
+    reads: dict[str, int] = {}
+    for item in pkg.document.data:
+        reads[item.uri] = reads.get(item.uri, 0) + 1
+    try:
+        for asset in pkg.document.structure.assets:
+            for li in range(len(asset.lods)):
+                for item in pkg.index.lod_data_items(pkg.index.select(asset.id, li)):
+                    reads[item.uri] = reads.get(item.uri, 0) + 1
+    except ArfError:
+        pass  # the LOD check reports it
+    return {uri for uri, n in reads.items() if n > 1 and uri in pkg.reader}
 
 
 def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool:

@@ -61,7 +61,7 @@ from __future__ import annotations
 import io
 import os
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, BinaryIO, NamedTuple, TypeVar
 
@@ -168,6 +168,10 @@ class ZipReader:
         self._spans: dict[str, _Span] = {}
         self._by_offset: list[str] = []
         self._layout: list[tuple[int, int, str]] = []
+        # Entries whose bytes are kept after their first read (see `keep_read`).
+        self._keep: frozenset[str] = frozenset()
+        self._kept: dict[str, bytes] = {}
+        self.inflations: dict[str, int] = {}
         try:
             # A package on disk with a rollback journal may have a half-written tail.
             path = source if isinstance(source, str | os.PathLike) else getattr(self._fp, "name", None)
@@ -233,7 +237,29 @@ class ZipReader:
         Raises:
             EntryNotFound, HeaderMismatch, OverlappingEntries, CorruptEntry, LimitExceeded.
         """
-        return b"".join(self._iter_data(self.info(name)))
+        kept = self._kept.get(name)
+        if kept is not None:
+            return kept
+        info = self.info(name)
+        data = b"".join(self._iter_data(info))
+        if not info.is_stored:
+            self.inflations[name] = self.inflations.get(name, 0) + 1
+        if name in self._keep:
+            self._kept[name] = data
+        return data
+
+    def keep_read(self, names: Iterable[str]) -> None:
+        """Keep the bytes of these entries after their first `read`, until `release_kept`.
+
+        One operation that reads an entry several times (validation: N data items that are
+        slices of one DEFLATE entry) then inflates and CRC-checks it once. The caller chooses
+        the entries, so it decides what memory this costs.
+        """
+        self._keep = frozenset(names)
+
+    def release_kept(self) -> None:
+        self._keep = frozenset()
+        self._kept.clear()
 
     def open(self, name: str) -> BinaryIO:
         """Stream an entry in bounded memory.

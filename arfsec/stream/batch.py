@@ -168,6 +168,8 @@ class Track:
     skipped_units: list[int]
     warnings: list[StreamWarning]
     unit_count: int
+    #: All warnings found; `warnings` keeps the first `Limits.max_warnings_kept` in stream order.
+    warning_count: int = 0
 
     @property
     def profile(self) -> str | None:
@@ -277,6 +279,7 @@ def decode_track(
         skipped_units=walk.skipped_units,
         warnings=check.sorted_warnings(),
         unit_count=walk.unit,
+        warning_count=check.count,
     )
 
 
@@ -465,13 +468,23 @@ class _Checks:
         self.warnings: list[tuple[int, int, StreamWarning]] = [
             (w.unit, w.offset, w) for w in reader.warnings
         ]
+        self.keep = reader.keep
+        self.count = reader.warning_count
 
     def error(self, unit: int, rank: int, err: ArfError) -> None:
         if self.first is None or (unit, rank) < self.first[:2]:
             self.first = (unit, rank, err)
 
     def warn(self, unit: int, offset: int, message: str) -> None:
+        self.count += 1
         self.warnings.append((unit, offset, StreamWarning(offset, unit, message)))
+        if len(self.warnings) >= 2 * self.keep:
+            self._trim()
+
+    def _trim(self) -> None:
+        # Bounded memory, and still the first `keep` in stream order: sort, keep, repeat.
+        self.warnings.sort(key=lambda t: (t[0], t[1]))
+        del self.warnings[self.keep :]
 
     def problem(self, unit: int, rank: int, offset: int, message: str) -> None:
         if self.strict:
@@ -486,7 +499,7 @@ class _Checks:
     def sorted_warnings(self) -> list[StreamWarning]:
         # Stable: within a unit the reference decoder reports in byte order, and equal offsets
         # (a reserved header bit on a skipped unit) keep the walk's order.
-        return [w for _, _, w in sorted(self.warnings, key=lambda t: (t[0], t[1]))]
+        return [w for _, _, w in sorted(self.warnings, key=lambda t: (t[0], t[1]))[: self.keep]]
 
 
 @dataclass(eq=False)

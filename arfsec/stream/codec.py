@@ -392,11 +392,14 @@ class _Reader:
         self.warning_count = 0
         self.skipped_count = 0
         self.report_cap = report_cap
+        # Warnings kept: the live cap, else the stream budget; every warning is counted.
+        self.keep = report_cap if report_cap is not None else limits.max_warnings_kept
+        self.max_skipped = limits.max_aau_skipped_units
 
-    # Reports are bounded for live use (a hostile live stream could send unknown units forever).
+    # Reports are bounded (a hostile stream could hold millions of warnings, a live one forever).
     def warn(self, offset: int, message: str, code: str = "stream") -> None:
         self.warning_count += 1
-        if self.report_cap is None or len(self.warnings) < self.report_cap:
+        if len(self.warnings) < self.keep:
             self.warnings.append(StreamWarning(offset, self.count, message, code))
 
     def problem(self, offset: int, message: str) -> None:
@@ -429,6 +432,10 @@ class _Reader:
             return self.sample(buf, pos, code, length, at)
         if code == layout.CONFIG:
             return self.config_unit(buf, pos, length, at)
+        if self.report_cap is None and self.skipped_count >= self.max_skipped:
+            # Kept units cost an object each, skipping costs Python time per unit: bounded.
+            raise LimitExceeded("max_aau_skipped_units", self.skipped_count + 1, self.max_skipped,
+                                where=f"byte offset {at} (unit {self.count})")
         payload = bytes(buf[pos + layout.HEADER_SIZE : pos + layout.HEADER_SIZE + length])
         skipped = UnknownUnit._trusted(type_code=code, offset=at, payload=payload)
         self.skipped_count += 1

@@ -175,6 +175,8 @@ class TrackCheck:
     skipped: int = 0
     warnings: list[StreamWarning] = field(default_factory=list)
     error: ArfError | None = None
+    #: Every warning found; `warnings` keeps the first `Limits.max_warnings_kept`.
+    warning_count: int = 0
 
     @property
     def ok(self) -> bool:
@@ -204,6 +206,7 @@ class TrackCheck:
             "duration": self.duration,
             "skipped": self.skipped,
             "warnings": [{"offset": w.offset, "unit": w.unit, "message": w.message} for w in self.warnings],
+            "warning_count": max(self.warning_count, len(self.warnings)),
             "error": None if self.error is None else self.error.to_dict(),
         }
 
@@ -228,6 +231,7 @@ def check_stream(
         size=len(data), units=track.unit_count, config=track.config, samples=samples,
         first=min(firsts) if firsts else None, last=max(lasts) if lasts else None,
         skipped=len(track.skipped), warnings=list(track.warnings),
+        warning_count=max(track.warning_count, len(track.warnings)),
     )
 
 
@@ -310,6 +314,7 @@ def _report(found: StreamFindings, entry: str, check: TrackCheck, *, strict: boo
     for w in check.warnings[:WARNINGS_PER_STREAM]:
         found.warnings.append(Problem(entry, f"{w.message} at byte offset {w.offset} (unit {w.unit})", "warning",
                                       "stream"))
-    if len(check.warnings) > WARNINGS_PER_STREAM:
-        found.warnings.append(Problem(entry, f"{len(check.warnings) - WARNINGS_PER_STREAM} more warnings in this "
+    total = max(check.warning_count, len(check.warnings))
+    if total > WARNINGS_PER_STREAM:
+        found.warnings.append(Problem(entry, f"{total - WARNINGS_PER_STREAM} more warnings in this "
                                       "stream", "warning", "stream"))
