@@ -68,19 +68,20 @@ def _holds(p: Predicate, facts: dict[str, Any]) -> bool:
     try:
         match p.op:
             case "eq":
-                return bool(value == operand)
+                return _same(value, operand)
             case "ne":
-                return bool(value != operand)
+                return not _same(value, operand)
             case "in":
-                return value in operand
+                return _member(value, operand)
             case "not_in":
-                return value not in operand
+                return not _member(value, operand)
             case "contains":
-                return operand in value
+                return _member(operand, value)
             case "not_contains":
-                return operand not in value
+                return not _member(operand, value)
             case "intersects":
-                return bool(set(value) & set(operand))
+                return isinstance(value, list) and isinstance(operand, list) and any(
+                    _member(v, operand) for v in value)
             case "gt":
                 return bool(value > operand)
             case "gte":
@@ -91,6 +92,25 @@ def _holds(p: Predicate, facts: dict[str, Any]) -> bool:
                 return bool(value <= operand)
     except TypeError:
         return False  # mismatched types never satisfy a rule
+
+
+def _kind(v: Any) -> type:
+    # Python has 1 == 1.0 == True and nothing else equal across types; a policy keeps numbers
+    # together but never a boolean with a number, nor a number with its string.
+    return bool if isinstance(v, bool) else float if isinstance(v, int | float) else type(v)
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equality with types: the integer 42 is not the id "42", True is not 1."""
+    return _kind(a) is _kind(b) and bool(a == b)
+
+
+def _member(item: Any, container: Any) -> bool:
+    if isinstance(container, str):
+        return isinstance(item, str) and item in container  # a substring, as before
+    if isinstance(container, list | tuple | set | frozenset):
+        return any(_same(item, c) for c in container)
+    return False
 
 
 def _matches(rule: Rule, facts: dict[str, Any], action: str) -> bool:
