@@ -200,7 +200,11 @@ class Animator:
             if self.pose is None or self.skeleton is None or unit.set_id != self.skeleton.id:
                 raise MalformedError(f"joint sample for skeleton {unit.set_id}, which this mesh is not skinned to")
             self._check_indices(unit.indices, self.pose.joint_count, "joint", unit.set_id)
-            self.pose.set_local(unit.indices, unit.matrices)
+            matrices = unit.matrices
+            if self.avatar.scale != 1.0:  # stream translations are in the package's units (row-major)
+                matrices = matrices.reshape(len(unit.indices), 4, 4).copy()
+                matrices[:, :3, 3] *= self.avatar.scale
+            self.pose.set_local(unit.indices, matrices)
         elif isinstance(unit, LandmarkUnit):
             self.observed[unit.set_id] = unit.coords
         elif isinstance(unit, TextureUnit):

@@ -160,6 +160,9 @@ class Avatar:
     #: matched the signed manifest; `trusted_signers` are the trusted keys that signed it.
     verified: bool = False
     trusted_signers: tuple[str, ...] = ()
+    #: The factor `load(scale=...)` applied to every length; animation streams are still in the
+    #: package's units, so the animator scales their translations by it too.
+    scale: float = 1.0
 
     @classmethod
     def load(
@@ -208,6 +211,7 @@ class Avatar:
         for sk in self.skeletons.values():
             for mats in (sk.rest_local, sk.pre, sk.inverse_bind):
                 mats[:, :3, 3] *= s
+        self.scale *= s
 
     def mesh(self, name_or_id: str | int) -> MeshData:
         for m in self.meshes:

@@ -306,7 +306,11 @@ def test_real_gltf_round_trip_through_the_profile(model: str, tmp_path: Path) ->
 
 @pytest.mark.slow
 def test_meshes_of_a_lod_are_merged_into_one(tmp_path: Path) -> None:
-    """A VRM with three unskinned meshes (../shared): one mesh, one identity root, rest pose."""
+    """A VRM with three meshes rigidly attached to `hips` (../shared): one mesh, the importer's skeleton, rest pose.
+
+    The importer skins a mesh hung under a bone to that bone (format decision E15), so the
+    merged mesh keeps the one-joint skeleton the import made rather than an identity root.
+    """
     from arfsec.exchange import import_file
     from tests.conftest import shared_path
 
@@ -322,6 +326,6 @@ def test_meshes_of_a_lod_are_merged_into_one(tmp_path: Path) -> None:
     base = np.cumsum([0] + [m.vertex_count for m in original.meshes])
     faces = np.concatenate([m.faces + base[i] for i, m in enumerate(original.meshes)])
     assert np.array_equal(merged.faces, faces)
-    assert back.skeletons[0].names == ["arfsec_root"]
+    assert [s.names for s in back.skeletons.values()] == [s.names for s in original.skeletons.values()] == [["hips"]]
     frames = list(Animator(back).play(Read(out).entries["animations/joints.bin"]))
     assert len(frames) == 1 and np.allclose(frames[0].positions, merged.positions, atol=1e-6)
