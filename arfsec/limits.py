@@ -115,6 +115,21 @@ class Limits:
     # known ones; 2 million header-only units (10 MB, 71 KB deflated) took 25 s.
     max_aau_skipped_units: int = 65_536
 
+    # Registry server (registry/; SECURITY.md 8). PyPI refuses files over 100 MB and projects
+    # over 10 GB by default; avatar packages with 4k textures run larger and the issue's
+    # benchmark publishes 1 GiB, so 2 GiB per package and 20 GiB per owner.
+    registry_max_package_bytes: int = 2 * GiB
+    registry_max_owner_bytes: int = 20 * GiB
+    # Upload chunks (OCI leaves the size to the registry): 8 MiB is what a client is told to
+    # send; one PATCH body may carry at most 64 MiB, which bounds one request's disk write.
+    registry_chunk_bytes: int = 8 * MiB
+    registry_max_chunk_bytes: int = 64 * MiB
+    # JSON request bodies (upload start, key registration, yank): a PEM key and a reason fit easily.
+    registry_max_json_body: int = 64 * KiB
+    # Search: query characters and results per answer (a page, as PyPI's JSON search).
+    registry_max_query: int = 256
+    registry_max_search_results: int = 100
+
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
         return replace(self, **changes)  # type: ignore[arg-type]

@@ -55,5 +55,23 @@ policy_cmds.register(app)
 protect_cmds.register(app)
 
 
+def _load_plugins() -> None:
+    """Commands from other distributions (entry-point group `arfsec.cli`, each a
+    `register(app)`): the registry server adds `arf registry`. arfsec never imports them itself;
+    a plugin that fails to load is reported and skipped, never fatal to `arf`."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="arfsec.cli"):
+        try:
+            ep.load()(app)
+        except Exception as e:  # a broken plugin must not take the whole CLI down
+            import sys
+
+            print(f"warning: arf plugin {ep.name!r} could not be loaded: {e}", file=sys.stderr)
+
+
+_load_plugins()
+
+
 def main() -> None:
     app()

@@ -1,0 +1,354 @@
+"""The HTTP API (FastAPI on uvicorn): the routes of docs/registry.md over `registry.service`.
+
+Every refusal is a JSON body in the OCI shape (`registry.errors`), including unknown routes,
+wrong methods, malformed JSON and bodies over their bound, which `BodyLimit` stops while
+reading (a request body is never read past its bound). Blocking work (database, files,
+verification) runs in the thread pool; only the chunk upload is async, so it can read the
+request body as it arrives.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import logging
+import re
+from collections.abc import Iterator
+from typing import Annotated, Any
+
+from fastapi import Depends, FastAPI, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, RedirectResponse, Response, StreamingResponse
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from registry import api_models as m
+from registry.errors import RegistryError
+from registry.service import Principal, Registry, crash_point
+from registry.uploads import parse_content_range
+
+__all__ = ["create_app"]
+
+logger = logging.getLogger("registry")
+
+_CHUNK = 1 << 20  # bytes per read/write while streaming bodies
+_UPLOAD_PATCH = re.compile(r"/api/v1/uploads/[^/]+")
+_RANGE = re.compile(r"bytes=(\d{0,19})-(\d{0,19})")
+
+ERR = {"model": m.ErrorBody}
+
+
+def _errors(*codes: int) -> dict[int | str, dict[str, Any]]:
+    return {c: ERR for c in codes}
+
+
+class BodyLimit:
+    """Refuse a request body past its bound while reading it: a chunk PATCH may carry
+    `registry_max_chunk_bytes`, everything else `registry_max_json_body`."""
+
+    def __init__(self, app: ASGIApp, registry: Registry) -> None:
+        self.app = app
+        self.chunk = registry.limits.registry_max_chunk_bytes
+        self.json = registry.limits.registry_max_json_body
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        is_chunk = scope["method"] == "PATCH" and _UPLOAD_PATCH.fullmatch(scope["path"]) is not None
+        limit = self.chunk if is_chunk else self.json
+        limit_name = "registry_max_chunk_bytes" if is_chunk else "registry_max_json_body"
+        for name, value in scope.get("headers", []):
+            if name == b"content-length":
+                try:
+                    declared = int(value)
+                except ValueError:
+                    declared = -1
+                if declared > limit or declared < 0:
+                    await _send_error(send, RegistryError(
+                        "SIZE_INVALID", f"a request body here is at most {limit} bytes ({limit_name})",
+                        limit=limit_name, maximum=limit))
+                    return
+        seen = 0
+
+        async def limited() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > limit:
+                    raise _TooLarge(limit, limit_name)
+            return message
+
+        try:
+            await self.app(scope, limited, send)
+        except _TooLarge as e:
+            await _send_error(send, RegistryError("SIZE_INVALID", f"a request body here is at most {e.limit} "
+                                                  f"bytes ({e.name})", limit=e.name, maximum=e.limit))
+
+
+class _TooLarge(Exception):
+    def __init__(self, limit: int, name: str) -> None:
+        self.limit = limit
+        self.name = name
+
+
+async def _send_error(send: Send, error: RegistryError) -> None:
+    response = _error_response(error)
+    try:
+        await send({"type": "http.response.start", "status": response.status_code,
+                    "headers": response.raw_headers})
+        await send({"type": "http.response.body", "body": response.body})
+    except Exception:  # the response had started: nothing more can be said
+        logger.info("request body over its bound after the response started")
+
+
+def _error_response(error: RegistryError) -> JSONResponse:
+    return JSONResponse(error.body(), status_code=error.status, headers=error.headers)
+
+
+def _principal(request: Request) -> Principal:
+    registry: Registry = request.app.state.registry
+    header = request.headers.get("authorization", "")
+    scheme, _, token = header.partition(" ")
+    return registry.authenticate(token.strip() if scheme.lower() == "bearer" else None)
+
+
+Auth = Annotated[Principal, Depends(_principal)]
+
+
+def create_app(registry: Registry) -> FastAPI:
+    app = FastAPI(title="arfsec registry", version="1", summary="Publish and pull ARF avatars through a "
+                  "TUF-signed index", openapi_url="/api/v1/openapi.json", docs_url=None, redoc_url=None)
+    app.state.registry = registry
+    app.add_middleware(BodyLimit, registry=registry)
+
+    @app.exception_handler(RegistryError)
+    async def _registry_error(_request: Request, exc: RegistryError) -> JSONResponse:
+        return _error_response(exc)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        first = exc.errors()[0] if exc.errors() else {}
+        where = ".".join(str(p) for p in first.get("loc", ()))
+        code = "NAME_INVALID" if any(p in ("name", "version", "owner") for p in first.get("loc", ())) \
+            else "MANIFEST_INVALID"
+        return _error_response(RegistryError(code, f"invalid request: {where}: {first.get('msg', 'invalid')}",
+                                             field=where))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = {404: "NAME_UNKNOWN", 405: "UNSUPPORTED", 401: "UNAUTHORIZED", 403: "DENIED"}.get(exc.status_code,
+                                                                                                "UNSUPPORTED")
+        body = {"errors": [{"code": code, "message": str(exc.detail), "detail": {}}]}
+        return JSONResponse(body, status_code=exc.status_code, headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _unexpected(_request: Request, exc: Exception) -> JSONResponse:
+        logger.exception("internal error")
+        body = {"errors": [{"code": "UNKNOWN", "message": "internal error; nothing was changed", "detail": {}}]}
+        return JSONResponse(body, status_code=500)
+
+    @app.get("/api/v1/registry", response_model=m.RegistryInfo)
+    def registry_info() -> dict[str, Any]:
+        return registry.registry_info()
+
+    @app.get("/api/v1/whoami", response_model=m.WhoAmI, responses=_errors(401))
+    def whoami(who: Auth) -> dict[str, Any]:
+        return {"user": who.user, "scopes": list(who.scopes)}
+
+    @app.post("/api/v1/keys", status_code=201, response_model=m.KeyCreated, responses=_errors(400, 401, 403))
+    def register_key(body: m.KeyIn, who: Auth) -> dict[str, Any]:
+        return registry.register_key(who, body.name, body.publicKeyPem)
+
+    @app.get("/api/v1/keys", response_model=m.KeyList, responses=_errors(400))
+    def list_keys(user: Annotated[str | None, Query(max_length=64)] = None) -> dict[str, Any]:
+        return {"keys": registry.list_keys(user)}
+
+    @app.get("/api/v1/keys/{keyid}", response_model=m.KeyOut, responses=_errors(404))
+    def get_key(keyid: str) -> dict[str, Any]:
+        return registry.get_key(keyid)
+
+    @app.post("/api/v1/uploads", status_code=202, response_model=m.UploadOut, responses=_errors(400, 401, 403))
+    def start_upload(body: m.UploadIn, who: Auth) -> dict[str, Any]:
+        return registry.start_upload(who, body.name, body.version, body.size)
+
+    @app.get("/api/v1/uploads/{upload_id}", response_model=m.UploadStatus, responses=_errors(401, 404))
+    def upload_status(upload_id: str, who: Auth) -> dict[str, Any]:
+        return registry.upload_status(who, upload_id)
+
+    @app.patch("/api/v1/uploads/{upload_id}", status_code=202, response_model=m.UploadOffset,
+               responses=_errors(400, 401, 404, 416),
+               openapi_extra={"requestBody": {"required": True, "content": {
+                   "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}})
+    async def upload_chunk(upload_id: str, request: Request, who: Auth) -> Any:
+        return await _chunk(registry, who, upload_id, request)
+
+    @app.put("/api/v1/uploads/{upload_id}", status_code=201, response_model=m.VersionOut,
+             responses=_errors(400, 401, 403, 404, 409, 503))
+    def finalize(upload_id: str, who: Auth,
+                 digest: Annotated[str | None, Query(max_length=80)] = None) -> dict[str, Any]:
+        return registry.finalize(who, upload_id, digest)
+
+    @app.delete("/api/v1/uploads/{upload_id}", status_code=204, responses=_errors(401, 404))
+    def cancel_upload(upload_id: str, who: Auth) -> Response:
+        registry.cancel_upload(who, upload_id)
+        return Response(status_code=204)
+
+    @app.get("/api/v1/search", response_model=m.SearchOut, responses=_errors(400))
+    def search(q: Annotated[str, Query(max_length=256)] = "") -> dict[str, Any]:
+        return {"results": registry.search(q)}
+
+    @app.get("/api/v1/packages/{owner}/{name}", response_model=m.PackageOut, responses=_errors(400, 404))
+    def package(owner: str, name: str) -> dict[str, Any]:
+        return registry.package(owner, name)
+
+    @app.get("/api/v1/packages/{owner}/{name}/{version}", response_model=m.VersionOut, responses=_errors(400, 404))
+    def version(owner: str, name: str, version: str) -> dict[str, Any]:
+        return registry.version(owner, name, version)
+
+    @app.post("/api/v1/packages/{owner}/{name}/{version}/yank", response_model=m.VersionOut,
+              responses=_errors(400, 401, 403, 404))
+    def yank(owner: str, name: str, version: str, body: m.YankIn, who: Auth) -> dict[str, Any]:
+        return registry.yank(who, owner, name, version, body.reason)
+
+    @app.get("/api/v1/packages/{owner}/{name}/{version}/download", response_class=Response,
+             responses={200: {"content": {"application/octet-stream": {}}}, 206: {"description": "a range"},
+                        307: {"description": "redirect to a short-lived presigned URL"},
+                        **_errors(400, 404, 416, 503)})
+    def download(owner: str, name: str, version: str, request: Request) -> Response:
+        sha, size = registry.blob_for(owner, name, version)
+        return _blob_response(registry, sha, size, request, redirect=True)
+
+    @app.get("/api/v1/packages/{owner}/{name}/{version}/entries/{entry:path}", response_class=Response,
+             responses={200: {"content": {"application/octet-stream": {}}}, **_errors(400, 404, 503)})
+    def entry(owner: str, name: str, version: str, entry: str) -> Response:
+        length, body = registry.entry(owner, name, version, entry)
+        return StreamingResponse(body, media_type="application/octet-stream",
+                                 headers={"Content-Length": str(length)})
+
+    @app.get("/tuf/metadata/{filename}", response_class=Response,
+             responses={200: {"content": {"application/json": {}}}, **_errors(404)})
+    def tuf_metadata(filename: str) -> Response:
+        data = registry.metadata_file(filename)
+        return Response(data, media_type="application/json", headers={"Cache-Control": "no-cache"})
+
+    @app.get("/tuf/targets/{path:path}", response_class=Response,
+             responses={200: {"content": {"application/octet-stream": {}}}, 206: {"description": "a range"},
+                        **_errors(404, 416, 503)})
+    def tuf_target(path: str, request: Request) -> Response:
+        sha, size = registry.blob_for_target(path)
+        return _blob_response(registry, sha, size, request, redirect=False)
+
+    return app
+
+
+async def _chunk(registry: Registry, who: Principal, upload_id: str, request: Request) -> Any:
+    row = await run_in_threadpool(registry.upload_row, who, upload_id)
+    rng = parse_content_range(request.headers.get("content-range"))
+    if rng.total != int(row.size):
+        raise RegistryError("SIZE_INVALID", f"Content-Range total {rng.total} is not the upload's size {row.size}",
+                            field="Content-Range", size=int(row.size))
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) != rng.length:
+        raise RegistryError("SIZE_INVALID", f"Content-Length {declared} is not the Content-Range's {rng.length} "
+                            "bytes", field="Content-Length")
+    staged = await run_in_threadpool(registry.staging.acquire, upload_id)
+    try:
+        if rng.start != staged.offset:
+            headers = {"Range": f"bytes=0-{staged.offset - 1}"} if staged.offset else {}
+            raise RegistryError("BLOB_UPLOAD_INVALID", f"this chunk starts at {rng.start}; the upload is at "
+                                f"{staged.offset}", status=416, headers=headers, offset=staged.offset)
+        await run_in_threadpool(staged.begin)
+        try:
+            got = 0
+            pending = bytearray()
+            first = True
+            async for piece in request.stream():
+                got += len(piece)
+                if got > rng.length:
+                    raise RegistryError("SIZE_INVALID", f"the body is longer than the Content-Range's {rng.length} "
+                                        "bytes", field="Content-Range", maximum=rng.length)
+                pending += piece
+                if len(pending) >= _CHUNK:
+                    data = bytes(pending)
+                    pending.clear()
+                    await run_in_threadpool(staged.write, data)
+                    if first:
+                        first = False
+                        crash_point("chunk")
+            if pending:
+                await run_in_threadpool(staged.write, bytes(pending))
+            if got != rng.length:
+                raise RegistryError("SIZE_INVALID", f"the body has {got} bytes; the Content-Range says "
+                                    f"{rng.length}", field="Content-Range", offset=rng.start)
+        except (RegistryError, ClientDisconnect, OSError):
+            await run_in_threadpool(staged.rollback)
+            raise
+        offset = staged.offset
+    finally:
+        await run_in_threadpool(registry.staging.release, staged)
+    return JSONResponse({"offset": offset}, status_code=202,
+                        headers={"Range": f"bytes=0-{offset - 1}", "Location": f"/api/v1/uploads/{upload_id}"})
+
+
+def _parse_range(header: str | None, size: int) -> tuple[int, int] | None:
+    """One `bytes=` range -> (start, end inclusive); None for the whole body; 416 when unsatisfiable."""
+    if header is None:
+        return None
+    m = _RANGE.fullmatch(header.strip())
+    if not m or (not m.group(1) and not m.group(2)):
+        return None  # several ranges or another unit: RFC 9110 lets us send the whole body
+    if not m.group(1):
+        n = int(m.group(2))
+        if n == 0:
+            raise _unsatisfiable(size)
+        return max(0, size - n), size - 1
+    start = int(m.group(1))
+    end = int(m.group(2)) if m.group(2) else size - 1
+    if start >= size or end < start:
+        raise _unsatisfiable(size)
+    return start, min(end, size - 1)
+
+
+def _unsatisfiable(size: int) -> RegistryError:
+    return RegistryError("BLOB_UPLOAD_INVALID", "the range is outside the package", status=416,
+                         headers={"Content-Range": f"bytes */{size}"}, size=size)
+
+
+def _blob_response(registry: Registry, sha: str, size: int, request: Request, *, redirect: bool) -> Response:
+    etag = f'"sha256:{sha}"'
+    if redirect:
+        url = registry.blobs.presign(sha, registry.settings.presign_seconds)
+        if url is not None:
+            return RedirectResponse(url, status_code=307, headers={"ETag": etag, "Cache-Control": "no-store"})
+    rng = _parse_range(request.headers.get("range"), size)
+    headers = {"ETag": etag, "Accept-Ranges": "bytes"}
+    if rng is None:
+        headers["Content-Length"] = str(size)
+        body: Iterator[bytes] = registry.blobs.iter_range(sha, 0, size - 1, _CHUNK)
+        if registry.needs_verification(sha):
+            body = _verifying(registry, sha, size, body)
+        return StreamingResponse(body, media_type="application/octet-stream", headers=headers)
+    start, end = rng
+    headers["Content-Length"] = str(end - start + 1)
+    headers["Content-Range"] = f"bytes {start}-{end}/{size}"
+    return StreamingResponse(registry.blobs.iter_range(sha, start, end, _CHUNK), status_code=206,
+                             media_type="application/octet-stream", headers=headers)
+
+
+def _verifying(registry: Registry, sha: str, size: int, body: Iterator[bytes]) -> Iterator[bytes]:
+    """Hash the blob as it is sent; a mismatch cuts the response short (the client sees a short
+    body and its own length and hash checks fail) and marks the blob corrupt (SECURITY.md 10 E8)."""
+    h = hashlib.sha256()
+    sent = 0
+    for data in body:
+        h.update(data)
+        sent += len(data)
+        if sent >= size and not hmac.compare_digest(h.hexdigest(), sha):
+            registry.mark_corrupt(sha, "sha256 differs while serving")
+            raise RuntimeError(f"blob {sha} is corrupt; response aborted")
+        yield data
+    registry.verified(sha, size)

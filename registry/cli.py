@@ -1,0 +1,122 @@
+"""`arf registry init|serve|gc`: loaded by `arf` through the `arfsec.cli` entry point.
+
+Only typer is imported at load time (`arf --help` stays fast); each command imports the server
+inside its body.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+__all__ = ["register"]
+
+DATA_OPT = typer.Option(..., "--data", help="The registry's directory (keys, staging, SQLite and blobs by default).")
+DB_OPT = typer.Option(None, "--database", help="SQLAlchemy URL; postgresql://... uses psycopg 3. "
+                      "Default: SQLite in DATA.")
+BLOBS_OPT = typer.Option(None, "--blobs", help="s3://BUCKET[/PREFIX] (endpoint and credentials from the AWS_* "
+                         "variables) or a directory. Default: files in DATA/blobs.")
+
+
+def _settings(data: Path, database: str | None, blobs: str | None, **limits: int | None) -> object:
+    from arfsec import DEFAULT_LIMITS
+    from registry.settings import Settings
+
+    changes = {k: v for k, v in limits.items() if v is not None}
+    return Settings(data_dir=data, database_url=database, blobs_url=blobs,
+                    limits=DEFAULT_LIMITS.with_(**changes) if changes else DEFAULT_LIMITS)
+
+
+def init(
+    data: Path = DATA_OPT,
+    database: str | None = DB_OPT,
+    admin: str = typer.Option("admin", "--admin", help="Name of the first (admin) account."),
+    root_keys: int = typer.Option(1, "--root-keys", help="Number of TUF root keys."),
+    root_threshold: int = typer.Option(1, "--root-threshold", help="Root signatures a new root needs."),
+    root_key_out: Path | None = typer.Option(None, "--root-key-out", help="Write the root private keys here "
+                                             "(to keep them offline) instead of DATA/keys."),
+    bin_bits: int = typer.Option(10, "--bin-bits", help="Succinct hashed bins: 2^N delegated roles."),
+    as_json: bool = typer.Option(False, "--json", help="Print {adminToken, root} as JSON."),
+) -> None:
+    """Create a registry: TUF keys and metadata, the schema, the admin account and its first token."""
+    from registry.service import init_registry
+    from registry.settings import Settings
+
+    settings = Settings(data_dir=data, database_url=database)
+    try:
+        token, root = init_registry(settings, admin=admin, root_keys=root_keys, root_threshold=root_threshold,
+                                    root_out=root_key_out, bit_length=bin_bits)
+    except (FileExistsError, ValueError) as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+    if as_json:
+        typer.echo(json.dumps({"adminToken": token, "root": str(root)}))
+    else:
+        typer.echo(f"registry created in {data}")
+        typer.echo(f"initial TUF root: {root}  (give it to clients: arf login URL --root {root})")
+        typer.echo(f"admin token (shown once, store it now): {token}")
+
+
+def serve(
+    data: Path = DATA_OPT,
+    database: str | None = DB_OPT,
+    blobs: str | None = BLOBS_OPT,
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on."),
+    port: int = typer.Option(8470, "--port", help="Port to listen on (0: any free port)."),
+    max_package_bytes: int | None = typer.Option(None, "--max-package-bytes", help="Per-package size limit."),
+    max_owner_bytes: int | None = typer.Option(None, "--max-owner-bytes", help="Per-owner total size limit."),
+    log_level: str = typer.Option("info", "--log-level", help="uvicorn log level."),
+) -> None:
+    """Serve the registry's HTTP API and TUF repository with uvicorn."""
+    import uvicorn
+
+    from registry.app import create_app
+    from registry.service import Registry
+
+    settings = _settings(data, database, blobs, registry_max_package_bytes=max_package_bytes,
+                         registry_max_owner_bytes=max_owner_bytes)
+    try:
+        registry = Registry(settings)  # type: ignore[arg-type]
+    except FileNotFoundError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+    registry.start_refresh_job()
+    try:
+        uvicorn.run(create_app(registry), host=host, port=port, log_level=log_level, access_log=False)
+    finally:
+        registry.close()
+
+
+def gc(
+    data: Path = DATA_OPT,
+    database: str | None = DB_OPT,
+    blobs: str | None = BLOBS_OPT,
+    grace: float = typer.Option(3600.0, "--grace", help="Leave orphan blobs younger than this (seconds)."),
+    upload_expiry: float = typer.Option(86400.0, "--upload-expiry", help="Remove uploads idle this long (seconds)."),
+    scrub: bool = typer.Option(False, "--scrub", help="Also hash every stored blob and refuse corrupt ones."),
+    as_json: bool = typer.Option(False, "--json", help="Print what was removed as JSON."),
+) -> None:
+    """Remove orphan blobs and stale uploads (and with --scrub, find corrupt blobs)."""
+    from registry.gc import collect
+    from registry.service import Registry
+
+    registry = Registry(_settings(data, database, blobs))  # type: ignore[arg-type]
+    try:
+        report = collect(registry, grace=grace, upload_expiry=upload_expiry, scrub=scrub)
+    finally:
+        registry.close()
+    if as_json:
+        typer.echo(json.dumps(report))
+    else:
+        typer.echo(f"removed {len(report['orphanBlobs'])} orphan blobs, {len(report['staleUploads'])} stale uploads"
+                   + (f"; {len(report['corruptBlobs'])} corrupt blobs" if scrub else ""))
+
+
+def register(app: typer.Typer) -> None:
+    group = typer.Typer(name="registry", help="Run a registry: init, serve, gc.", no_args_is_help=True)
+    group.command("init")(init)
+    group.command("serve")(serve)
+    group.command("gc")(gc)
+    app.add_typer(group, name="registry")

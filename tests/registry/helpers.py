@@ -1,0 +1,120 @@
+"""Helpers for the registry tests: init, signed packages, uploads, and the store's state."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import httpx
+
+from arfsec.security import PrivateKey, sign_package
+
+if TYPE_CHECKING:
+    from tests.registry.conftest import Server
+
+CHUNK = 64 * 1024
+
+
+def init_registry(data_dir: Path, database: str | None, extra: tuple[str, ...] = ()) -> tuple[str, Path]:
+    args = [sys.executable, "-m", "arfsec", "registry", "init", "--data", str(data_dir), "--json",
+            "--bin-bits", "4", *extra]
+    if database:
+        args += ["--database", database]
+    out = subprocess.run(args, capture_output=True, text=True, check=True, timeout=120)
+    body = json.loads(out.stdout)
+    return body["adminToken"], Path(body["root"])
+
+
+def signed_copy(sample: Path, out: Path, key: PrivateKey, name: str, version: str) -> Path:
+    shutil.copyfile(sample, out)
+    sign_package(out, key, name=name, version=version)
+    return out
+
+
+def sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def upload(client: httpx.Client, data: bytes, name: str, version: str, *, chunk: int = CHUNK,
+           digest: str | None = None) -> httpx.Response:
+    """Start, send every chunk, finalise; returns the finalising response (or the first refusal)."""
+    r = client.post("/api/v1/uploads", json={"name": name, "version": version, "size": len(data)})
+    if r.status_code != 202:
+        return r
+    location = r.json()["location"]
+    for start in range(0, len(data), chunk):
+        piece = data[start:start + chunk]
+        r = client.patch(location, content=piece,
+                         headers={"Content-Range": f"bytes {start}-{start + len(piece) - 1}/{len(data)}"})
+        if r.status_code != 202:
+            return r
+    return client.put(location, params={"digest": digest or f"sha256:{sha256(data)}"})
+
+
+@dataclass
+class Publisher:
+    server: Server
+    key: PrivateKey
+
+    @classmethod
+    def register(cls, server: Server) -> Publisher:
+        key = PrivateKey.generate("ed25519")
+        with server.client() as c:
+            r = c.post("/api/v1/keys", json={"name": "main", "publicKeyPem": key.public_key.to_pem().decode()})
+            assert r.status_code == 201, r.text
+        return cls(server, key)
+
+    def package(self, sample: Path, tmp: Path, name: str = "alice/avatar", version: str = "1.0.0") -> bytes:
+        out = tmp / f"{name.replace('/', '_')}-{version}-{os.urandom(4).hex()}.arf"
+        return signed_copy(sample, out, self.key, name, version).read_bytes()
+
+    def publish(self, data: bytes, name: str = "alice/avatar", version: str = "1.0.0", **kw: Any) -> httpx.Response:
+        with self.server.client() as c:
+            return upload(c, data, name, version, **kw)
+
+
+def state(server: Server) -> dict[str, Any]:
+    """Everything a publish could change, byte for byte: rows of the tables that make versions
+    visible, every TUF metadata file's bytes, and every stored blob's bytes (as sha256)."""
+    from registry import db as regdb
+
+    url = server.database or regdb.sqlite_url(server.data_dir)
+    database = regdb.Database(url)
+    out: dict[str, Any] = {}
+    try:
+        with database.read() as conn:
+            for table in (regdb.packages, regdb.versions, regdb.tuf_marks, regdb.signing_keys, regdb.corrupt_blobs):
+                out[table.name] = [tuple(r) for r in conn.execute(table.select().order_by(*table.primary_key))]
+            t = regdb.tuf_metadata
+            out["tuf"] = [(r.role, r.version, sha256(bytes(r.data)))
+                          for r in conn.execute(t.select().order_by(t.c.role, t.c.version))]
+    finally:
+        database.dispose()
+    out["blobs"] = blob_listing(server)
+    return out
+
+
+def blob_listing(server: Server) -> dict[str, str]:
+    """Blob name -> sha256 of its bytes as stored."""
+    if server.blobs is None:
+        root = server.data_dir / "blobs"
+        return {str(p.relative_to(root)): sha256(p.read_bytes()) for p in sorted(root.rglob("*")) if p.is_file()}
+    import boto3
+
+    bucket, _, prefix = server.blobs[len("s3://"):].partition("/")
+    s3 = boto3.client("s3", endpoint_url=server.env["AWS_ENDPOINT_URL"], region_name="us-east-1",
+                      aws_access_key_id=server.env["AWS_ACCESS_KEY_ID"],
+                      aws_secret_access_key=server.env["AWS_SECRET_ACCESS_KEY"])
+    out = {}
+    for page in s3.get_paginator("list_objects_v2").paginate(Bucket=bucket, Prefix=prefix):
+        for obj in page.get("Contents", []):
+            body = s3.get_object(Bucket=bucket, Key=obj["Key"])["Body"].read()
+            out[obj["Key"]] = sha256(body)
+    return out
