@@ -16,9 +16,11 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -27,6 +29,9 @@ from tests.registry import helpers
 from tests.registry.services import Postgres, SeaweedFS, postgres_service, seaweedfs_service
 
 ENGINES = ["sqlite-files", "postgresql-s3"]
+# limits of the session's shared server (D9 tests go past them)
+SHARED_MAX_PACKAGE = 16 << 20
+SHARED_MAX_OWNER = 16 << 20
 
 
 def free_port() -> int:
@@ -130,40 +135,73 @@ class Engine:
     s3: SeaweedFS | None = None
 
 
-@pytest.fixture(params=ENGINES)
-def engine(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Engine]:
-    if request.param == "sqlite-files":
-        yield Engine("sqlite-files", None, None, {})
+@contextmanager
+def new_engine(kind: str) -> Iterator[Engine]:
+    """A fresh, empty database and blob store of `kind` (own schema and bucket), removed afterwards."""
+    if kind == "sqlite-files":
+        yield Engine(kind, None, None, {})
         return
     pg = postgres_service()
-    s3 = seaweedfs_service(request)
+    s3 = seaweedfs_service()
     schema = pg.create_schema()
     bucket = s3.create_bucket()
     try:
-        yield Engine("postgresql-s3", pg.url_for(schema), f"s3://{bucket}/blobs", s3.env(), pg, s3)
+        yield Engine(kind, pg.url_for(schema), f"s3://{bucket}/blobs", s3.env(), pg, s3)
     finally:
         pg.drop_schema(schema)
         s3.delete_bucket(bucket)
 
 
-def make_server(engine: Engine, data_dir: Path, *extra: str, init_args: tuple[str, ...] = ()) -> Server:
-    token, root = helpers.init_registry(data_dir, engine.database, init_args)
+def make_server(engine: Engine, data_dir: Path, *extra: str, **init: Any) -> Server:
+    token, root = helpers.init_registry(data_dir, engine.database, **init)
     return Server(data_dir, token, root, engine.database, engine.blobs, dict(engine.env), list(extra))
 
 
-@pytest.fixture
-def server(engine: Engine, tmp_path: Path) -> Iterator[Server]:
-    srv = make_server(engine, tmp_path / "data").start()
-    try:
-        yield srv
-    finally:
-        srv.stop()
+@pytest.fixture(scope="session", params=ENGINES)
+def engine_kind(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
+def server(engine_kind: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """One server per engine pair for the whole session (tests use their own package names)."""
+    with new_engine(engine_kind) as engine:
+        srv = make_server(engine, tmp_path_factory.mktemp(f"registry-{engine_kind}") / "data",
+                          "--max-package-bytes", str(SHARED_MAX_PACKAGE), "--max-owner-bytes",
+                          str(SHARED_MAX_OWNER)).start()
+        try:
+            yield srv
+        finally:
+            srv.stop()
+
+
+@pytest.fixture(scope="session")
 def publisher(server: Server) -> helpers.Publisher:
-    """A signing key registered to the admin account, and helpers to publish with it."""
+    """A signing key registered to the admin account of the session's server."""
     return helpers.Publisher.register(server)
+
+
+@pytest.fixture
+def fresh(engine_kind: str, tmp_path: Path) -> Iterator[Callable[..., Server]]:
+    """Make servers of this test's own on one fresh engine (for restarts, kills, two processes).
+    `fresh()` inits a registry and returns its (not yet started) server; `fresh(like=srv)` gives
+    another server process of the same registry."""
+    servers: list[Server] = []
+    with new_engine(engine_kind) as engine:
+        def make(*extra: str, like: Server | None = None, **init: Any) -> Server:
+            if like is not None:
+                srv = Server(like.data_dir, like.token, like.root_path, like.database, like.blobs, dict(like.env),
+                             list(extra))
+            else:
+                srv = make_server(engine, tmp_path / f"data{len(servers)}", *extra, **init)
+            servers.append(srv)
+            return srv
+
+        try:
+            yield make
+        finally:
+            for srv in servers:
+                srv.stop()
 
 
 @pytest.fixture(scope="session")
@@ -172,7 +210,7 @@ def sample_package(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from arfsec import SampleOptions, generate_sample
 
     path = tmp_path_factory.mktemp("registry-sample") / "avatar.arf"
-    generate_sample(path, SampleOptions(vertices=600, seed=5))
+    generate_sample(path, SampleOptions(vertices=300, blendshapes=2, seed=5))
     return path
 
 

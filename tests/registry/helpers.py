@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
-import json
 import os
 import shutil
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -22,19 +20,25 @@ if TYPE_CHECKING:
 CHUNK = 64 * 1024
 
 
-def init_registry(data_dir: Path, database: str | None, extra: tuple[str, ...] = ()) -> tuple[str, Path]:
-    args = [sys.executable, "-m", "arfsec", "registry", "init", "--data", str(data_dir), "--json",
-            "--bin-bits", "4", *extra]
-    if database:
-        args += ["--database", database]
-    out = subprocess.run(args, capture_output=True, text=True, check=True, timeout=120)
-    body = json.loads(out.stdout)
-    return body["adminToken"], Path(body["root"])
+def init_registry(data_dir: Path, database: str | None, **init: Any) -> tuple[str, Path]:
+    """`arf registry init` in this process (the CLI itself is tested in test_cli.py)."""
+    from registry.service import init_registry as init_
+    from registry.settings import Settings
+
+    init.setdefault("bit_length", 4)
+    return init_(Settings(data_dir=data_dir, database_url=database), **init)
 
 
-def signed_copy(sample: Path, out: Path, key: PrivateKey, name: str, version: str) -> Path:
+def unique(prefix: str = "avatar") -> str:
+    """A package name no other test uses, under an owner of its own (so per-owner quotas and
+    listings of one test never see another's): `o<random>/<prefix>`."""
+    return f"o{os.urandom(5).hex()}/{prefix}"
+
+
+def signed_copy(sample: Path, out: Path, key: PrivateKey, name: str, version: str,
+                now: dt.datetime | None = None) -> Path:
     shutil.copyfile(sample, out)
-    sign_package(out, key, name=name, version=version)
+    sign_package(out, key, name=name, version=version, now=now)
     return out
 
 
@@ -71,11 +75,12 @@ class Publisher:
             assert r.status_code == 201, r.text
         return cls(server, key)
 
-    def package(self, sample: Path, tmp: Path, name: str = "alice/avatar", version: str = "1.0.0") -> bytes:
+    def package(self, sample: Path, tmp: Path, name: str, version: str = "1.0.0",
+                now: dt.datetime | None = None) -> bytes:
         out = tmp / f"{name.replace('/', '_')}-{version}-{os.urandom(4).hex()}.arf"
-        return signed_copy(sample, out, self.key, name, version).read_bytes()
+        return signed_copy(sample, out, self.key, name, version, now).read_bytes()
 
-    def publish(self, data: bytes, name: str = "alice/avatar", version: str = "1.0.0", **kw: Any) -> httpx.Response:
+    def publish(self, data: bytes, name: str, version: str = "1.0.0", **kw: Any) -> httpx.Response:
         with self.server.client() as c:
             return upload(c, data, name, version, **kw)
 

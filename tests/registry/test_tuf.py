@@ -8,6 +8,8 @@ from pathlib import Path
 
 from tuf.ngclient import Updater
 
+from tests.registry.helpers import unique
+
 
 def updater(server, tmp: Path, name: str = "client") -> Updater:
     meta = tmp / name / "metadata"
@@ -20,15 +22,18 @@ def updater(server, tmp: Path, name: str = "client") -> Updater:
 
 
 def test_published_version_is_a_verified_target(server, publisher, sample_package, tmp_path):
-    data = publisher.package(sample_package, tmp_path)
-    v = publisher.publish(data).json()
+    name = unique()
+    data = publisher.package(sample_package, tmp_path, name)
+    r = publisher.publish(data, name)
+    assert r.status_code == 201, r.text
+    v = r.json()
     up = updater(server, tmp_path)
     up.refresh()
-    info = up.get_targetinfo("alice/avatar/1.0.0.arf")
+    info = up.get_targetinfo(f"{name}/1.0.0.arf")
     assert info is not None
     assert info.length == v["size"] and info.hashes["sha256"] == v["sha256"]
     custom = info.custom["arfsec"]
-    assert custom["name"] == "alice/avatar" and custom["version"] == "1.0.0"
+    assert custom["name"] == name and custom["version"] == "1.0.0"
     assert custom["signers"] == [publisher.key.keyid]
     with server.client(None) as c:
         reg = c.get("/api/v1/registry").json()
@@ -49,7 +54,8 @@ def test_published_version_is_a_verified_target(server, publisher, sample_packag
 def test_metadata_is_consistent_snapshot_and_timestamp_moves_on_publish(server, publisher, sample_package, tmp_path):
     with server.client(None) as c:
         ts1 = json.loads(c.get("/tuf/metadata/timestamp.json").content)
-        publisher.publish(publisher.package(sample_package, tmp_path))
+        name = unique()
+        assert publisher.publish(publisher.package(sample_package, tmp_path, name), name).status_code == 201
         ts2 = json.loads(c.get("/tuf/metadata/timestamp.json").content)
         assert ts2["signed"]["version"] == ts1["signed"]["version"] + 1
         snap_v = ts2["signed"]["meta"]["snapshot.json"]["version"]
