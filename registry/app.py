@@ -9,6 +9,8 @@ request body as it arrives.
 
 from __future__ import annotations
 
+import functools
+import gzip
 import hashlib
 import hmac
 import logging
@@ -231,9 +233,15 @@ def create_app(registry: Registry) -> FastAPI:
 
     @app.get("/tuf/metadata/{filename}", response_class=Response,
              responses={200: {"content": {"application/json": {}}}, **_errors(404)})
-    def tuf_metadata(filename: str) -> Response:
+    def tuf_metadata(filename: str, request: Request) -> Response:
         data = registry.metadata_file(filename)
-        return Response(data, media_type="application/json", headers={"Cache-Control": "no-cache"})
+        headers = {"Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
+        if len(data) > 1024 and "gzip" in request.headers.get("accept-encoding", ""):
+            # metadata is JSON full of hex and repeated names: gzip cuts what a client downloads
+            # several times over; the client's length caps apply to the decoded bytes
+            headers["Content-Encoding"] = "gzip"
+            return Response(_gzip(data), media_type="application/json", headers=headers)
+        return Response(data, media_type="application/json", headers=headers)
 
     @app.get("/tuf/targets/{path:path}", response_class=Response,
              responses={200: {"content": {"application/octet-stream": {}}}, 206: {"description": "a range"},
@@ -276,7 +284,7 @@ async def _chunk(registry: Registry, who: Principal, upload_id: str, request: Re
                     data = bytes(pending)
                     pending.clear()
                     await run_in_threadpool(staged.write, data)
-                    if first:
+                    if first and rng.start > 0:  # a later chunk, part written (SECURITY.md 10 E1)
                         first = False
                         crash_point("chunk")
             if pending:
@@ -292,6 +300,11 @@ async def _chunk(registry: Registry, who: Principal, upload_id: str, request: Re
         await run_in_threadpool(registry.staging.release, staged)
     return JSONResponse({"offset": offset}, status_code=202,
                         headers={"Range": f"bytes=0-{offset - 1}", "Location": f"/api/v1/uploads/{upload_id}"})
+
+
+@functools.lru_cache(maxsize=256)
+def _gzip(data: bytes) -> bytes:
+    return gzip.compress(data, compresslevel=6, mtime=0)
 
 
 def _parse_range(header: str | None, size: int) -> tuple[int, int] | None:

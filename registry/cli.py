@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
+
+if TYPE_CHECKING:
+    from registry.settings import Settings
 
 __all__ = ["register"]
 
@@ -20,7 +24,7 @@ BLOBS_OPT = typer.Option(None, "--blobs", help="s3://BUCKET[/PREFIX] (endpoint a
                          "variables) or a directory. Default: files in DATA/blobs.")
 
 
-def _settings(data: Path, database: str | None, blobs: str | None, **limits: int | None) -> object:
+def _settings(data: Path, database: str | None, blobs: str | None, **limits: int | None) -> Settings:
     from arfsec import DEFAULT_LIMITS
     from registry.settings import Settings
 
@@ -67,18 +71,28 @@ def serve(
     port: int = typer.Option(8470, "--port", help="Port to listen on (0: any free port)."),
     max_package_bytes: int | None = typer.Option(None, "--max-package-bytes", help="Per-package size limit."),
     max_owner_bytes: int | None = typer.Option(None, "--max-owner-bytes", help="Per-owner total size limit."),
+    timestamp_expiry: int = typer.Option(86400, "--timestamp-expiry", help="TUF timestamp lifetime (seconds)."),
+    refresh_interval: float = typer.Option(300.0, "--refresh-interval", help="How often the refresh job looks "
+                                           "at expiries (seconds)."),
+    presign_seconds: int = typer.Option(60, "--presign-seconds", help="Lifetime of presigned S3 download URLs."),
     log_level: str = typer.Option("info", "--log-level", help="uvicorn log level."),
 ) -> None:
     """Serve the registry's HTTP API and TUF repository with uvicorn."""
+    import dataclasses
+
     import uvicorn
 
     from registry.app import create_app
     from registry.service import Registry
+    from registry.tufrepo import Expiry
 
-    settings = _settings(data, database, blobs, registry_max_package_bytes=max_package_bytes,
-                         registry_max_owner_bytes=max_owner_bytes)
+    settings = dataclasses.replace(
+        _settings(data, database, blobs, registry_max_package_bytes=max_package_bytes,
+                  registry_max_owner_bytes=max_owner_bytes),
+        expiry=Expiry(timestamp=timestamp_expiry), refresh_interval=refresh_interval,
+        presign_seconds=presign_seconds)
     try:
-        registry = Registry(settings)  # type: ignore[arg-type]
+        registry = Registry(settings)
     except FileNotFoundError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
@@ -102,7 +116,7 @@ def gc(
     from registry.gc import collect
     from registry.service import Registry
 
-    registry = Registry(_settings(data, database, blobs))  # type: ignore[arg-type]
+    registry = Registry(_settings(data, database, blobs))
     try:
         report = collect(registry, grace=grace, upload_expiry=upload_expiry, scrub=scrub)
     finally:

@@ -337,6 +337,8 @@ class Registry:
                  upload_sha: str, upload_size: int) -> dict[str, Any]:
         full = f"{owner}/{name}"
         with self.db.read() as conn:
+            # a repository behind its high-water marks refuses before anything is stored (E9)
+            self.tuf.check_marks(conn)
             registered = self._account_keys(conn, principal.account_id)
             known = self._known_keys(conn, list(registered))
         facts = check_and_countersign(staged.path, name=full, version=version, registered=registered,
@@ -352,35 +354,60 @@ class Registry:
                 "protected": facts.protected, "envelopeSha256": facts.envelope_sha256}
         target = TargetFile(size, {"sha256": sha}, path,
                             unrecognized_fields={"custom": facts.custom(full, version, self.keys.countersign.keyid)})
+        try:
+            written = self._commit(owner, name, version, sha, size, upload_sha, upload_size, path, info,
+                                   facts.description, target)
+        except BaseException:
+            self._forget_blob(sha)
+            raise
+        if written is not None:
+            self.tuf.after_commit(written)
+            crash_point("after-commit")
+            logger.info("published %s@%s sha256:%s (%d bytes) by %s", full, version, sha, size, principal.user)
+        else:
+            self._forget_blob(sha)
+        with self.db.read() as conn:
+            row = self._version_row(conn, owner, name, version)
+        return self._version_object(row)
+
+    def _commit(self, owner: str, name: str, version: str, sha: str, size: int, upload_sha: str, upload_size: int,
+                path: str, info: dict[str, Any], description: str | None, target: TargetFile) -> dict[str, int] | None:
+        """Step 5 of the module docstring; None when an identical concurrent publish won."""
+        full = f"{owner}/{name}"
         now = db.utcnow()
         with self.db.write() as conn:
             db.lock_repository(conn)
             row = self._version_row(conn, owner, name, version)
             if row is not None:  # a concurrent publish of this version committed first
                 if upload_sha in (row.upload_sha256, row.sha256):
-                    return self._version_object(row)
+                    return None
                 raise RegistryError("VERSION_EXISTS", f"{full}@{version} is published with other bytes; versions "
                                     "are immutable", name=full, version=version)
             p = db.packages
             pkg = conn.execute(sa.select(p.c.id).where(p.c.owner == owner, p.c.name == name)).first()
             if pkg is None:
-                package_id = conn.execute(sa.insert(p).values(owner=owner, name=name, description=facts.description,
+                package_id = conn.execute(sa.insert(p).values(owner=owner, name=name, description=description,
                                                               created_at=now).returning(p.c.id)).scalar_one()
             else:
                 package_id = int(pkg.id)
-                conn.execute(sa.update(p).where(p.c.id == package_id).values(description=facts.description))
+                conn.execute(sa.update(p).where(p.c.id == package_id).values(description=description))
             conn.execute(sa.insert(db.versions).values(
                 package_id=package_id, version=version, sha256=sha, size=size, upload_sha256=upload_sha,
                 upload_size=upload_size, published_at=now, yanked=False, yank_reason=None, target_path=path,
                 info=json.dumps(info, sort_keys=True)))
             written = self.tuf.add_targets(conn, [(path, target)])
             crash_point("in-commit")
-        self.tuf.after_commit(written)
-        crash_point("after-commit")
-        logger.info("published %s@%s sha256:%s (%d bytes) by %s", full, version, sha, size, principal.user)
-        with self.db.read() as conn:
-            row = self._version_row(conn, owner, name, version)
-        return self._version_object(row)
+        return written
+
+    def _forget_blob(self, sha: str) -> None:
+        """Remove a blob this publish stored when no version names it (it lost, or failed to commit)."""
+        try:
+            with self.db.read() as conn:
+                used = conn.execute(sa.select(db.versions.c.id).where(db.versions.c.sha256 == sha).limit(1)).first()
+            if used is None:
+                self.blobs.delete(sha)
+        except Exception:  # gc collects it later
+            logger.warning("could not remove unreferenced blob %s; gc will", sha, exc_info=True)
 
     # --- reads -----------------------------------------------------------------------------
 
@@ -472,7 +499,9 @@ class Registry:
             raise RegistryError("BLOB_UNKNOWN", "no such target", path=path[:200])
         try:
             blob_sha, size = self.blob_for(owner, name, rest[:-4])
-        except RegistryError:
+        except RegistryError as e:
+            if e.oci_code == "BLOB_CORRUPT":
+                raise
             raise RegistryError("BLOB_UNKNOWN", "no such target", path=path[:200]) from None
         if blob_sha != sha:
             raise RegistryError("BLOB_UNKNOWN", "no such target", path=path[:200])

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 import threading
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -58,6 +59,7 @@ from registry.keys import RepoKeys
 __all__ = ["Expiry", "TufRepository", "target_path"]
 
 BIN_PREFIX = "bins"
+logger = logging.getLogger("registry")
 _SERIALIZER = JSONSerializer(compact=True)
 
 
@@ -160,7 +162,7 @@ class TufRepository:
 
     def add_targets(self, conn: Connection, targets: Iterable[tuple[str, TargetFile]]) -> dict[str, int]:
         """Add or replace targets; returns the new version of each role written."""
-        self._check_marks(conn)
+        self.check_marks(conn)
         succinct = self.succinct(conn)
         by_bin: dict[str, list[tuple[str, TargetFile]]] = {}
         for path, tf in targets:
@@ -179,7 +181,7 @@ class TufRepository:
 
     def refresh(self, conn: Connection) -> dict[str, int]:
         """Re-sign every online role with less than half its lifetime left; returns what was written."""
-        self._check_marks(conn)
+        self.check_marks(conn)
         now = _now()
         pending = _Pending()
         t = db.tuf_metadata
@@ -271,7 +273,7 @@ class TufRepository:
             return {}
         return {str(k): int(v) for k, v in data.items()}
 
-    def _check_marks(self, conn: Connection) -> None:
+    def check_marks(self, conn: Connection) -> None:
         m, t = db.tuf_marks, db.tuf_metadata
         marks = {r.role: int(r.version) for r in conn.execute(sa.select(m.c.role, m.c.version))}
         for role, v in self._file_marks().items():
@@ -295,4 +297,7 @@ class TufRepository:
             for role in (Timestamp.type, Snapshot.type, Targets.type):
                 if role in written:
                     marks[role] = max(marks.get(role, 0), written[role])
-            write_durable(self.marks_file, json.dumps(marks, sort_keys=True).encode())
+            try:
+                write_durable(self.marks_file, json.dumps(marks, sort_keys=True).encode())
+            except OSError as e:  # the database's marks still hold; this copy catches up next time
+                logger.error("could not write %s: %s", self.marks_file, e)

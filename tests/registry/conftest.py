@@ -222,3 +222,54 @@ def _cleanup_services() -> Iterator[None]:
     services.shutdown()
 
 
+
+
+@pytest.fixture(scope="session")
+def big_sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An unsigned sample of a few MiB: chunks of it span several server-side writes."""
+    from arfsec import SampleOptions, generate_sample
+
+    path = tmp_path_factory.mktemp("registry-big-sample") / "avatar.arf"
+    generate_sample(path, SampleOptions(vertices=600, seed=6))
+    return path
+
+
+@contextmanager
+def inprocess_server(data_dir: Path, engine: Engine) -> Iterator[tuple[str, Any]]:
+    """uvicorn serving the app in a thread of this process (for monkeypatched faults, E4)."""
+    import threading
+
+    import uvicorn
+
+    from registry.app import create_app
+    from registry.service import Registry
+    from registry.settings import Settings
+
+    saved = {k: os.environ.get(k) for k in engine.env}
+    os.environ.update(engine.env)
+    registry = Registry(Settings(data_dir=data_dir, database_url=engine.database, blobs_url=engine.blobs))
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(create_app(registry), host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 30
+        while not server.started and time.monotonic() < deadline:
+            time.sleep(0.05)
+        yield f"http://127.0.0.1:{port}", registry
+    finally:
+        server.should_exit = True
+        thread.join(timeout=15)
+        registry.close()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+@pytest.fixture
+def engine(engine_kind: str) -> Iterator[Engine]:
+    """A fresh engine of this test's own (for in-process servers)."""
+    with new_engine(engine_kind) as e:
+        yield e

@@ -26,7 +26,8 @@ def init_registry(data_dir: Path, database: str | None, **init: Any) -> tuple[st
     from registry.settings import Settings
 
     init.setdefault("bit_length", 4)
-    return init_(Settings(data_dir=data_dir, database_url=database), **init)
+    extra = {"expiry": init.pop("expiry")} if "expiry" in init else {}
+    return init_(Settings(data_dir=data_dir, database_url=database, **extra), **init)
 
 
 def unique(prefix: str = "avatar") -> str:

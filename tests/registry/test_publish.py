@@ -310,6 +310,7 @@ def test_e5_twenty_concurrent_publishes_of_one_version_exactly_one_wins(server, 
     assert len({sha256(p) for p in packages}) == 20
     results: list = [None] * 20
     go = threading.Barrier(20)
+    blobs_before = helpers.blob_listing(server)
 
     def publish(i: int) -> None:
         go.wait()
@@ -326,6 +327,8 @@ def test_e5_twenty_concurrent_publishes_of_one_version_exactly_one_wins(server, 
     winner = next(i for i, r in enumerate(results) if r.status_code == 201)
     won = results[winner].json()
     assert won["uploadSha256"] == sha256(packages[winner])
+    new_blobs = set(helpers.blob_listing(server)) - set(blobs_before)
+    assert len(new_blobs) == 1 and won["sha256"] in next(iter(new_blobs))  # the losers' blobs are gone
     with server.client() as c:
         stored = c.get(f"/api/v1/packages/{name}/1.0.0/download", follow_redirects=True).content
         assert sha256(stored) == won["sha256"]
