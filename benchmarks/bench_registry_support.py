@@ -154,7 +154,8 @@ class Nginx:
         self.dir = Path(tempfile.mkdtemp(prefix="bench-nginx-"))
         conf = self.dir / "nginx.conf"
         conf.write_text(f"""
-daemon off; worker_processes 1; pid {self.dir}/nginx.pid; error_log {self.dir}/error.log;
+{"user root;" if os.geteuid() == 0 else ""} daemon off; worker_processes 1;
+pid {self.dir}/nginx.pid; error_log {self.dir}/error.log;
 events {{ worker_connections 64; }}
 http {{ access_log off; sendfile on; tcp_nopush on; client_body_temp_path {self.dir};
   proxy_temp_path {self.dir}; fastcgi_temp_path {self.dir}; uwsgi_temp_path {self.dir}; scgi_temp_path {self.dir};

@@ -272,23 +272,26 @@ async def _chunk(registry: Registry, who: Principal, upload_id: str, request: Re
         await run_in_threadpool(staged.begin)
         try:
             got = 0
-            pending = bytearray()
+            pending: list[bytes] = []
+            held = 0
             first = True
             async for piece in request.stream():
                 got += len(piece)
                 if got > rng.length:
                     raise RegistryError("SIZE_INVALID", f"the body is longer than the Content-Range's {rng.length} "
                                         "bytes", field="Content-Range", maximum=rng.length)
-                pending += piece
-                if len(pending) >= _CHUNK:
-                    data = bytes(pending)
+                pending.append(piece)
+                held += len(piece)
+                if held >= _CHUNK:
+                    data = b"".join(pending)
                     pending.clear()
+                    held = 0
                     await run_in_threadpool(staged.write, data)
                     if first and rng.start > 0:  # a later chunk, part written (SECURITY.md 10 E1)
                         first = False
                         crash_point("chunk")
             if pending:
-                await run_in_threadpool(staged.write, bytes(pending))
+                await run_in_threadpool(staged.write, b"".join(pending))
             if got != rng.length:
                 raise RegistryError("SIZE_INVALID", f"the body has {got} bytes; the Content-Range says "
                                     f"{rng.length}", field="Content-Range", offset=rng.start)

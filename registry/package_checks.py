@@ -2,17 +2,20 @@
 
 1. **hardened reader and strict validation** (`arfsec.validate_package(mode="strict")`): a hostile
    or malformed container or document is refused before any signature is looked at;
-2. **signature verification** (`arfsec.security.check_package`) with the trust policy made of the
-   keys registered to the publishing account (not revoked): every signature must be valid and at
-   least one must be by such a key (else `DENIED`);
+2. **trust** (`arfsec.security.verify_entry` of `arf.json`): the envelope's signatures over the
+   manifest, with the trust policy made of the keys registered to the publishing account (not
+   revoked); at least one must be by such a key (else `DENIED`), and every signature must verify;
 3. **name binding**: the signed manifest's name and version must be the upload's;
-4. **countersignature** by the registry's own key (`arfsec.security.sign_package`), in place:
-   only the envelope and the end records are rewritten;
+4. **full verification and countersignature** (`arfsec.security.sign_package` with the registry's
+   key): countersigning first verifies the container, every signature and every entry's sha256
+   against the manifest (one pass over the bytes, the only one here besides validation), then
+   writes the envelope in place: only the envelope and the end records are rewritten;
 5. **facts** for the version object and the TUF custom field: metadata and licence, LODs with
    their entries and bytes, protected items, the envelope entry's sha256.
 
-Nothing here writes anything but the staging file (step 4); any refusal leaves the registry as
-it was, and the caller removes the staging file.
+Steps 2 and 4 together are `verify_package` with that policy, without hashing the entries twice.
+Nothing here writes anything but the staging file (step 4); any refusal leaves the registry as it
+was, and the caller removes the staging file.
 """
 
 from __future__ import annotations
@@ -23,12 +26,15 @@ from pathlib import Path
 from typing import Any
 
 from arfsec import ArfError, Limits, Package, validate_package
-from arfsec.security import ENVELOPE_PATH, PrivateKey, PublicKey, TrustPolicy, check_package, sign_package
+from arfsec.container import ZipReader
+from arfsec.errors import UntrustedSigner
+from arfsec.security import ENVELOPE_PATH, PrivateKey, PublicKey, TrustPolicy, sign_package, verify_entry
 from registry.errors import RegistryError
 
 __all__ = ["Facts", "check_and_countersign"]
 
 _MAX_PROBLEMS = 20
+DOCUMENT_ENTRY = "arf.json"
 
 
 @dataclass(frozen=True)
@@ -84,18 +90,21 @@ def check_and_countersign(path: Path, *, name: str, version: str, registered: di
     if not report.ok:
         problems = [p.to_dict() for p in report.errors[:_MAX_PROBLEMS]]
         raise _invalid(f"the package is invalid: {report.errors[0]}", problems=problems)
-    # 2. signatures, trusting only the account's registered keys
-    result = check_package(path, policy=TrustPolicy(registered.values()), limits=limits)
-    if not result.valid:
-        reason = result.reasons[0] if result.reasons else None
-        raise _invalid(f"the package's signature does not verify: {reason.message if reason else 'invalid'}",
-                       result.error, reason=reason.code if reason else None)
-    manifest = result.manifest
-    assert manifest is not None
-    if not result.trusted:
+    # 2. signatures over the manifest, trusting only the account's registered keys
+    with ZipReader(path, limits=limits) as reader:
+        if ENVELOPE_PATH not in reader:
+            raise RegistryError("MANIFEST_INVALID", f"the package is not signed (no {ENVELOPE_PATH}); sign it with "
+                                "`arf sign` first", error="not_signed", entry=ENVELOPE_PATH)
+    policy = TrustPolicy(registered.values())
+    try:
+        verified = verify_entry(path, DOCUMENT_ENTRY, policy=policy, limits=limits)
+    except UntrustedSigner:
         raise RegistryError("DENIED", "no signature is by a key registered to the publishing account "
-                            "(register it with `arf keys register`)",
-                            keyids=[s.keyid for s in result.signatures])
+                            "(register it with `arf keys register`)", keyids=_keyids(path, limits)) from None
+    except ArfError as e:
+        raise _invalid(f"the package's signature does not verify: {e.message}", e) from None
+    manifest = verified.manifest
+    result = verified
     # 3. the signed name and version are the upload's
     if manifest.name != name or manifest.version != version:
         raise _invalid(f"the package is signed as {manifest.name}@{manifest.version}, uploaded as "
@@ -121,6 +130,14 @@ def check_and_countersign(path: Path, *, name: str, version: str, registered: di
         lods = _lods(pkg)
     return Facts(signers, metadata, description, lods, [str(p["id"]) for p in report.protected],
                  hashlib.sha256(envelope).hexdigest(), envelope_offset, signed.in_place)
+
+
+def _keyids(path: Path, limits: Limits) -> list[str]:
+    """The signers' key ids of a package refused as untrusted (for the error's detail)."""
+    from arfsec.security import check_package
+
+    result = check_package(path, limits=limits)
+    return [s.keyid for s in result.signatures]
 
 
 def _metadata(pkg: Package) -> tuple[dict[str, Any], str | None]:

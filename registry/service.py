@@ -4,7 +4,7 @@
 Publish, the order that makes a version visible only when everything is durable (docs/registry.md,
 "Durability order"):
 1. the upload's bytes are complete and their SHA-256 (computed on receipt) is the digest the
-   client names; the staging file is fsynced;
+   client names;
 2. a cheap pre-check: an existing version with the same upload digest is returned unchanged
    (identical re-upload), any other existing version is `VERSION_EXISTS`;
 3. `package_checks.check_and_countersign` (validation, signatures, name binding, countersignature);
@@ -315,7 +315,6 @@ class Registry:
             if existing is not None:
                 self._drop_upload(upload_id)
                 return existing
-            staged.fsync()
             try:
                 return self._publish(principal, staged, owner, name, version, upload_sha, size)
             finally:
