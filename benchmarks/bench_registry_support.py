@@ -178,14 +178,42 @@ http {{ access_log off; sendfile on; tcp_nopush on; client_body_temp_path {self.
 
 
 def timed_download(url: str, *, follow: bool = True, expect: int | None = None) -> float:
-    """Seconds to stream `url` to nowhere (1 MiB reads), following redirects without credentials."""
+    """Seconds to read `url`'s body over a plain socket (1 MiB recv_into, nothing written), following a
+    307 to another origin without any credentials. A raw client, so the server, not the client's
+    HTTP parsing, is what is measured; the same for every server."""
+    from urllib.parse import urlsplit
+
     t = time.perf_counter()
-    n = 0
-    with httpx.Client(timeout=600, follow_redirects=follow) as c, c.stream("GET", url) as r:
-        r.raise_for_status()
-        for chunk in r.iter_raw(1 << 20):
-            n += len(chunk)
-    seconds = time.perf_counter() - t
-    if expect is not None and n != expect:
-        raise SystemExit(f"{url}: got {n} bytes, expected {expect}")
-    return seconds
+    for _hop in range(3):
+        parts = urlsplit(url)
+        path = parts.path + (f"?{parts.query}" if parts.query else "")
+        with socket.create_connection((parts.hostname, parts.port or 80), timeout=600) as s:
+            s.sendall(f"GET {path} HTTP/1.1\r\nHost: {parts.netloc}\r\nConnection: close\r\n\r\n".encode())
+            head = b""
+            while b"\r\n\r\n" not in head:
+                more = s.recv(65536)
+                if not more:
+                    raise SystemExit(f"{url}: connection closed in the headers")
+                head += more
+            header_bytes, _, body = head.partition(b"\r\n\r\n")
+            lines = header_bytes.decode("latin-1").split("\r\n")
+            status = int(lines[0].split()[1])
+            headers = {k.lower(): v.strip() for k, _, v in (ln.partition(":") for ln in lines[1:])}
+            if status == 307 and follow:
+                url = headers["location"]
+                continue
+            if status != 200:
+                raise SystemExit(f"{url}: HTTP {status}")
+            length = int(headers["content-length"])
+            n = len(body)
+            buf = bytearray(1 << 20)
+            while n < length:
+                got = s.recv_into(buf)
+                if not got:
+                    break
+                n += got
+        seconds = time.perf_counter() - t
+        if expect is not None and n != expect:
+            raise SystemExit(f"{url}: got {n} bytes, expected {expect}")
+        return seconds
+    raise SystemExit(f"{url}: too many redirects")
