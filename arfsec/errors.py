@@ -45,7 +45,8 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   ├── SizeMismatch               entry size differs from the manifest (.entry)
 │   ├── HashMismatch               entry sha256 differs from the manifest (.entry)
 │   ├── FeatureBindingMismatch     authenticationFeatures envelope names another avatar or field
-│   └── UntrustedSigner            valid, but fewer than the threshold of trusted keys signed (exit 3)
+│   ├── UntrustedSigner            valid, but fewer than the threshold of trusted keys signed (exit 3)
+│   └── RepositoryRefused          TUF metadata or a target file refused by the update workflow (.reason)
 ├── DecryptionError              any HPKE/AEAD failure, collapsed into one error (exit 4)
 ├── KeyResolutionError           a key URI cannot give exactly one acceptable key (exit 1)
 │   ├── UnsupportedKeyUri          scheme other than file:, https:, did:key: (http: included)
@@ -53,7 +54,8 @@ ArfError                         root; .diagnostics() gives advice for humans
 ├── TransportError               fetching a key over https failed (exit 1)
 │   ├── FetchTimeout               connect/read timeout or overall deadline passed
 │   ├── FetchFailed                HTTP status other than 200, or a connection error (.status)
-│   └── ResponseTooLarge           body over the size cap (.limit)
+│   ├── ResponseTooLarge           body over the size cap (.limit)
+│   └── RegistryError              a registry answered an OCI error (.oci_code, .status, .detail)
 ├── KeystoreError                the local keystore cannot do what was asked (exit 2)
 │   ├── KeyNotFound                no key of that name
 │   ├── KeyExists                  a key of that name already exists
@@ -61,7 +63,8 @@ ArfError                         root; .diagnostics() gives advice for humans
 ├── PolicyDenied                 the policy refused the action (.rule, .reason; exit 5)
 ├── NotLicensed                  no content key is held for a protected item (.kid; exit 5)
 └── UsageError                   the caller asked for something impossible (exit 2)
-    └── PackageBusy                  another process is writing the package (its lock is held)
+    ├── PackageBusy                  another process is writing the package (its lock is held)
+    └── NotLoggedIn                  no login (token and trusted TUF root) for that registry
 ```
 
 API misuse (wrong argument types) raises the built-in `TypeError`/`ValueError`.
@@ -112,12 +115,15 @@ __all__ = [
     "MissingEntry",
     "NameCollision",
     "NotLicensed",
+    "NotLoggedIn",
     "NotSigned",
     "OverlappingEntries",
     "PackageBusy",
     "PolicyDenied",
     "Problem",
     "ProtectedItemMalformed",
+    "RegistryError",
+    "RepositoryRefused",
     "ResponseTooLarge",
     "SignatureInvalid",
     "SizeMismatch",
@@ -179,6 +185,13 @@ class PackageBusy(UsageError):
     rewriting it): try again when it has finished, rather than race it."""
 
     code = "package_busy"
+
+
+class NotLoggedIn(UsageError):
+    """No token or no trusted TUF root is stored for the registry: `arf login` first. Never
+    answered by trusting whatever root the network offers (SECURITY.md 10 F16)."""
+
+    code = "not_logged_in"
 
 
 class LimitExceeded(MalformedError):
@@ -507,6 +520,18 @@ class UntrustedSigner(VerificationError):
                 "know whose key it is.")
 
 
+class RepositoryRefused(VerificationError):
+    """The TUF update workflow refused the registry's metadata or a target file (rollback,
+    freeze, mix-and-match, bad signatures, wrong length or hash): nothing it sent is used, and
+    the client's trusted metadata stays as it was. `.reason` names python-tuf's check."""
+
+    code = "repository_refused"
+
+    def __init__(self, message: str, *, reason: str, **context: Any) -> None:
+        super().__init__(message, reason=reason, **context)
+        self.reason = reason
+
+
 class DecryptionError(ArfError):
     """Decryption failed. Deliberately vague: wrong key, wrong context and tampering look alike."""
 
@@ -563,6 +588,23 @@ class ResponseTooLarge(TransportError):
     def __init__(self, message: str, *, limit: int) -> None:
         super().__init__(message, limit=limit)
         self.limit = limit
+
+
+class RegistryError(TransportError):
+    """A registry refused the request with an OCI-style error (`{"errors": [{"code", ...}]}`)."""
+
+    code = "registry_error"
+
+    def __init__(self, message: str, *, oci_code: str, status: int, detail: Any = None, **context: Any) -> None:
+        super().__init__(message, oci_code=oci_code, status=status, detail=detail, **context)
+        self.oci_code = oci_code
+        self.status = status
+        self.detail = detail
+
+    def diagnostics(self) -> str:
+        if self.oci_code == "UNAUTHORIZED":
+            return f"{self.message}. Log in again with `arf login URL --token-stdin --root ROOT.json`."
+        return self.message
 
 
 class KeystoreError(ArfError):

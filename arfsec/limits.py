@@ -130,6 +130,30 @@ class Limits:
     registry_max_query: int = 256
     registry_max_search_results: int = 100
 
+    # Registry client (arfsec.client; issue 13). JSON answers of the registry API: a package
+    # with 1,000 versions, each listing its LODs' entries, is about 2 MB; 8 MiB refuses endless
+    # data (SECURITY.md 1.2) long before it costs anything.
+    max_registry_json: int = 8 * MiB
+    # Connect and per-read timeouts for the API and for TUF, plus a deadline per metadata file
+    # and a minimum rate for target files, so a one-byte-per-second drip fails (10 F6).
+    registry_timeout: float = 30.0
+    tuf_fetch_timeout: float = 10.0
+    tuf_fetch_deadline: float = 30.0
+    registry_min_rate: int = 256 * KiB
+    # 429 Retry-After (OCI TOOMANYREQUESTS, SECURITY.md 10 D8): honoured this many times, never
+    # waiting more than the cap (a hostile server must not park the client for hours).
+    registry_retries: int = 3
+    registry_retry_after_max: float = 30.0
+    # Upload chunks: the server proposes `chunkBytes`; the client holds one chunk in memory.
+    # Resumes after a dropped connection (status GET) before giving up.
+    registry_chunk_max: int = 64 * MiB
+    registry_upload_resumes: int = 8
+    # Redirects followed on a download (OCI allows a 307 to storage); more is a loop.
+    registry_max_redirects: int = 3
+    # TUF root versions walked in one refresh (python-tuf's default, SECURITY.md 1.5): a
+    # registry rotating its root daily needs 256 only after most of a year offline.
+    tuf_max_root_rotations: int = 256
+
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
         return replace(self, **changes)  # type: ignore[arg-type]
