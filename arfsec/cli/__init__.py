@@ -16,6 +16,7 @@ from arfsec.cli import (
     package_cmds,
     policy_cmds,
     protect_cmds,
+    registry_cmds,
     sample_cmd,
     security_cmds,
     stream_cmds,
@@ -53,6 +54,7 @@ stream_cmds.register(app)
 security_cmds.register(app)
 policy_cmds.register(app)
 protect_cmds.register(app)
+registry_cmds.register(app)
 
 
 def _load_plugins() -> None:
