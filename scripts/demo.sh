@@ -137,5 +137,86 @@ echo "(refused, exit $rc)"
 echo "== the public low LOD still animates without any key"
 $arf animate "$out/protected.arf" body --lod low_quality --sequence dance -o "$out/dance-low.npz"
 
+echo "== registry: a TUF-signed registry on a free loopback port (SQLite and files under $out/registry)"
+port=$(.venv/bin/python -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+url="http://127.0.0.1:$port"
+$arf registry init --data "$out/registry" --json > "$out/registry-init.json"
+root=$(.venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["root"])' "$out/registry-init.json")
+$arf registry serve --data "$out/registry" --port "$port" --log-level warning > "$out/registry.log" 2>&1 &
+registry_pid=$!
+mirror_pid=""
+stop_servers() {
+  kill "$registry_pid" 2>/dev/null || true
+  if [ -n "$mirror_pid" ]; then kill "$mirror_pid" 2>/dev/null || true; fi
+  wait "$registry_pid" 2>/dev/null || true
+  if [ -n "$mirror_pid" ]; then wait "$mirror_pid" 2>/dev/null || true; fi
+}
+trap stop_servers EXIT
+.venv/bin/python - "$url" <<'PY'
+import sys, time, httpx
+for _ in range(300):
+    try:
+        if httpx.get(sys.argv[1] + "/api/v1/registry", timeout=1).status_code == 200:
+            sys.exit(0)
+    except httpx.HTTPError:
+        time.sleep(0.1)
+sys.exit("the registry did not start")
+PY
+echo "== arf login: the admin token on stdin, the TUF root from init (no trust on first use)"
+.venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["adminToken"])' "$out/registry-init.json" \
+  | $arf login "$url" --token-stdin --root "$root"
+echo "== arf keys register: alice's signing key belongs to this account now"
+$arf keys register alice
+echo "== arf publish (resumable chunked upload; the registry verifies, countersigns and signs the TUF index)"
+$arf publish "$out/avatar.arf"
+echo "== arf search, arf info"
+$arf search sample
+$arf info alice/sample-avatar
+echo "== arf pull: TUF metadata, then length and sha256, then the signatures (publisher + registry)"
+$arf pull alice/sample-avatar@1.0.0 -o "$out/pulled.arf"
+$arf verify "$out/pulled.arf" --trust "$out/alice.pub.pem"
+echo "== arf pull --lod low_quality: Range reads of that LOD's entries, the central directory, arf.json, envelope"
+$arf pull alice/sample-avatar@1.0.0 --lod low_quality -o "$out/pulled-low.arf"
+$arf verify "$out/pulled-low.arf" --trust "$out/alice.pub.pem"   # exit 0, reported as PARTIAL
+if $arf verify "$out/pulled-low.arf" --trust "$out/alice.pub.pem" --complete > /dev/null; then
+  echo "unexpected: a partial package passed --complete"; exit 1; fi
+echo "== arf animate the pulled LOD (the body track, taken from the whole package), verified as it is read"
+$arf tracks extract "$out/pulled.arf" body -o "$out/body.aau"
+$arf animate "$out/pulled-low.arf" "$out/body.aau" --lod low_quality --trust "$out/alice.pub.pem" \
+  -o "$out/body-pulled-low.npz" --preview "$out/preview-pulled-low" --preview-frames 2
+echo "== a mirror that alters one byte of the package: the pull is refused, nothing is written"
+mport=$(.venv/bin/python -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+.venv/bin/python - "$url" "$mport" > "$out/mirror.log" 2>&1 <<'PY' &
+import sys, httpx
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+upstream, port = sys.argv[1], int(sys.argv[2])
+class Mirror(BaseHTTPRequestHandler):
+    def do_GET(self):
+        r = httpx.get(upstream + self.path, headers={k: v for k, v in self.headers.items() if k.lower() != "host"})
+        body = bytearray(r.content)
+        if self.path.endswith("/download") and len(body) > 1000:
+            body[len(body) // 2] ^= 1  # the tampering
+        self.send_response(r.status_code)
+        for k, v in r.headers.items():
+            if k.lower() not in ("content-length", "transfer-encoding", "connection"):
+                self.send_header(k, v)
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        self.wfile.write(bytes(body))
+ThreadingHTTPServer(("127.0.0.1", port), Mirror).serve_forever()
+PY
+mirror_pid=$!
+sleep 1
+.venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["adminToken"])' "$out/registry-init.json" \
+  | $arf login "http://127.0.0.1:$mport" --token-stdin --root "$root" > /dev/null
+set +e
+$arf pull alice/sample-avatar@1.0.0 --registry "http://127.0.0.1:$mport" -o "$out/tampered-pull.arf"; rc=$?
+set -e
+if [ "$rc" -ne 4 ] || [ -e "$out/tampered-pull.arf" ]; then echo "unexpected: the tampered pull gave exit $rc"; exit 1; fi
+echo "(refused, exit $rc)"
+stop_servers
+trap - EXIT
+echo "== registry stopped"
+
 echo "== outputs in $out/:"
 ls "$out" "$out"/preview-*
