@@ -19,7 +19,13 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   │   ├── CorruptEntry             CRC or size mismatch while reading
 │   │   ├── EntryNotFound            a name the container does not hold
 │   │   ├── ContainerNotCanonical    signed package whose zip headers are not the writer's
-│   │   └── InterruptedWrite         an in-place write left a rollback journal (`arf recover`)
+│   │   ├── InterruptedWrite         an in-place write left a rollback journal (`arf recover`)
+│   │   └── IsobmffError             ISOBMFF structure (.box: box path such as "meta/iloc", .offset)
+│   │       ├── BoxOutOfBounds         a box size smaller than its header, or past its parent or the file
+│   │       ├── DuplicateBox           a second copy of a box allowed once (ftyp, meta, hdlr, iloc, ...)
+│   │       ├── UnsupportedBox         brand, handler, version or construction method arfsec does not read
+│   │       ├── ExtentOutOfBounds      an iloc extent outside the mdat/idat payloads or the file
+│   │       └── OverlappingExtents     two item extents share bytes (loops, bombs)
 │   ├── TensorError                dense/sparse tensor payloads
 │   ├── GltfError                  glTF / GLB structure and accessors
 │   ├── StreamError                AAU animation stream (.offset)
@@ -83,17 +89,20 @@ __all__ = [
     "ArfError",
     "AvatarMismatch",
     "BadPassphrase",
+    "BoxOutOfBounds",
     "ContainerError",
     "ContainerNotCanonical",
     "CorruptEntry",
     "DecryptionError",
     "DocumentInvalid",
+    "DuplicateBox",
     "DuplicateEntry",
     "DuplicateSignature",
     "EntryNotFound",
     "EntrySetMismatch",
     "EnvelopeMalformed",
     "EnvelopeNotCanonical",
+    "ExtentOutOfBounds",
     "FeatureBindingMismatch",
     "FetchFailed",
     "FetchTimeout",
@@ -101,6 +110,7 @@ __all__ = [
     "HashMismatch",
     "HeaderMismatch",
     "InterruptedWrite",
+    "IsobmffError",
     "JsonError",
     "KeyExists",
     "KeyFormatError",
@@ -118,6 +128,7 @@ __all__ = [
     "NotLoggedIn",
     "NotSigned",
     "OverlappingEntries",
+    "OverlappingExtents",
     "PackageBusy",
     "PolicyDenied",
     "Problem",
@@ -135,6 +146,7 @@ __all__ = [
     "UnknownAlgorithm",
     "UnknownPayloadType",
     "UnsafePath",
+    "UnsupportedBox",
     "UnsupportedEntry",
     "UnsupportedKeyUri",
     "UntrustedSigner",
@@ -323,6 +335,40 @@ class CorruptEntry(ContainerError):
 
 class EntryNotFound(ContainerError):
     code = "entry_not_found"
+
+
+class IsobmffError(ContainerError):
+    """The ISOBMFF container is malformed or hostile; `box` is the path of the box at fault
+    (`meta/iloc`), `offset` the byte offset of its header or of the field at fault."""
+
+    code = "isobmff"
+
+    def __init__(self, message: str, *, box: str | None = None, entry: str | None = None,
+                 offset: int | None = None) -> None:
+        super().__init__(f"{message} in box {box!r}" if box else message, entry=entry, offset=offset)
+        self.box = box
+        if box is not None:
+            self.context["box"] = box
+
+
+class BoxOutOfBounds(IsobmffError):
+    code = "box_out_of_bounds"
+
+
+class DuplicateBox(IsobmffError):
+    code = "duplicate_box"
+
+
+class UnsupportedBox(IsobmffError):
+    code = "unsupported_box"
+
+
+class ExtentOutOfBounds(IsobmffError):
+    code = "extent_out_of_bounds"
+
+
+class OverlappingExtents(IsobmffError):
+    code = "overlapping_extents"
 
 
 class TensorError(MalformedError):

@@ -154,6 +154,21 @@ class Limits:
     # registry rotating its root daily needs 256 only after most of a year offline.
     tuf_max_root_rotations: int = 256
 
+    # ISOBMFF container (arfsec.container.isobmff; issue 17). Nesting: a real file nests
+    # moov/trak/mdia/minf/stbl/stsd/entry/box = 8 deep, meta/iprp/ipco/prop = 4; 16 leaves
+    # room for udta and sinf/schi chains and stops a depth bomb long before Python's stack.
+    max_box_depth: int = 16
+    # Boxes walked in one file: one infe per item (max_entries) plus a few hundred structural
+    # boxes; 4x max_entries keeps the walk of a hostile file near a second.
+    max_boxes: int = 400_000
+    # The file-level meta box is read into memory whole (like the zip central directory): at
+    # about 60 bytes of infe + 26 of iloc per item plus the idat document (max_json_size),
+    # 100k items need about 41 MB; 64 MiB is max_central_directory's number.
+    max_meta_size: int = 64 * MiB
+    # Extents of one item. arfsec writes one; HEIF writers split a large item in a few (grid
+    # tiles are separate items). 64 bounds the iloc parse per item and the range mapping.
+    max_item_extents: int = 64
+
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
         return replace(self, **changes)  # type: ignore[arg-type]
