@@ -47,15 +47,21 @@ _EXPORTS: dict[str, str] = {
     "LibarfExport": "arfsec.exchange.libarf",
     "export_libarf": "arfsec.exchange.libarf",
     "open_frame_writer": "arfsec.framesink",
+    "ConvertResult": "arfsec.container.isobmff.convert",
+    "convert_package": "arfsec.container.isobmff.convert",
+    "IsobmffReader": "arfsec.container.isobmff.reader",
+    "write_isobmff": "arfsec.container.isobmff.writer",
 }
 
 __all__ = [
     "DEFAULT_LIMITS",
     "ArfError",
     "Avatar",
+    "ConvertResult",
     "Document",
     "DocumentIndex",
     "DocumentInvalid",
+    "IsobmffReader",
     "LibarfExport",
     "LimitExceeded",
     "Limits",
@@ -69,6 +75,7 @@ __all__ = [
     "VerifiedPackage",
     "__version__",
     "build_package",
+    "convert_package",
     "export_libarf",
     "extract_partial",
     "generate_sample",
@@ -78,6 +85,7 @@ __all__ = [
     "parse_document",
     "serialize_document",
     "validate_package",
+    "write_isobmff",
 ]
 
 
@@ -86,6 +94,9 @@ __getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)
 
 if TYPE_CHECKING:
     from arfsec.avatar import Avatar
+    from arfsec.container.isobmff.convert import ConvertResult, convert_package
+    from arfsec.container.isobmff.reader import IsobmffReader
+    from arfsec.container.isobmff.writer import write_isobmff
     from arfsec.errors import ArfError, DocumentInvalid, LimitExceeded, MalformedError, Problem, UsageError
     from arfsec.exchange.libarf import LibarfExport, export_libarf
     from arfsec.framesink import open_frame_writer

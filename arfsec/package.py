@@ -23,7 +23,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO
 
-from arfsec.container import SECURITY_PREFIX, ZipReader, write_package
+from arfsec.container import SECURITY_PREFIX, write_package
+from arfsec.container.isobmff.detect import ContainerReader, open_container
 from arfsec.errors import EntryNotFound, Problem, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import (
@@ -46,7 +47,7 @@ Source = str | os.PathLike[str] | bytes | bytearray | memoryview | BinaryIO
 
 @dataclass
 class Package:
-    reader: ZipReader
+    reader: ContainerReader  # zip or ISOBMFF, chosen by magic (format decision I7)
     document: Document
     document_bytes: bytes
     warnings: list[Problem]
@@ -54,13 +55,14 @@ class Package:
 
     @classmethod
     def open(cls, source: Source, *, mode: Mode = "lenient", limits: Limits = DEFAULT_LIMITS) -> Package:
-        """Open a package: central directory, then `arf.json`, then the document checks.
+        """Open a package (zip or ISOBMFF, by magic): its index (central directory or
+        `meta`), then `arf.json`, then the document checks.
 
         Raises:
             ContainerError: the container is malformed or hostile.
             JsonError, DocumentInvalid: the document is not valid ARF (in this mode).
         """
-        reader = ZipReader(source, limits=limits)
+        reader = open_container(source, limits=limits)
         try:
             if DOCUMENT_ENTRY not in reader:
                 raise EntryNotFound(f"no {DOCUMENT_ENTRY} in the package", entry=DOCUMENT_ENTRY)

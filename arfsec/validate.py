@@ -25,7 +25,7 @@ from typing import Any
 from arfsec.codec.gltf import load_gltf
 from arfsec.codec.png import png_info
 from arfsec.codec.tensor import decode_sparse_weights, decode_tensor
-from arfsec.container import ZipReader
+from arfsec.container.isobmff.detect import open_container
 from arfsec.errors import ArfError, DocumentInvalid, Problem
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, DataItem, DataType, Mode, parse_document
@@ -128,7 +128,7 @@ def validate_package(
     name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "<bytes>"
     report = ValidationReport(name, mode)
     try:
-        reader = ZipReader(source, limits=limits)
+        reader = open_container(source, limits=limits)
     except ArfError as e:
         report.errors.append(_problem("container", e))
         return report

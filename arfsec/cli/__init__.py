@@ -12,6 +12,7 @@ import typer
 from arfsec import __version__
 from arfsec.cli import (
     animate_cmds,
+    convert_cmds,
     exchange_cmds,
     package_cmds,
     policy_cmds,
@@ -55,6 +56,7 @@ security_cmds.register(app)
 policy_cmds.register(app)
 protect_cmds.register(app)
 registry_cmds.register(app)
+convert_cmds.register(app)
 
 
 def _load_plugins() -> None:

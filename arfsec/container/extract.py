@@ -26,9 +26,13 @@ import secrets
 import shutil
 import stat
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from arfsec.container.reader import EntryInfo, ZipReader
 from arfsec.errors import ArfError, UnsafePath, UsageError
+
+if TYPE_CHECKING:
+    from arfsec.container.isobmff.reader import IsobmffReader
 
 __all__ = ["safe_extract"]
 
@@ -38,7 +42,7 @@ _CHUNK = 1 << 20
 Parts = tuple[str, ...]
 
 
-def safe_extract(reader: ZipReader, dest_dir: str | os.PathLike[str]) -> list[Path]:
+def safe_extract(reader: ZipReader | IsobmffReader, dest_dir: str | os.PathLike[str]) -> list[Path]:
     """Extract every entry of `reader` under `dest_dir` (created if missing).
 
     Returns:
@@ -170,7 +174,8 @@ def _walk(root_fd: int, parts: Parts, made: list[Parts], name: str, *, create: b
     return fd
 
 
-def _write_file(reader: ZipReader, info: EntryInfo, parent_fd: int, parts: Parts, written: list[Parts]) -> None:
+def _write_file(reader: ZipReader | IsobmffReader, info: EntryInfo, parent_fd: int, parts: Parts,
+                written: list[Parts]) -> None:
     leaf = parts[-1]
     _refuse_existing(parent_fd, leaf, info.name)
     tmp = f".arfsec-{secrets.token_hex(8)}.tmp"

@@ -100,6 +100,8 @@ def add_track(
                       if not n.startswith(SECURITY_PREFIX) and n not in new_entries and n != DOCUMENT_ENTRY]
         parsed = parse_document(obj, mode=mode, entry_names={*kept_names, *new_entries, DOCUMENT_ENTRY}, limits=limits)
         new_entries[DOCUMENT_ENTRY] = serialize_document(parsed.document)
+        if not isinstance(pkg.reader, ZipReader):
+            raise UsageError("tracks are added to the zip form: `arf convert` the ISOBMFF package first")
         _rewrite(pkg.reader, out, kept_names, new_entries, limits)
     notes = _notes(check, listed, security, dropped, declare_profile)
     return AddResult(str(out), name, uri, data_id, replaced, check, new_seqs, dropped, listed, security, notes)

@@ -66,6 +66,7 @@ from arfsec.errors import (
     IsobmffError,
     LimitExceeded,
     OverlappingExtents,
+    StrayBytes,
     UnsupportedBox,
 )
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -114,6 +115,10 @@ class IsobmffReader:
         self._fp, self._owned = _open_source(source)
         self._closed = False
         self._items: dict[str, ItemInfo] = {}
+        self._top: list[tuple[str, int]] = []
+        self._mdats: list[tuple[int, int]] = []
+        # The meta box, kept after open as the zip reader keeps its central directory.
+        self._meta_at, self._meta_bytes = 0, b""
         try:
             self._fp.seek(0, os.SEEK_END)
             self._size = self._fp.tell()
@@ -202,6 +207,34 @@ class IsobmffReader:
                 break
         return b"".join(parts)
 
+    def iter_raw(self, name: str) -> Iterator[bytes]:
+        """The stored bytes: items are never compressed, so the same as `iter_data`."""
+        return self.iter_data(name)
+
+    def read_range_into(self, name: str, start: int, buf: bytearray | memoryview) -> None:
+        """`read_range(name, start, start + len(buf))` into `buf`."""
+        view = memoryview(buf).cast("B")
+        view[:] = self.read_range(name, start, start + len(view))
+
+    def verify_layout(self) -> None:
+        """Every byte of the file is explained: top-level boxes are only `ftyp`, `meta`, `mdat`,
+        `free` and `skip`, and every `mdat` byte belongs to exactly one item extent
+        (`StrayBytes` names the first unexplained byte)."""
+        for kind, offset in self._top:
+            if kind not in ("ftyp", "meta", "mdat", "free", "skip"):
+                raise StrayBytes(f"top-level box {kind!r} is not part of an ARF package", entry=kind, offset=offset)
+        covered = sorted((start, start + length) for it in self._items.values() if it.construction_method == 0
+                         for start, length in it.extents)
+        spans = iter(covered)
+        nxt = next(spans, None)
+        for lo, hi in self._mdats:
+            pos = lo
+            while pos < hi:
+                if nxt is None or nxt[0] != pos:
+                    raise StrayBytes("mdat bytes that belong to no item", entry="mdat", offset=pos)
+                pos = nxt[1]
+                nxt = next(spans, None)
+
     def verify(self) -> None:
         """Read every item once (ISOBMFF has no checksums: this proves the bytes are there)."""
         for name in self._items:
@@ -226,6 +259,9 @@ class IsobmffReader:
     # ------------------------------------------------------------------ reading
 
     def _read_at(self, offset: int, n: int, *, entry: str | None = None) -> bytes:
+        lo = offset - self._meta_at
+        if lo >= 0 and lo + n <= len(self._meta_bytes):  # idat items: no second read of meta
+            return self._meta_bytes[lo:lo + n]
         if offset < 0 or offset + n > self._size:
             raise ContainerError(f"truncated: needs {n} bytes at offset {offset} of a {self._size}-byte file",
                                  entry=entry, offset=offset)
@@ -265,13 +301,17 @@ class IsobmffReader:
             elif b.type == "meta":
                 meta = b
             walk(read, b, 0, counter)
+            self._top.append((b.type, b.offset))
+        self._mdats = mdats
         if meta is None:
             raise IsobmffError("no file-level meta box: not an ARF package", box="meta", offset=self._size)
         if meta.size > self._limits.max_meta_size:
             raise LimitExceeded("max_meta_size", meta.size, self._limits.max_meta_size,
                                 where=f"box 'meta' at byte offset {meta.offset}")
         self._meta = meta
-        self._parse_meta(meta, read(meta.offset, meta.size), mdats, counter)
+        data = read(meta.offset, meta.size)
+        self._parse_meta(meta, data, mdats, counter)
+        self._meta_at, self._meta_bytes = meta.offset, data
 
     def _parse_ftyp(self, b: Box) -> tuple[str, ...]:
         payload = self._read_at(b.start, b.payload_size)
