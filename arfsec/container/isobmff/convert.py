@@ -14,18 +14,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
 from arfsec.container.isobmff.detect import Source, open_container
 from arfsec.container.isobmff.reader import IsobmffReader
+from arfsec.container.isobmff.track import TrackPlan, plan_track
 from arfsec.container.isobmff.writer import ItemSource, SizedChunks, write_isobmff
 from arfsec.container.reader import ZipReader
 from arfsec.container.writer import ZipWriter, canonical_order
-from arfsec.errors import UsageError
+from arfsec.errors import MalformedError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
 __all__ = ["ContainerKind", "ConvertResult", "container_kind", "convert_package"]
 
 ContainerKind = Literal["zip", "isobmff"]
+#: Named sequences of stored tracks (ARF.md section 4; `arfsec.package.STREAM_INDEX`).
+STREAM_INDEX = "animations/index.json"
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,7 +65,7 @@ def convert_package(source: Source, output: str | os.PathLike[str], *, to: Conta
         if target == "isobmff":
             assert isinstance(reader, ZipReader)
             items: dict[str, ItemSource] = {e.name: _entry(reader, e.name, e.size) for e in infos}
-            write_isobmff(output, items, limits=limits)
+            write_isobmff(output, items, limits=limits, tracks=_plans(reader, limits))
         else:
             with atomic_write(output, mode=0o644) as out:
                 writer = ZipWriter(out, limits=limits)
@@ -75,3 +79,25 @@ def convert_package(source: Source, output: str | os.PathLike[str], *, to: Conta
 
 def _entry(reader: ZipReader, name: str, size: int) -> SizedChunks:
     return SizedChunks(size, lambda: reader.iter_data(name))
+
+
+def _plans(reader: ZipReader, limits: Limits) -> list[TrackPlan]:
+    """A track per `.aau` entry that is a CONFIG-first stream, sequences from the stream index."""
+    seqs: list[tuple[str, str, int, int]] = []
+    if STREAM_INDEX in reader:
+        try:
+            listed = strictjson.loads(reader.read(STREAM_INDEX), limits=limits)
+        except MalformedError:
+            listed = []
+        for s in listed if isinstance(listed, list) else []:
+            if isinstance(s, dict) and all(isinstance(s.get(k), t) for k, t in
+                                           (("name", str), ("uri", str), ("start", int), ("end", int))):
+                seqs.append((s["uri"], s["name"], s["start"], s["end"]))
+    plans = []
+    for name in canonical_order(n for n in reader.names() if n.endswith(".aau")):
+        if reader.info(name).size > limits.max_aau_units * 16:
+            continue
+        plan = plan_track(name, reader.read(name), [(n, a, b) for uri, n, a, b in seqs if uri == name])
+        if plan is not None:
+            plans.append(plan)
+    return plans

@@ -33,6 +33,8 @@ At open, in order (every error names the box path and a byte offset):
   (`OverlappingExtents`: one byte read as two items is the zip overlap bomb's twin);
 - `pitm` names an item, and that item is `arf.json` (`IsobmffError`).
 
+On first use of `tracks`: the sample tables of `moov` (`track.parse_moov`'s checks).
+
 At read: each extent is read with exact-length reads; a file that shrank since open is a
 `ContainerError`.
 """
@@ -57,6 +59,7 @@ from arfsec.container.isobmff.boxes import (
     read_header,
     walk,
 )
+from arfsec.container.isobmff.track import TrackInfo, parse_moov
 from arfsec.container.reader import EntryInfo
 from arfsec.errors import (
     ContainerError,
@@ -119,6 +122,8 @@ class IsobmffReader:
         self._mdats: list[tuple[int, int]] = []
         # The meta box, kept after open as the zip reader keeps its central directory.
         self._meta_at, self._meta_bytes = 0, b""
+        self._tracks: list[TrackInfo] | None = None
+        self._moov: Box | None = None
         try:
             self._fp.seek(0, os.SEEK_END)
             self._size = self._fp.tell()
@@ -207,6 +212,33 @@ class IsobmffReader:
                 break
         return b"".join(parts)
 
+    @property
+    def tracks(self) -> list[TrackInfo]:
+        """Timed-metadata animation tracks (`moov`); the sample tables are read and checked on
+        first use (`track.parse_moov`), raising as the open-time checks do."""
+        if self._tracks is None:
+            self._tracks = [] if self._moov is None else parse_moov(
+                self._read_at, self._moov, self._mdats, BoxCounter(self._limits), self._limits)
+        return list(self._tracks)
+
+    def track(self, item: str) -> TrackInfo:
+        for t in self.tracks:
+            if t.item == item:
+                return t
+        raise EntryNotFound("no animation track over this item", entry=item)
+
+    def read_samples(self, item: str, sequence: str | None = None) -> Iterator[tuple[int, bytes]]:
+        """(timestamp, AAU bytes) of a track's samples, or only of one named sequence: found by
+        sample-group and sample-table lookups, reading nothing but those samples."""
+        t = self.track(item)
+        first, count = 0, t.sample_count
+        if sequence is not None:
+            if sequence not in t.sequences:
+                raise EntryNotFound(f"no sample group names sequence {sequence!r}", entry=item)
+            first, count = t.sequences[sequence]
+        for i in range(first, first + count):
+            yield t.times[i], self._read_at(t.offsets[i], t.sizes[i], entry=item)
+
     def iter_raw(self, name: str) -> Iterator[bytes]:
         """The stored bytes: items are never compressed, so the same as `iter_data`."""
         return self.iter_data(name)
@@ -218,10 +250,10 @@ class IsobmffReader:
 
     def verify_layout(self) -> None:
         """Every byte of the file is explained: top-level boxes are only `ftyp`, `meta`, `mdat`,
-        `free` and `skip`, and every `mdat` byte belongs to exactly one item extent
-        (`StrayBytes` names the first unexplained byte)."""
+        `moov` (its samples are views into items), `free` and `skip`, and every `mdat` byte
+        belongs to exactly one item extent (`StrayBytes` names the first unexplained byte)."""
         for kind, offset in self._top:
-            if kind not in ("ftyp", "meta", "mdat", "free", "skip"):
+            if kind not in ("ftyp", "meta", "mdat", "moov", "free", "skip"):
                 raise StrayBytes(f"top-level box {kind!r} is not part of an ARF package", entry=kind, offset=offset)
         covered = sorted((start, start + length) for it in self._items.values() if it.construction_method == 0
                          for start, length in it.extents)
@@ -289,6 +321,7 @@ class IsobmffReader:
         seen: set[str] = set()
         mdats: list[tuple[int, int]] = []
         meta: Box | None = None
+        moov: Box | None = None
         for b in iter_children(read, 0, self._size, "", 0, counter, to_end_ok=True):
             if b.type in _TOP_SINGLETONS:
                 if b.type in seen:
@@ -300,6 +333,8 @@ class IsobmffReader:
                 mdats.append((b.start, b.end))
             elif b.type == "meta":
                 meta = b
+            elif b.type == "moov":
+                moov = b
             walk(read, b, 0, counter)
             self._top.append((b.type, b.offset))
         self._mdats = mdats
@@ -312,6 +347,9 @@ class IsobmffReader:
         data = read(meta.offset, meta.size)
         self._parse_meta(meta, data, mdats, counter)
         self._meta_at, self._meta_bytes = meta.offset, data
+        # Sample tables are read on first use of `tracks`: opening for items (Package.open,
+        # a LOD over HTTP Range) must not pay for an hour of sample tables.
+        self._moov = moov
 
     def _parse_ftyp(self, b: Box) -> tuple[str, ...]:
         payload = self._read_at(b.start, b.payload_size)

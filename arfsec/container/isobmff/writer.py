@@ -13,6 +13,8 @@ Layout, one input giving one output byte for byte:
             entry name as item_name, a content type from the extension
       idat  the ARF document bytes as given
     mdat  every other item back to back, in `canonical_order` (largesize past 4 GiB)
+    moov  when the package has AAU stream items: one timed-metadata track per stream whose
+          samples point into that item's bytes (`track`; decisions I9-I12)
 
 `meta` comes before `mdat`, so a reader gets the document and every item's byte range from one
 read of the head of the file (progressive download, HTTP Range). Item IDs follow canonical order
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import os
 import struct
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -33,6 +35,7 @@ from arfsec._internal.atomic import atomic_write
 from arfsec.container._names import NameIndex, check_name
 from arfsec.container.isobmff import _layout as lay
 from arfsec.container.isobmff.boxes import box, box_header, full_box
+from arfsec.container.isobmff.track import TrackPlan, build_moov
 from arfsec.container.writer import canonical_order
 from arfsec.errors import LimitExceeded, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -104,8 +107,11 @@ def _iinf(big: bool, names: list[str]) -> bytes:
     return full_box("iinf", 1 if big else 0, 0, count, *infes)
 
 
-def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: Limits = DEFAULT_LIMITS) -> int:
-    """Write the layout above to `out` (needs only `write`); returns the bytes written."""
+def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: Limits = DEFAULT_LIMITS,
+                  tracks: Sequence[TrackPlan] = ()) -> int:
+    """Write the layout above to `out` (needs only `write`); returns the bytes written.
+
+    `tracks` add a `moov` after `mdat` whose samples point into the named stream items."""
     if lay.DOCUMENT_ITEM not in entries:
         raise UsageError(f"an ISOBMFF package needs {lay.DOCUMENT_ITEM} (its primary item)")
     if len(entries) > limits.max_entries:
@@ -143,9 +149,14 @@ def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: L
     mdat_head = box_header("mdat", mdat_payload)
     pos = len(ftyp) + meta_size + len(mdat_head)
     records = [(1, 1, 0, len(document))]
+    where: dict[str, int] = {}
     for item_id, name in enumerate(names[1:], 2):
         records.append((item_id, 0, pos, sizes[name]))
+        where[name] = pos
         pos += sizes[name]
+    missing = [t.item for t in tracks if t.item not in where]
+    if missing:
+        raise UsageError(f"a track names {missing[0]!r}, which is not an item in mdat")
     meta = meta_with(records)
     assert len(meta) == meta_size  # fixed-width iloc fields: the offsets cannot move the layout
     out.write(ftyp)
@@ -154,11 +165,15 @@ def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: L
     for name in names[1:]:
         for chunk in _chunks(name, entries[name], sizes[name]):
             out.write(chunk)
+    if tracks:
+        moov = build_moov([(t, where[t.item]) for t in tracks])
+        out.write(moov)
+        pos += len(moov)
     return pos
 
 
 def write_isobmff(path: str | os.PathLike[str], entries: Mapping[str, ItemSource], *,
-                  limits: Limits = DEFAULT_LIMITS) -> None:
+                  limits: Limits = DEFAULT_LIMITS, tracks: Sequence[TrackPlan] = ()) -> None:
     """`build_isobmff` into `path`, atomically: on any error the previous file is untouched."""
     with atomic_write(path, mode=0o644) as out:
-        build_isobmff(out, entries, limits=limits)
+        build_isobmff(out, entries, limits=limits, tracks=tracks)

@@ -19,6 +19,7 @@ from arfsec.errors import (
     LimitExceeded,
     NameCollision,
     OverlappingExtents,
+    StrayBytes,
     UnsafePath,
     UnsupportedBox,
 )
@@ -330,3 +331,24 @@ def test_primary_item_that_does_not_exist_is_refused(tmp_path):
 
 def test_primary_item_that_is_not_the_document_is_refused(tmp_path):
     _refused(tmp_path, build(basic(primary=2)).data, IsobmffError, "meta/pitm")
+
+
+# ---------------------------------------------------------------- layout: every byte explained
+
+
+def test_verify_layout_names_mdat_bytes_that_belong_to_no_item():
+    spec = basic()
+    spec.items.append(Item("pad.bin", b"hidden"))
+    spec.items[-1].extents = []  # the bytes are in mdat, but no item owns them
+    spec.extra_infe = []
+    built = build(spec)
+    with IsobmffReader(built.data) as r, pytest.raises(StrayBytes) as err:
+        r.verify_layout()
+    assert err.value.offset == built.mdat_start + 7 + 64 + 32
+
+
+def test_verify_layout_refuses_foreign_top_level_boxes():
+    built = build(basic(top_after=box("abcd", b"payload")))
+    with IsobmffReader(built.data) as r, pytest.raises(StrayBytes) as err:
+        r.verify_layout()
+    assert err.value.offset == len(built.data) - 15

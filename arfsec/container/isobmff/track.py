@@ -1,0 +1,289 @@
+"""Animation tracks in the ISOBMFF form (format decisions I9-I12): one timed-metadata track per
+stored AAU stream, one AAU per sample, sample groups naming sequences.
+
+The container level must not import `arfsec.stream` (docs/architecture.md), so the AAU framing
+walked here is the 5-byte unit header of ARF-RESEARCH.md section 4.2 only (type in the high 7
+bits of byte 0, a big-endian u32 payload length, a u32 timestamp opening every payload) and the
+CONFIG payload's timescale (4.3); payloads are never decoded. Samples are views: their chunk
+offsets point into the stream item's own bytes in `mdat`, so a track costs its sample tables,
+not a second copy of the stream, and the item stays byte-identical for the zip round trip.
+
+Reading (`parse_moov`), in order, each error naming the box and offset: `moov` and each `trak`
+walked by `boxes`; per track `tkhd`, `mdhd`, `hdlr`, `stsd`, `stsz`, `stco`/`co64`, `stts` present
+and single; the sample count (`stsz`) at most `Limits.max_aau_units` and fitting its box before
+anything is allocated; `co64` and `stts` agree with it; every sample lies inside an `mdat`
+payload (`ExtentOutOfBounds`); `sgpd`/`sbgp` runs never cover more samples than the track has.
+"""
+
+from __future__ import annotations
+
+import itertools
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from arfsec.container.isobmff.boxes import Box, BoxCounter, ReadAt, box, full_box, iter_children, read_full_header
+from arfsec.errors import DuplicateBox, ExtentOutOfBounds, IsobmffError, LimitExceeded, UnsupportedBox
+from arfsec.limits import Limits
+
+__all__ = ["SAMPLE_ENTRY", "SEQUENCE_GROUPING", "TrackInfo", "TrackPlan", "build_moov", "parse_moov", "plan_track"]
+
+#: Sample entry 4CC (a MetaDataSampleEntry) and its configuration box holding the CONFIG unit.
+SAMPLE_ENTRY = "arfa"
+CONFIG_BOX = "arfC"
+#: Sample grouping type: "ARF sequence"; a group description entry is the sequence's UTF-8 name.
+SEQUENCE_GROUPING = "arfs"
+HANDLER = "meta"
+MOVIE_TIMESCALE = 1000
+_CONFIG_TYPE = 0
+
+
+@dataclass(frozen=True, slots=True)
+class TrackPlan:
+    """A track over one stream item: samples as (offset in the item, size, timestamp)."""
+
+    item: str
+    timescale: int
+    config: bytes  # the CONFIG unit, header included
+    samples: list[tuple[int, int, int]]
+    sequences: list[tuple[str, int, int]] = field(default_factory=list)  # name, first sample, count
+
+
+@dataclass(frozen=True, slots=True)
+class TrackInfo:
+    track_id: int
+    item: str
+    timescale: int
+    config: bytes
+    offsets: list[int]
+    sizes: list[int]
+    times: list[int]
+    sequences: dict[str, tuple[int, int]]
+
+    @property
+    def sample_count(self) -> int:
+        return len(self.sizes)
+
+
+def plan_track(item: str, data: bytes, sequences: Sequence[tuple[str, int, int]]) -> TrackPlan | None:
+    """A plan for a stream whose first unit is CONFIG with a whole-number timescale; None when
+    the bytes are not such a stream (it then stays an item only). `sequences` are (name, start,
+    end) inclusive tick ranges (`animations/index.json`)."""
+    pos, units = 0, []
+    while pos + 5 <= len(data):
+        kind, length = data[pos] >> 1, int.from_bytes(data[pos + 1:pos + 5], "big")
+        if pos + 5 + length > len(data) or length < 4:
+            return None
+        units.append((pos, 5 + length, kind, int.from_bytes(data[pos + 5:pos + 9], "big")))
+        pos += 5 + length
+    if pos != len(data) or not units or units[0][2] != _CONFIG_TYPE:
+        return None
+    cfg_off, cfg_size = units[0][0], units[0][1]
+    cfg = data[cfg_off + 5:cfg_off + cfg_size]
+    if len(cfg) < 5 or len(cfg) < 5 + cfg[4] + 4:
+        return None
+    (timescale,) = struct.unpack(">f", cfg[5 + cfg[4]:9 + cfg[4]])
+    if not (timescale >= 1 and timescale == int(timescale) and timescale < 1 << 32):
+        return None
+    samples = [(o, n, ts) for o, n, _, ts in units[1:]]
+    if any(b[2] < a[2] for a, b in itertools.pairwise(samples)):
+        return None
+    groups = []
+    for name, start, end in sequences:
+        idx = [i for i, s in enumerate(samples) if start <= s[2] <= end]
+        if idx:
+            groups.append((name, idx[0], idx[-1] - idx[0] + 1))
+    return TrackPlan(item, int(timescale), data[cfg_off:cfg_off + cfg_size], samples, groups)
+
+
+def _durations(times: list[int]) -> list[tuple[int, int]]:
+    deltas = [b - a for a, b in itertools.pairwise(times)]
+    deltas.append(deltas[-1] if deltas else 1)
+    runs: list[tuple[int, int]] = []
+    for d in deltas:
+        if runs and runs[-1][1] == d:
+            runs[-1] = (runs[-1][0] + 1, d)
+        else:
+            runs.append((1, d))
+    return runs
+
+
+def _trak(track_id: int, plan: TrackPlan, base: int) -> tuple[bytes, int]:
+    times = [t for _, _, t in plan.samples]
+    stts_runs = _durations(times) if times else []
+    duration = sum(n * d for n, d in stts_runs) + (times[0] if times else 0)
+    movie_duration = duration * MOVIE_TIMESCALE // plan.timescale
+    name = plan.item.encode("utf-8") + b"\0"
+    tkhd = full_box("tkhd", 0, 3, struct.pack(">IIIII", 0, 0, track_id, 0, movie_duration), bytes(8),
+                    struct.pack(">hhhH", 0, 0, 0, 0),
+                    struct.pack(">9I", 0x10000, 0, 0, 0, 0x10000, 0, 0, 0, 0x40000000), struct.pack(">II", 0, 0))
+    mdhd = full_box("mdhd", 0, 0, struct.pack(">IIII", 0, 0, plan.timescale, duration),
+                    struct.pack(">HH", 0x55C4, 0))  # language "und"
+    hdlr = full_box("hdlr", 0, 0, struct.pack(">I", 0), HANDLER.encode(), bytes(12), name)
+    entry = box(SAMPLE_ENTRY, bytes(6), struct.pack(">H", 1), box(CONFIG_BOX, plan.config))
+    stsd = full_box("stsd", 0, 0, struct.pack(">I", 1), entry)
+    n = len(plan.samples)
+    stts = full_box("stts", 0, 0, struct.pack(">I", len(stts_runs)),
+                    b"".join(struct.pack(">II", c, d) for c, d in stts_runs))
+    stsc = full_box("stsc", 0, 0, struct.pack(">IIII", 1, 1, 1, 1))
+    stsz = full_box("stsz", 0, 0, struct.pack(">II", 0, n),
+                    b"".join(struct.pack(">I", s) for _, s, _ in plan.samples))
+    co64 = full_box("co64", 0, 0, struct.pack(">I", n),
+                    b"".join(struct.pack(">Q", base + o) for o, _, _ in plan.samples))
+    groups = b""
+    if plan.sequences:
+        descs = b"".join(struct.pack(">I", len(s[0].encode()) + 1) + s[0].encode() + b"\0" for s in plan.sequences)
+        groups += full_box("sgpd", 1, 0, SEQUENCE_GROUPING.encode(), struct.pack(">II", 0, len(plan.sequences)), descs)
+        for k, (_, first, count) in enumerate(plan.sequences, 1):
+            runs = [(first, 0), (count, k), (n - first - count, 0)]
+            runs = [r for r in runs if r[0]]
+            groups += full_box("sbgp", 1, 0, SEQUENCE_GROUPING.encode(), struct.pack(">II", k, len(runs)),
+                               b"".join(struct.pack(">II", c, i) for c, i in runs))
+    stbl = box("stbl", stsd, stts, stsc, stsz, co64, groups)
+    dinf = box("dinf", full_box("dref", 0, 0, struct.pack(">I", 1), full_box("url ", 0, 1)))
+    minf = box("minf", full_box("nmhd", 0, 0), dinf, stbl)
+    return box("trak", tkhd, box("mdia", mdhd, hdlr, minf)), movie_duration
+
+
+def build_moov(plans: Sequence[tuple[TrackPlan, int]]) -> bytes:
+    """`moov` for (plan, absolute offset of the stream item's bytes) pairs."""
+    traks, longest = [], 0
+    for track_id, (plan, base) in enumerate(plans, 1):
+        trak, dur = _trak(track_id, plan, base)
+        traks.append(trak)
+        longest = max(longest, dur)
+    mvhd = full_box("mvhd", 0, 0, struct.pack(">IIII", 0, 0, MOVIE_TIMESCALE, longest),
+                    struct.pack(">IH", 0x10000, 0x100), bytes(10),
+                    struct.pack(">9I", 0x10000, 0, 0, 0, 0x10000, 0, 0, 0, 0x40000000), bytes(24),
+                    struct.pack(">I", len(plans) + 1))
+    return box("moov", mvhd, *traks)
+
+
+# ------------------------------------------------------------------ reading
+
+
+def _kids(read: ReadAt, b: Box, counter: BoxCounter, depth: int, skip: int = 0) -> dict[str, Box]:
+    out: dict[str, Box] = {}
+    for c in iter_children(read, b.start + skip, b.end, b.path, depth, counter):
+        if c.type in out and c.type != "trak":
+            raise DuplicateBox("a second box of this type", box=c.path, offset=c.offset)
+        out.setdefault(c.type, c)
+    return out
+
+
+def _need(kids: dict[str, Box], kind: str, parent: Box) -> Box:
+    if kind not in kids:
+        raise IsobmffError(f"no {kind} box", box=parent.path, offset=parent.offset)
+    return kids[kind]
+
+
+def _u32s(read: ReadAt, b: Box, at: int, count: int, width: int, what: str, limits: Limits) -> list[int]:
+    if count > limits.max_aau_units:
+        raise LimitExceeded("max_aau_units", count, limits.max_aau_units,
+                            where=f"box {b.path!r} at byte offset {b.offset}")
+    if at + count * width > b.end:
+        raise IsobmffError(f"{what} count {count} cannot fit in the box", box=b.path, offset=b.offset)
+    raw = read(at, count * width)
+    fmt = f">{count}{'Q' if width == 8 else 'I'}"
+    return list(struct.unpack(fmt, raw))
+
+
+def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: BoxCounter,
+               limits: Limits) -> list[TrackInfo]:
+    tracks = []
+    for trak in iter_children(read, moov.start, moov.end, moov.path, 1, counter):
+        if trak.type != "trak":
+            continue
+        t = _kids(read, trak, counter, 2)
+        mdia = _kids(read, _need(t, "mdia", trak), counter, 3)
+        minf = _kids(read, _need(mdia, "minf", t["mdia"]), counter, 4)
+        stbl_box = _need(minf, "stbl", mdia["minf"])
+        stbl: dict[str, Box] = {}
+        sbgps: list[Box] = []
+        for c in iter_children(read, stbl_box.start, stbl_box.end, stbl_box.path, 5, counter):
+            if c.type == "sbgp":
+                sbgps.append(c)
+            elif c.type in stbl:
+                raise DuplicateBox("a second box of this type", box=c.path, offset=c.offset)
+            else:
+                stbl[c.type] = c
+        tkhd = _need(t, "tkhd", trak)
+        v, _ = read_full_header(read, tkhd)
+        track_id = int.from_bytes(read(tkhd.start + (20 if v == 1 else 12), 4), "big")
+        hdlr = _need(mdia, "hdlr", t["mdia"])
+        if read(hdlr.start + 8, 4) != HANDLER.encode():
+            continue  # not a timed-metadata track: not ours to read, skipped as unknown
+        name_raw = read(hdlr.start + 24, hdlr.end - hdlr.start - 24).split(b"\0", 1)[0]
+        mdhd = _need(mdia, "mdhd", t["mdia"])
+        v, _ = read_full_header(read, mdhd)
+        timescale = int.from_bytes(read(mdhd.start + (20 if v == 1 else 12), 4), "big")
+        stsd = _need(stbl, "stsd", stbl_box)
+        entry = next(iter_children(read, stsd.start + 8, stsd.end, stsd.path, 6, counter), None)
+        if entry is None or entry.type != SAMPLE_ENTRY:
+            raise UnsupportedBox(f"sample entry is not {SAMPLE_ENTRY!r}", box=stsd.path, offset=stsd.offset)
+        cfg = next(iter_children(read, entry.start + 8, entry.end, entry.path, 7, counter), None)
+        if cfg is None or cfg.type != CONFIG_BOX:
+            raise IsobmffError(f"no {CONFIG_BOX} in the sample entry", box=entry.path, offset=entry.offset)
+        stsz = _need(stbl, "stsz", stbl_box)
+        fixed, count = struct.unpack(">II", read(stsz.start + 4, 8)) if stsz.payload_size >= 12 else (0, -1)
+        if count < 0:
+            raise IsobmffError("too small", box=stsz.path, offset=stsz.offset)
+        sizes = [fixed] * count if fixed else _u32s(read, stsz, stsz.start + 12, count, 4, "sample", limits)
+        if fixed and count > limits.max_aau_units:
+            raise LimitExceeded("max_aau_units", count, limits.max_aau_units, where=f"box {stsz.path!r}")
+        co = stbl.get("co64") or _need(stbl, "stco", stbl_box)
+        n_chunks = int.from_bytes(read(co.start + 4, 4), "big")
+        if n_chunks != count:
+            raise UnsupportedBox("only one sample per chunk is read", box=co.path, offset=co.offset)
+        offsets = _u32s(read, co, co.start + 8, count, 8 if co.type == "co64" else 4, "chunk", limits)
+        for i, (o, s) in enumerate(zip(offsets, sizes, strict=True)):
+            if not any(lo <= o and o + s <= hi for lo, hi in mdats):
+                raise ExtentOutOfBounds(f"sample {i} at {o}..{o + s} lies outside every mdat payload",
+                                        box=co.path, offset=co.offset)
+        stts = _need(stbl, "stts", stbl_box)
+        n_runs = int.from_bytes(read(stts.start + 4, 4), "big")
+        runs = _u32s(read, stts, stts.start + 8, 2 * n_runs, 4, "stts entry", limits)
+        times: list[int] = []
+        now = 0
+        for run, d in zip(runs[::2], runs[1::2], strict=True):
+            if len(times) + run > count:
+                raise IsobmffError("stts covers more samples than stsz", box=stts.path, offset=stts.offset)
+            for _ in range(run):
+                times.append(now)
+                now += d
+        if len(times) != count:
+            raise IsobmffError("stts covers fewer samples than stsz", box=stts.path, offset=stts.offset)
+        sequences = _sequences(read, stbl.get("sgpd"), sbgps, count, limits)
+        tracks.append(TrackInfo(track_id, name_raw.decode("utf-8", "replace"), timescale,
+                                read(cfg.start, cfg.payload_size), offsets, sizes, times, sequences))
+    return tracks
+
+
+def _sequences(read: ReadAt, sgpd: Box | None, sbgps: list[Box], count: int,
+               limits: Limits) -> dict[str, tuple[int, int]]:
+    if sgpd is None or read(sgpd.start + 4, 4) != SEQUENCE_GROUPING.encode():
+        return {}
+    _, n = struct.unpack(">II", read(sgpd.start + 8, 8))
+    if n > limits.max_collection_items or n * 5 > sgpd.payload_size:
+        raise IsobmffError(f"entry count {n} cannot fit", box=sgpd.path, offset=sgpd.offset)
+    names, pos = [], sgpd.start + 16
+    for _ in range(n):
+        (length,) = struct.unpack(">I", read(pos, 4))
+        if pos + 4 + length > sgpd.end:
+            raise IsobmffError("group entry past the box", box=sgpd.path, offset=pos)
+        names.append(read(pos + 4, length).rstrip(b"\0").decode("utf-8", "replace"))
+        pos += 4 + length
+    out: dict[str, tuple[int, int]] = {}
+    for b in sbgps:
+        if read(b.start + 4, 4) != SEQUENCE_GROUPING.encode():
+            continue
+        _param, n_runs = struct.unpack(">II", read(b.start + 8, 8))
+        runs = _u32s(read, b, b.start + 16, 2 * n_runs, 4, "sbgp entry", limits)
+        pos_s = 0
+        for c, idx in zip(runs[::2], runs[1::2], strict=True):
+            if pos_s + c > count:
+                raise IsobmffError("sample group runs past the track's samples", box=b.path, offset=b.offset)
+            if idx and idx <= len(names):
+                out[names[idx - 1]] = (pos_s, c)
+            pos_s += c
+    return out
