@@ -143,3 +143,16 @@ def test_detection_is_by_magic_not_by_name(animated: Path, tmp_path: Path) -> No
         assert isinstance(pkg.reader, ZipReader)
     with pytest.raises(ContainerError):
         Package.open(b"neither zip nor isobmff")
+
+
+@pytest.mark.slow
+def test_animate_plays_a_sequence_of_the_isobmff_form_as_of_the_zip(animated: Path, tmp_path: Path) -> None:
+    mp4, _ = _round_trip(animated, tmp_path)
+    runner = CliRunner()
+    outs = []
+    for src in (animated, mp4):
+        out = tmp_path / f"{src.suffix[1:]}.npz"
+        r = runner.invoke(app, ["animate", str(src), "body", "--sequence", "wave", "-o", str(out), "--json"])
+        assert r.exit_code == 0, r.output
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
