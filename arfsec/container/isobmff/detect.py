@@ -7,7 +7,6 @@ errors already explain a file that is neither.
 
 from __future__ import annotations
 
-import io
 import os
 from typing import BinaryIO
 
@@ -28,7 +27,7 @@ def _head(source: Source) -> bytes:
     if isinstance(source, str | os.PathLike):
         with open(source, "rb", buffering=0) as f:
             return f.read(8)
-    if isinstance(source, io.IOBase | object) and callable(getattr(source, "seek", None)):
+    if callable(getattr(source, "seek", None)) and callable(getattr(source, "tell", None)):
         where = source.tell()
         try:
             source.seek(0)
