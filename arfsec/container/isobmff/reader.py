@@ -44,7 +44,7 @@ from __future__ import annotations
 import io
 import itertools
 import os
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import BinaryIO
 
@@ -123,6 +123,8 @@ class IsobmffReader:
         # The meta box, kept after open as the zip reader keeps its central directory.
         self._meta_at, self._meta_bytes = 0, b""
         self._tracks: list[TrackInfo] | None = None
+        self._keep: frozenset[str] = frozenset()
+        self._kept: dict[str, bytes] = {}
         self._moov: Box | None = None
         try:
             self._fp.seek(0, os.SEEK_END)
@@ -182,7 +184,22 @@ class IsobmffReader:
         return self.info(name).offset
 
     def read(self, name: str) -> bytes:
-        return b"".join(self.iter_data(name))
+        kept = self._kept.get(name)
+        if kept is not None:
+            return kept
+        data = b"".join(self.iter_data(name))
+        if name in self._keep:
+            self._kept[name] = data
+        return data
+
+    def keep_read(self, names: Iterable[str]) -> None:
+        """Keep these items' bytes after their first `read`, until `release_kept` (the zip
+        reader's seam: one validation reads a sliced item once, here from a remote file too)."""
+        self._keep = frozenset(names)
+
+    def release_kept(self) -> None:
+        self._keep = frozenset()
+        self._kept.clear()
 
     def iter_data(self, name: str) -> Iterator[bytes]:
         it = self.item(name)

@@ -96,3 +96,15 @@ def test_crafted_baseline_is_accepted():
     with IsobmffReader(built.data) as r:
         assert r.read("meshes/a.glb") == b"A" * 64
         assert struct.unpack(">I", built.data[:4])[0] == 24
+
+
+def test_kept_items_are_read_from_the_file_once():
+    f = CountingFile(_bytes())
+    with IsobmffReader(f) as r:
+        r.keep_read(["meshes/body.glb"])
+        before = f.bytes_read
+        assert r.read("meshes/body.glb") == r.read("meshes/body.glb") == ENTRIES["meshes/body.glb"]
+        assert f.bytes_read - before == len(ENTRIES["meshes/body.glb"])
+        r.release_kept()
+        r.read("meshes/body.glb")
+        assert f.bytes_read - before == 2 * len(ENTRIES["meshes/body.glb"])
