@@ -40,8 +40,10 @@ tools:
 test: lint tools
 	$(BIN)/python -m pytest -q
 
+# The inner loop: tests over ~2 s are marked slow and skipped, properties run a sixth of their
+# examples (tests/_hypothesis.py), two workers (pytest-xdist). `make test` still runs everything.
 test-fast: $(STAMP) tools
-	$(BIN)/python -m pytest -q -m 'not slow'
+	HYPOTHESIS_PROFILE=fast $(BIN)/python -m pytest -q -m 'not slow' -n 2
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_partial_read.py --size-mib 256

@@ -4,6 +4,28 @@ Callers catch `ArfError` once; the CLI maps each family to an exit code. Every e
 *where* the problem is (JSON path, entry name, byte offset or limit name) so that a user
 can find it without a debugger.
 
+Exit codes (the one table; README "Exit codes" repeats it). Every class carries its code as
+`exit_code`, inherited from its family, so a new error gets the right code by where it sits:
+
+| code | meaning                                                   | families                          |
+|------|-----------------------------------------------------------|-----------------------------------|
+| 0    | done                                                      |                                   |
+| 1    | invalid or malformed input                                | MalformedError, LimitExceeded,    |
+|      |                                                           | KeyResolutionError, TransportError|
+| 2    | usage: wrong invocation, or a path named that cannot be   | UsageError, PathError             |
+|      | used (missing, a directory, no permission, disk full)     |                                   |
+| 3    | valid but untrusted; no match                             | UntrustedSigner                   |
+| 4    | integrity failure of a signed package (any byte change,   | VerificationError,                |
+|      | CRC included), or a decryption failure                    | DecryptionError                   |
+| 5    | denied by policy; no licence                              | PolicyDenied, NotLicensed         |
+| 6    | credentials: no or wrong passphrase, unknown key          | CredentialsError (KeystoreError)  |
+| 7    | busy or interrupted: another writer, a journal to recover | PackageBusy, InterruptedWrite     |
+| 130  | interrupted by Ctrl-C; nothing was changed                | (KeyboardInterrupt, in the CLI)   |
+
+`KeyExists` is a keystore error but a usage mistake (exit 2). The CLI maps a malformed
+container to 4 when the package claims a signature (`arf verify`): a flipped bit in a signed
+package is an integrity failure whatever structure it lands in.
+
 ```
 ArfError                         root; .diagnostics() gives advice for humans
 ├── MalformedError               the input is broken or hostile (exit 1)
@@ -19,7 +41,7 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   │   ├── CorruptEntry             CRC or size mismatch while reading
 │   │   ├── EntryNotFound            a name the container does not hold
 │   │   ├── ContainerNotCanonical    signed package whose zip headers are not the writer's
-│   │   └── InterruptedWrite         an in-place write left a rollback journal (`arf recover`)
+│   │   └── InterruptedWrite         an in-place write left a rollback journal (`arf recover`; exit 7)
 │   ├── TensorError                dense/sparse tensor payloads
 │   ├── GltfError                  glTF / GLB structure and accessors
 │   ├── StreamError                AAU animation stream (.offset)
@@ -45,6 +67,7 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   ├── SizeMismatch               entry size differs from the manifest (.entry)
 │   ├── HashMismatch               entry sha256 differs from the manifest (.entry)
 │   ├── FeatureBindingMismatch     authenticationFeatures envelope names another avatar or field
+│   ├── TamperedPackage            a signed package that no longer reads (a CRC or zip header changed)
 │   ├── UntrustedSigner            valid, but fewer than the threshold of trusted keys signed (exit 3)
 │   └── RepositoryRefused          TUF metadata or a target file refused by the update workflow (.reason)
 ├── DecryptionError              any HPKE/AEAD failure, collapsed into one error (exit 4)
@@ -56,15 +79,25 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   ├── FetchFailed                HTTP status other than 200, or a connection error (.status)
 │   ├── ResponseTooLarge           body over the size cap (.limit)
 │   └── RegistryError              a registry answered an OCI error (.oci_code, .status, .detail)
-├── KeystoreError                the local keystore cannot do what was asked (exit 2)
-│   ├── KeyNotFound                no key of that name
-│   ├── KeyExists                  a key of that name already exists
-│   └── BadPassphrase              wrong passphrase, or a corrupt or tampered key file
+├── CredentialsError             no usable credentials (exit 6)
+│   ├── PassphraseRequired         no passphrase source and no terminal to ask at
+│   ├── WeakPassphrase             a new passphrase shorter than the minimum
+│   └── KeystoreError              the local keystore cannot do what was asked
+│       ├── KeyNotFound              no key of that name
+│       ├── KeyExists                a key of that name already exists (exit 2)
+│       └── BadPassphrase            wrong passphrase, or a corrupt or tampered key file
 ├── PolicyDenied                 the policy refused the action (.rule, .reason; exit 5)
 ├── NotLicensed                  no content key is held for a protected item (.kid; exit 5)
+├── TrustStoreError              the trust store cannot be used as it is (unsafe file modes; exit 2)
 └── UsageError                   the caller asked for something impossible (exit 2)
-    ├── PackageBusy                  another process is writing the package (its lock is held)
-    └── NotLoggedIn                  no login (token and trusted TUF root) for that registry
+    ├── PackageBusy                  another process is writing the package (its lock is held; exit 7)
+    │   └── PackageChanged             the package changed while it was being rewritten (exit 7)
+    ├── NotLoggedIn                  no login (token and trusted TUF root) for that registry
+    └── PathError                    a named path cannot be used (.path; says what to do)
+        ├── PathNotFound               no such file, or its folder does not exist
+        ├── PathIsDirectory            a directory where a file is needed (or the reverse)
+        ├── PathNotPermitted           permission denied or a read-only file system
+        └── NoSpace                    the disk (or quota) is full
 ```
 
 API misuse (wrong argument types) raises the built-in `TypeError`/`ValueError`.
@@ -77,15 +110,46 @@ nothing about why (wrong key, wrong context and tampering look the same, as with
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import Any
 
+
+class ExitCode(IntEnum):
+    """The CLI's exit statuses; one meaning each (the table above)."""
+
+    OK = 0
+    MALFORMED = 1
+    USAGE = 2
+    UNTRUSTED = 3
+    INTEGRITY = 4
+    DENIED = 5
+    CREDENTIALS = 6
+    BUSY = 7
+    INTERRUPTED = 130
+
+
+#: What each exit status means, as the README and `arf --help` say it.
+EXIT_CODES: dict[int, str] = {
+    ExitCode.OK: "done",
+    ExitCode.MALFORMED: "invalid or malformed input",
+    ExitCode.USAGE: "usage: wrong invocation, or a named path that cannot be used",
+    ExitCode.UNTRUSTED: "valid but untrusted, or no match",
+    ExitCode.INTEGRITY: "integrity failure of a signed package (any byte changed), or decryption failed",
+    ExitCode.DENIED: "denied by policy, or no licence held",
+    ExitCode.CREDENTIALS: "credentials: no or wrong passphrase, unknown key",
+    ExitCode.BUSY: "busy or interrupted: another writer holds the package, or a journal needs `arf recover`",
+    ExitCode.INTERRUPTED: "interrupted (Ctrl-C); nothing was changed",
+}
+
 __all__ = [
+    "EXIT_CODES",
     "ArfError",
     "AvatarMismatch",
     "BadPassphrase",
     "ContainerError",
     "ContainerNotCanonical",
     "CorruptEntry",
+    "CredentialsError",
     "DecryptionError",
     "DocumentInvalid",
     "DuplicateEntry",
@@ -94,6 +158,7 @@ __all__ = [
     "EntrySetMismatch",
     "EnvelopeMalformed",
     "EnvelopeNotCanonical",
+    "ExitCode",
     "FeatureBindingMismatch",
     "FetchFailed",
     "FetchTimeout",
@@ -114,11 +179,18 @@ __all__ = [
     "ManifestNotCanonical",
     "MissingEntry",
     "NameCollision",
+    "NoSpace",
     "NotLicensed",
     "NotLoggedIn",
     "NotSigned",
     "OverlappingEntries",
     "PackageBusy",
+    "PackageChanged",
+    "PassphraseRequired",
+    "PathError",
+    "PathIsDirectory",
+    "PathNotFound",
+    "PathNotPermitted",
     "PolicyDenied",
     "Problem",
     "ProtectedItemMalformed",
@@ -129,8 +201,10 @@ __all__ = [
     "SizeMismatch",
     "StrayBytes",
     "StreamError",
+    "TamperedPackage",
     "TensorError",
     "TransportError",
+    "TrustStoreError",
     "UnexpectedEntry",
     "UnknownAlgorithm",
     "UnknownPayloadType",
@@ -140,6 +214,7 @@ __all__ = [
     "UntrustedSigner",
     "UsageError",
     "VerificationError",
+    "WeakPassphrase",
 ]
 
 
@@ -185,6 +260,44 @@ class PackageBusy(UsageError):
     rewriting it): try again when it has finished, rather than race it."""
 
     code = "package_busy"
+    exit_code = 7
+
+
+class PackageChanged(PackageBusy):
+    """The file changed (another program wrote it) between being read and being replaced: the
+    rewrite is abandoned rather than overwrite what the other writer did."""
+
+    code = "package_changed"
+
+
+class PathError(UsageError):
+    """A path given by the caller cannot be used; the message names it and says what to do.
+
+    The CLI checks the paths it is given before any work starts, and turns every `OSError`
+    that still escapes into one of these, so a user never sees a traceback for a typo.
+    """
+
+    code = "path"
+
+    def __init__(self, message: str, *, path: str | None = None, **context: Any) -> None:
+        super().__init__(message, path=path, **context)
+        self.path = path
+
+
+class PathNotFound(PathError):
+    code = "path_not_found"
+
+
+class PathIsDirectory(PathError):
+    code = "path_is_directory"
+
+
+class PathNotPermitted(PathError):
+    code = "path_not_permitted"
+
+
+class NoSpace(PathError):
+    code = "no_space"
 
 
 class NotLoggedIn(UsageError):
@@ -363,6 +476,7 @@ class InterruptedWrite(ContainerError):
     Nothing reads the package until `arf recover` has put the last complete state back."""
 
     code = "interrupted_write"
+    exit_code = 7
 
 
 class EnvelopeMalformed(MalformedError):
@@ -507,6 +621,14 @@ class FeatureBindingMismatch(VerificationError):
     code = "feature_binding_mismatch"
 
 
+class TamperedPackage(VerificationError):
+    """A package that names a signature but is no longer well formed (a CRC mismatch, a broken
+    header): bytes of a signed package changed, so this is an integrity failure (exit 4), not
+    merely malformed input. `cause` is the code of the container error underneath."""
+
+    code = "tampered_package"
+
+
 class UntrustedSigner(VerificationError):
     """Cryptographically valid, but not signed by enough keys the verifier trusts (C2PA "Valid"
     is not "Trusted")."""
@@ -607,11 +729,29 @@ class RegistryError(TransportError):
         return self.message
 
 
-class KeystoreError(ArfError):
+class CredentialsError(ArfError):
+    """The secret or key needed is missing or wrong (exit 6): no passphrase, a wrong one, an
+    unknown key name. Never carries the secret itself."""
+
+    code = "credentials"
+    exit_code = 6
+
+
+class PassphraseRequired(CredentialsError):
+    """No `--passphrase-file`, no `$ARFSEC_PASSPHRASE` and no terminal to ask at: fail at once
+    (as `gpg --batch` and cosign do) instead of waiting on a prompt nobody sees."""
+
+    code = "passphrase_required"
+
+
+class WeakPassphrase(CredentialsError):
+    code = "weak_passphrase"
+
+
+class KeystoreError(CredentialsError):
     """The local keystore cannot do what was asked (the user's side, not the input's)."""
 
     code = "keystore"
-    exit_code = 2
 
 
 class KeyNotFound(KeystoreError):
@@ -622,11 +762,21 @@ class KeyNotFound(KeystoreError):
 
 
 class KeyExists(KeystoreError):
+    """A usage mistake rather than a credentials problem: choose another name (exit 2)."""
+
     code = "key_exists"
+    exit_code = 2
 
 
 class BadPassphrase(KeystoreError):
     code = "bad_passphrase"
+
+
+class TrustStoreError(ArfError):
+    """The trust store cannot be used as it is: a file others can write is not a trust anchor."""
+
+    code = "trust_store"
+    exit_code = 2
 
 
 class PolicyDenied(ArfError):

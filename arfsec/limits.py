@@ -154,6 +154,10 @@ class Limits:
     # registry rotating its root daily needs 256 only after most of a year offline.
     tuf_max_root_rotations: int = 256
 
+    # Everyday use (CLI, keystore). A passphrase file holds one line; 4 KiB is far above any
+    # passphrase and below a file given by mistake (a key, a package): refused, not truncated.
+    max_passphrase_file: int = 4 * KiB
+
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
         return replace(self, **changes)  # type: ignore[arg-type]

@@ -161,6 +161,7 @@ def pack_directory(
     mode: Mode = "lenient",
     limits: Limits = DEFAULT_LIMITS,
     store: bool = False,
+    deflate: bool = False,
 ) -> list[Problem]:
     """Pack a directory holding `arf.json` and its files; returns the document warnings.
 
@@ -168,12 +169,24 @@ def pack_directory(
     after the same checks `Package.open` applies, so a packed file always opens. With
     `store`, no entry is compressed (`arf.json` is otherwise DEFLATEd): that is a signed
     package's form (S1), so signing it writes only the envelope and never copies the file.
+
+    A directory holding `META-INF/arfsec/` (an unpacked signed package) is always packed
+    stored, so unpack, pack, verify round-trips; `deflate=True` then raises `UsageError`
+    rather than write a package whose signature cannot verify.
     """
     root = Path(directory)
     doc_path = root / DOCUMENT_ENTRY
     if not doc_path.is_file():
         raise UsageError(f"{doc_path} not found: a package directory needs {DOCUMENT_ENTRY}")
     files = dict(_walk_files(root))
+    if any(name.startswith(SECURITY_PREFIX) for name in files):
+        if deflate:
+            raise UsageError(f"{root} holds {SECURITY_PREFIX} (a signature): a signed package stores every entry, "
+                             f"so compressing would break it. Pack without --deflate, or remove {SECURITY_PREFIX} "
+                             "to pack an unsigned package")
+        store = True
+    elif store and deflate:
+        raise UsageError("give --store or --deflate, not both")
     out_path = Path(out).resolve()
     files = {k: v for k, v in files.items() if v.resolve() != out_path}
     parsed = parse_document(doc_path.read_bytes(), mode=mode, entry_names=set(files), limits=limits)

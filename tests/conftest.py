@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+import tests._hypothesis  # noqa: F401 (loads the profile named by HYPOTHESIS_PROFILE)
+
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("ARFSEC_SHARED", ROOT.parent / "shared"))
 
@@ -73,3 +75,14 @@ class CountingFile(io.RawIOBase):
         self.bytes_read += n
         self.reads += 1
         return n
+
+
+_SLOW = {line.strip() for line in (Path(__file__).parent / "slow_tests.txt").read_text().splitlines()
+         if line.strip() and not line.startswith("#")}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests listed in tests/slow_tests.txt slow (by node id, parameters aside)."""
+    for item in items:
+        if item.nodeid.split("[")[0] in _SLOW:
+            item.add_marker(pytest.mark.slow)

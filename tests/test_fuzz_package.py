@@ -16,6 +16,7 @@ from arfsec.container import ZipReader, write_package
 from arfsec.errors import ArfError
 from arfsec.package import Package
 from arfsec.validate import validate_package
+from tests._hypothesis import examples
 
 
 def _entries(path):
@@ -50,7 +51,7 @@ def _mutate(obj, picks):
     return obj
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(picks=_json_mutations())
 def test_mutated_documents_give_typed_errors_only(small_sample, tmp_path_factory, picks):
     entries = _entries(small_sample)
@@ -71,7 +72,7 @@ def test_mutated_documents_give_typed_errors_only(small_sample, tmp_path_factory
     assert loaded or not report.ok, report
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(entry=st.sampled_from(["meshes/body_low.glb", "data/body_low_weights.bin", "data/skeleton_ibm.bin"]),
        at=st.integers(0, 10**6), value=st.integers(0, 255), cut=st.booleans())
 def test_mutated_items_give_typed_errors_only(small_sample, tmp_path_factory, entry, at, value, cut):

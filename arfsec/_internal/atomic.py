@@ -36,7 +36,10 @@ def atomic_write(path: str | os.PathLike[str], *, mode: int = 0o600) -> Iterator
     # absolute(), not resolve(): a symlink at `path` is replaced, never written through.
     target = Path(path).absolute()
     directory = target.parent
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name[:64]}.", suffix=".tmp", dir=directory)
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name[:64]}.", suffix=".tmp", dir=directory)
+    except OSError as e:  # name the file asked for, not the temporary name nobody chose
+        raise OSError(e.errno, e.strerror, str(target)) from e
     tmp = Path(tmp_name)
     replaced = False
     try:

@@ -1,4 +1,4 @@
-"""Rendering shared by every command: JSON for scripts, rich for people, errors to stderr.
+"""Rendering shared by every command: JSON for scripts, rich for people (errors: `_boundary`).
 
 Kept free of numpy and the library's heavy modules so `arf --help` starts fast.
 """
@@ -6,14 +6,11 @@ Kept free of numpy and the library's heavy modules so `arf --help` starts fast.
 from __future__ import annotations
 
 import json
+import re
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import TYPE_CHECKING, Any, NoReturn
-
-import typer
-
-from arfsec.errors import ArfError, DocumentInvalid
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -44,42 +41,112 @@ out = _LazyConsole(highlight=False, soft_wrap=True, width=None if sys.stdout.isa
 err = _LazyConsole(stderr=True, highlight=False, soft_wrap=True)
 
 
-def emit_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, ensure_ascii=False, default=str) + "\n")
+_SNAKE = re.compile(r"[a-z][a-z0-9]*(?:_[a-z0-9]+)+")
+# Members whose keys are data (the document's own members, a policy's facts, a schema),
+# passed through as they are.
+_VERBATIM = frozenset({"metadata", "policy", "schema", "license", "document"})
 
 
-def fail(e: ArfError, as_json: bool) -> NoReturn:
-    """Report an error the way the command's output mode asks, then exit with its code."""
-    if as_json:
-        emit_json({"ok": False, **e.to_dict()})
-    else:
-        err.print(f"[bold red]error:[/] {e.diagnostics()}", markup=True)
-        if isinstance(e, DocumentInvalid):
-            for p in e.problems[1:]:
-                err.print(f"  [red]-[/] {p}", markup=True)
-    raise typer.Exit(e.exit_code)
+def camel_keys(obj: Any, *, verbatim: frozenset[str] = _VERBATIM) -> Any:
+    """Every `snake_case` key as `camelCase` (the document's own style), one style for every command."""
+    if isinstance(obj, dict):
+        out = {}
+        for k, v in obj.items():
+            key = k
+            if isinstance(k, str) and _SNAKE.fullmatch(k):
+                head, *rest = k.split("_")
+                key = head + "".join(part[:1].upper() + part[1:] for part in rest)
+            out[key] = v if k in verbatim else camel_keys(v, verbatim=verbatim)
+        return out
+    if isinstance(obj, list | tuple):
+        return [camel_keys(v, verbatim=verbatim) for v in obj]
+    return obj
 
 
-@contextmanager
-def errors_handled(as_json: bool) -> Iterator[None]:
+def emit_json(obj: Any, *, camel: bool = True) -> None:
+    """One JSON value on stdout. `camel=False` for documents whose keys are data (units, schema)."""
+    value = camel_keys(obj) if camel else obj
+    sys.stdout.write(json.dumps(value, indent=2, ensure_ascii=False, default=str) + "\n")
+
+
+def bytes_read() -> int | None:
+    """Bytes this process has read so far (Linux `/proc/self/io` rchar), or None elsewhere.
+
+    Progress is measured, not guessed: every reader in arfsec reads with `read`/`readinto`, so
+    the count grows with the work whatever command runs, without a callback in the library.
+    """
     try:
-        yield
-    except ArfError as e:
-        fail(e, as_json)
+        with open("/proc/self/io", "rb") as f:
+            for line in f:
+                if line.startswith(b"rchar:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        return None
+    return None
 
 
 @contextmanager
-def progress(label: str, enabled: bool = True) -> Iterator[Any]:
-    """A spinner with the current step on stderr; silent when not a terminal or with --json."""
+def progress(label: str, enabled: bool = True, *, total: int | None = None) -> Iterator[Any]:
+    """Progress on stderr, only at a terminal and never with --json.
+
+    With `total` (the bytes the command will read: the package, the model, the directory),
+    a bar with bytes done, rate and time left, fed by `bytes_read()`; without it, a spinner
+    with the current step. Yields a function that sets the step's description.
+    """
     if not enabled or not err.is_terminal:
         yield lambda _msg: None
         return
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+    import threading
 
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
-                  console=err.console, transient=True) as p:
-        task = p.add_task(label)
-        yield lambda msg: p.update(task, description=f"{label}: {msg}")
+    from rich.progress import (
+        BarColumn,
+        DownloadColumn,
+        Progress,
+        SpinnerColumn,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+        TransferSpeedColumn,
+    )
+
+    start = bytes_read()
+    if total is None or start is None or total <= 0:
+        with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
+                      console=err.console, transient=True) as p:
+            task = p.add_task(label)
+            yield lambda msg: p.update(task, description=f"{label}: {msg}")
+        return
+    done = threading.Event()
+    with Progress(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
+                  TimeRemainingColumn(), console=err.console, transient=True) as p:
+        task = p.add_task(label, total=total)
+
+        def poll() -> None:
+            while not done.wait(0.1):
+                now = bytes_read()
+                if now is not None:
+                    p.update(task, completed=min(total, now - start))
+
+        watcher = threading.Thread(target=poll, name="arf-progress", daemon=True)
+        watcher.start()
+        try:
+            yield lambda msg: p.update(task, description=f"{label}: {msg}")
+        finally:
+            done.set()
+            watcher.join()
+
+
+def size_of(path: Any) -> int | None:
+    """Bytes in a file, or in every file under a directory; None when unknown (a URL)."""
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        if p.is_dir():
+            return sum(f.stat().st_size for f in p.rglob("*") if f.is_file() and not f.is_symlink())
+        return p.stat().st_size
+    except (OSError, ValueError):
+        return None
 
 
 def human_size(n: int) -> str:

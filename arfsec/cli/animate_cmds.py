@@ -8,37 +8,46 @@ from typing import Any
 
 import typer
 
-from arfsec.cli._output import emit_json, err, errors_handled, out, progress
+from arfsec.cli._output import emit_json, out, progress, size_of
+from arfsec.cli._paths import input_dir, input_file, output_dir, output_file
+from arfsec.errors import UsageError
 
 
 def animate(
-    package: Path = typer.Argument(..., help="Avatar package."),
+    package: Path = typer.Argument(..., callback=input_file, help="Avatar package."),
     stream: str = typer.Argument(..., help="The name of a track stored in the package, or an .aau file given by a "
                                  "path holding a '/' (./smile.aau): a bare name is never read as a file."),
-    output: Path = typer.Option(..., "-o", "--output", help="Frames to write: .npz (positions) or .glb."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file,
+                                help="Frames to write: .npz (positions) or .glb."),
     asset: str | None = typer.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
     lod: str | None = typer.Option(None, "--lod", help="LOD name or position (default: the first)."),
     mesh: str | None = typer.Option(None, "--mesh", help="Mesh name (default: the first skinned mesh)."),
     sequence: str | None = typer.Option(None, "--sequence", help="Play only this named sequence of the track."),
-    preview: Path | None = typer.Option(None, "--preview", help="Directory for PNG renders of chosen frames."),
+    preview: Path | None = typer.Option(None, "--preview", callback=output_dir,
+                                        help="Directory for PNG renders of chosen frames."),
     preview_frames: int = typer.Option(4, "--preview-frames", min=1, max=64, help="How many frames to render."),
     view: list[str] = typer.Option(["front"], "--view", help="Preview camera: front, side or three-quarter "
                                    "(repeat for several; framed to the mesh bounds)."),
     lenient: bool = typer.Option(False, "--lenient", help="Warn about out-of-range indices instead of refusing."),
     key: str | None = typer.Option(None, "--key", help="Your keystore X25519 key, to open protected items."),
-    grant: Path | None = typer.Option(None, "--grant", help="A grant file holding content keys."),
-    passphrase_file: Path | None = typer.Option(None, "--passphrase-file", help="Passphrase of --key or --grant "
+    grant: Path | None = typer.Option(None, "--grant", callback=input_file, help="A grant file holding content keys."),
+    passphrase_file: Path | None = typer.Option(None, "--passphrase-file", callback=input_file,
+                                                help="Passphrase of --key or --grant "
                                                 "(else $ARFSEC_PASSPHRASE, else a prompt)."),
-    claims: Path | None = typer.Option(None, "--claims", help="Requester claims (JSON): the policy decides first."),
+    claims: Path | None = typer.Option(None, "--claims", callback=input_file,
+                                       help="Requester claims (JSON: subject, roles, verified_age, licenses, "
+                                            "intended_use; docs/formats.md): the policy decides first."),
     access: str = typer.Option("private", "--access", help="With --claims: public, private or gated."),
     owner: str | None = typer.Option(None, "--owner", help="With --claims: the subject owning the avatar."),
     allow: list[str] = typer.Option([], "--allow", help="With --claims: a subject on the allow list."),
-    policy: Path | None = typer.Option(None, "--policy", help="With --claims: a policy file (default: arfsec's)."),
+    policy: Path | None = typer.Option(None, "--policy", callback=input_file,
+                                       help="With --claims: a policy file (default: arfsec's)."),
     trust: list[str] = typer.Option([], "--trust", help="Animate only a package signed by this key (keystore name, "
                                     "a path holding a '/', or a key URI); every entry read is checked against the "
                                     "signed manifest. Repeatable."),
     trust_files: list[Path] = typer.Option([], "--trust-file", help="As --trust, a public key file. Repeatable."),
-    trust_store: Path | None = typer.Option(None, "--trust-store", help="As --trust, every key in this directory."),
+    trust_store: Path | None = typer.Option(None, "--trust-store", callback=input_dir,
+                                            help="As --trust, every key in this directory."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable summary on stdout."),
 ) -> None:
     """Decode the stream, deform the mesh frame by frame, write the frames and a summary.
@@ -53,9 +62,8 @@ def animate(
     from arfsec.playback import AnimateRequest, run_animation
 
     if output.suffix.lower() not in (".npz", ".glb"):
-        err.print("[bold red]error:[/] --output must end in .npz or .glb")
-        raise typer.Exit(2)
-    with errors_handled(as_json), progress("animating", not as_json):
+        raise UsageError(f"--output {output} must end in .npz or .glb")
+    with progress("animating", not as_json, total=size_of(package)):
         from arfsec.cli.package_cmds import _trust
 
         trust_policy = _trust(trust, trust_files, trust_store)
@@ -85,8 +93,7 @@ def animate(
 
 def _deferred_ring(key: str, passphrase_file: Path | None) -> Any:
     """The key ring as a function of the document, so it is built from the verified one."""
-    from arfsec.cli.protect_cmds import _passphrase
-    from arfsec.errors import UsageError
+    from arfsec.cli._secrets import unlock
     from arfsec.security.contentkeys import KeyRing
     from arfsec.security.keystore import Keystore
 
@@ -94,7 +101,7 @@ def _deferred_ring(key: str, passphrase_file: Path | None) -> Any:
     info = store.info(key)  # KeyNotFound before asking for a passphrase
     if info.type != "x25519":
         raise UsageError(f"--key {key} is a {info.type} key; wrapped content keys open with an X25519 key")
-    private = store.private_key(key, _passphrase(passphrase_file))
+    private = unlock(f"key {key!r}", passphrase_file, lambda secret: store.private_key(key, secret))
     return lambda document: KeyRing.from_document(document, private)
 
 

@@ -6,14 +6,16 @@ from pathlib import Path
 
 import typer
 
-from arfsec.cli._output import emit_json, err, errors_handled, human_size, out, progress
+from arfsec.cli._output import emit_json, err, human_size, out, progress, size_of
+from arfsec.cli._paths import input_file, output_file
+from arfsec.errors import UsageError
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
 
 
 def import_(
-    model: Path = typer.Argument(..., help="glTF 2.0 model: .gltf, .glb or .vrm."),
-    output: Path = typer.Option(..., "-o", "--output", help="Package to write (.arf)."),
+    model: Path = typer.Argument(..., callback=input_file, help="glTF 2.0 model: .gltf, .glb or .vrm."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
     name: str | None = typer.Option(None, "--name", help="Avatar name (default: VRM meta, else the file name)."),
     age: float = typer.Option(-1, "--age", help="metadata.age; -1 means unknown (reported as a warning)."),
     gender: str = typer.Option("unspecified", "--gender", help="metadata.gender."),
@@ -25,22 +27,16 @@ def import_(
     VRM meta and licence, animations as stored tracks. Deterministic: same file, same bytes."""
     from arfsec.exchange import ImportOptions, import_file
 
-    if not model.is_file():
-        err.print(f"[bold red]error:[/] {model} does not exist")
-        raise typer.Exit(2)
     if age != -1 and age < 0:
-        err.print("[bold red]error:[/] --age must be -1 (unknown) or a non-negative number")
-        raise typer.Exit(2)
+        raise UsageError("--age must be -1 (unknown) or a non-negative number")
     if model.suffix.lower() == ".vrma":
-        err.print(f"[bold red]error:[/] {model} is a VRM Animation (.vrma): it holds motion for a humanoid, not an "
-                  f"avatar. Add it to a VRM-based package as a track: arf tracks import {model} --avatar PACKAGE")
-        raise typer.Exit(2)
+        raise UsageError(f"{model} is a VRM Animation (.vrma): it holds motion for a humanoid, not an avatar. Add it "
+                         f"to a VRM-based package as a track: arf tracks import {model} --avatar PACKAGE")
     if not (rate >= 0 and rate < float("inf")):
-        err.print("[bold red]error:[/] --rate must be a number of frames per second (0: key times only)")
-        raise typer.Exit(2)
+        raise UsageError("--rate must be a number of frames per second (0: key times only)")
     options = ImportOptions(name=name, age=int(age) if float(age).is_integer() else age, gender=gender,
                             rate=rate or None)
-    with errors_handled(as_json), progress("importing", not as_json):
+    with progress("importing", not as_json, total=size_of(model)):
         result = import_file(model, output, options=options)
     size = output.stat().st_size
     if as_json:
@@ -59,9 +55,9 @@ def import_(
 
 
 def export(
-    package: Path = typer.Argument(..., help="ARF package to export."),
-    output: Path = typer.Option(..., "-o", "--output", help="glTF binary to write (.glb), or with "
-                                "--profile libarf a package (.arfz)."),
+    package: Path = typer.Argument(..., callback=input_file, help="ARF package to export."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="glTF binary to write (.glb), or "
+                                "with --profile libarf a package (.arfz)."),
     asset: str | None = typer.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
     lod: str | None = typer.Option(None, "--lod", help="LOD name or position (default: the first)."),
     profile: str = typer.Option("gltf", "--profile", help="gltf (a .glb), or libarf: a package libarf reads "
@@ -78,24 +74,18 @@ def export(
     tracks as animations, or (--profile libarf) as a package libarf reads."""
     from arfsec.exchange import export_file
 
-    if not package.is_file():
-        err.print(f"[bold red]error:[/] {package} does not exist")
-        raise typer.Exit(2)
-
     def pick(value: str | None) -> str | int | None:
         return int(value) if value is not None and value.isdigit() else value
 
     if profile not in ("gltf", "libarf"):
-        err.print(f"[bold red]error:[/] --profile must be gltf or libarf, not {profile!r}")
-        raise typer.Exit(2)
+        raise UsageError(f"--profile must be gltf or libarf, not {profile!r}")
     if profile == "libarf":
         _export_libarf(package, output, pick(asset), pick(lod), track, as_json)
         return
     if track is not None:
-        err.print("[bold red]error:[/] --track goes with --profile libarf")
-        raise typer.Exit(2)
+        raise UsageError("--track goes with --profile libarf")
 
-    with errors_handled(as_json), progress("exporting", not as_json):
+    with progress("exporting", not as_json):
         result = export_file(package, output, asset=pick(asset), lod=pick(lod))
     if as_json:
         emit_json({"ok": True, "input": str(package), "output": str(output), **result.summary()})
@@ -111,7 +101,7 @@ def _export_libarf(package: Path, output: Path, asset: str | int | None, lod: st
                    track: str | None, as_json: bool) -> None:
     from arfsec import export_libarf
 
-    with errors_handled(as_json), progress("exporting for libarf", not as_json):
+    with progress("exporting for libarf", not as_json):
         result = export_libarf(package, output, asset=asset, lod=lod, track=track)
     if as_json:
         emit_json({"ok": True, "input": str(package), **result.summary()})

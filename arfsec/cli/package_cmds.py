@@ -10,7 +10,8 @@ from typing import Any
 
 import typer
 
-from arfsec.cli._output import emit_json, err, errors_handled, human_size, out, progress
+from arfsec.cli._output import emit_json, err, human_size, out, progress, size_of
+from arfsec.cli._paths import input_dir, input_file, input_file_or_url, output_dir, output_file
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
 TRUST_OPT = typer.Option([], "--trust", help="Use the package only through verification against this key "
@@ -174,12 +175,13 @@ def _source(arg: str) -> Iterator[Any]:
         yield Path(arg)
 
 
-def inspect(path: str = typer.Argument(..., help="Package to inspect: a path or an http(s) URL."),
+def inspect(path: str = typer.Argument(..., callback=input_file_or_url,
+                                       help="Package to inspect: a path or an http(s) URL."),
             as_json: bool = JSON_OPT) -> None:
     """Show assets, LODs, components, sizes, protection and warnings (reads only the index)."""
     from arfsec.package import Package
 
-    with errors_handled(as_json), _source(path) as source, Package.open(source) as pkg:
+    with _source(path) as source, Package.open(source) as pkg:
         s = _summary(pkg)
     if as_json:
         emit_json({"ok": True, "path": path, **s})
@@ -188,7 +190,7 @@ def inspect(path: str = typer.Argument(..., help="Package to inspect: a path or 
 
 
 def validate(
-    path: Path = typer.Argument(..., help="Package to validate."),
+    path: Path = typer.Argument(..., callback=input_file, help="Package to validate."),
     strict: bool = typer.Option(False, "--strict", help="Refuse every deviation from the canonical form."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -198,10 +200,7 @@ def validate(
     """
     from arfsec.validate import validate_package
 
-    if not path.exists():
-        err.print(f"[bold red]error:[/] {path} does not exist")
-        raise typer.Exit(2)
-    with errors_handled(as_json), progress("validating", not as_json):
+    with progress("validating", not as_json):
         report = validate_package(path, mode="strict" if strict else "lenient")
     if as_json:
         emit_json({"ok": report.ok, **report.to_dict()})
@@ -219,30 +218,40 @@ def validate(
 
 
 def pack(
-    directory: Path = typer.Argument(..., help="Directory holding arf.json and its files."),
-    output: Path = typer.Option(..., "-o", "--output", help="Package to write (.arf)."),
+    directory: Path = typer.Argument(..., callback=input_dir, help="Directory holding arf.json and its files."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
     strict: bool = typer.Option(False, "--strict", help="Validate the document strictly."),
     store: bool = typer.Option(False, "--store", help="Store every entry uncompressed, arf.json included: the "
                                "form a signed package has, so `arf sign` adds its signature in place."),
+    deflate: bool = typer.Option(False, "--deflate", help="Compress arf.json (the default for an unsigned "
+                                 "directory); refused when the directory holds META-INF/arfsec/ (a signature)."),
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Pack a directory into a canonical, deterministic package (written atomically)."""
+    """Pack a directory into a canonical, deterministic package (written atomically).
+
+    A directory holding META-INF/arfsec/ (an unpacked signed package) is packed with every
+    entry stored, so its signature still verifies.
+    """
     from arfsec.package import pack_directory
 
-    with errors_handled(as_json), progress("packing", not as_json):
-        warnings = pack_directory(directory, output, mode="strict" if strict else "lenient", store=store)
+    signed = (directory / "META-INF" / "arfsec").is_dir()
+    with progress("packing", not as_json, total=size_of(directory)):
+        warnings = pack_directory(directory, output, mode="strict" if strict else "lenient", store=store,
+                                  deflate=deflate)
     size = output.stat().st_size
     if as_json:
-        emit_json({"ok": True, "output": str(output), "size": size, "warnings": [w.to_dict() for w in warnings]})
+        emit_json({"ok": True, "output": str(output), "size": size, "stored": store or signed,
+                   "keptSignature": signed, "warnings": [w.to_dict() for w in warnings]})
     else:
         for w in warnings:
             err.print(f"[yellow]warning:[/] {w}")
-        out.print(f"wrote {output} ({human_size(size)})")
+        note = " with every entry stored, keeping its signature (META-INF/arfsec/)" if signed else ""
+        out.print(f"wrote {output} ({human_size(size)}){note}")
 
 
 def unpack(
-    path: Path = typer.Argument(..., help="Package to extract."),
-    output: Path = typer.Option(..., "-o", "--output", help="Directory to extract into."),
+    path: Path = typer.Argument(..., callback=input_file, help="Package to extract."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_dir, help="Directory to extract into."),
     trust: list[str] = TRUST_OPT,
     trust_files: list[Path] = TRUST_FILE_OPT,
     trust_store: Path | None = TRUST_STORE_OPT,
@@ -254,16 +263,15 @@ def unpack(
     matched the signed manifest (a mismatch removes everything written)."""
     from arfsec.container import ZipReader, safe_extract
 
-    with errors_handled(as_json):
-        policy = _trust(trust, trust_files, trust_store)
-        if policy is not None:
-            from arfsec.security.verified import VerifiedPackage
+    policy = _trust(trust, trust_files, trust_store)
+    if policy is not None:
+        from arfsec.security.verified import VerifiedPackage
 
-            with VerifiedPackage.open(path, policy=policy) as vp, progress("extracting", not as_json):
-                written = safe_extract(vp.reader, output)
-        else:
-            with ZipReader(path) as reader, progress("extracting", not as_json):
-                written = safe_extract(reader, output)
+        with VerifiedPackage.open(path, policy=policy) as vp, progress("extracting", not as_json):
+            written = safe_extract(vp.reader, output)
+    else:
+        with ZipReader(path) as reader, progress("extracting", not as_json):
+            written = safe_extract(reader, output)
     if as_json:
         emit_json({"ok": True, "output": str(output), "files": [str(p) for p in written]})
     else:
@@ -271,11 +279,13 @@ def unpack(
 
 
 def cat(
-    path: str = typer.Argument(..., help="Package: a path or an http(s) URL."),
+    path: str = typer.Argument(..., callback=input_file_or_url, help="Package: a path or an http(s) URL."),
     entry: str = typer.Argument(..., help="Entry name, e.g. arf.json or meshes/body.glb."),
     trust: list[str] = TRUST_OPT,
     trust_files: list[Path] = TRUST_FILE_OPT,
     trust_store: Path | None = TRUST_STORE_OPT,
+    as_json: bool = typer.Option(False, "--json", help="One JSON object: size, sha256 and the bytes (as text "
+                                 "when they are UTF-8, else base64)."),
 ) -> None:
     """Write one entry's bytes to stdout, reading nothing else of the package.
 
@@ -283,7 +293,7 @@ def cat(
     the entry is written only once its bytes matched the signed manifest."""
     from arfsec.container import ZipReader
 
-    with errors_handled(False), _source(path) as source:
+    with _source(path) as source:
         policy = _trust(trust, trust_files, trust_store)
         if policy is not None:
             from arfsec.security.verified import VerifiedPackage
@@ -293,22 +303,38 @@ def cat(
         else:
             opened = reader = ZipReader(source)
         with opened, reader.open(entry) as f:
+            if as_json:
+                _emit_entry(path, entry, f.read())
+                return
             stdout = sys.stdout.buffer
             while chunk := f.read(1 << 20):
                 stdout.write(chunk)
             stdout.flush()
 
 
+def _emit_entry(path: str, entry: str, data: bytes) -> None:
+    import base64
+    import hashlib
+
+    row: dict[str, Any] = {"ok": True, "path": path, "entry": entry, "size": len(data),
+                           "sha256": hashlib.sha256(data).hexdigest()}
+    try:
+        row["text"] = data.decode("utf-8")
+    except UnicodeDecodeError:
+        row["base64"] = base64.b64encode(data).decode("ascii")
+    emit_json(row)
+
+
 def recover(
-    path: Path = typer.Argument(..., help="Package whose in-place write (signing) was interrupted."),
+    path: Path = typer.Argument(..., callback=input_file,
+                                help="Package whose in-place write (signing) was interrupted."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Restore the last complete state of a package from the rollback journal an interrupted
     in-place signing left next to it (a no-op when there is none)."""
     from arfsec.container import recover as recover_package
 
-    with errors_handled(as_json):
-        result = recover_package(path)
+    result = recover_package(path)
     if as_json:
         emit_json({"ok": True, **result.to_dict()})
     elif result.action == "rolled_back":
@@ -319,11 +345,12 @@ def recover(
         out.print(f"{path}: nothing to recover")
 
 
-def schema() -> None:
-    """Print the JSON Schema of the canonical ARF document."""
+def schema(as_json: bool = typer.Option(False, "--json", help="Wrap the schema: {\"ok\": true, \"schema\": ...}.")
+           ) -> None:
+    """Print the JSON Schema of the canonical ARF document (it is JSON already; --json wraps it)."""
     from arfsec.model import document_json_schema
 
-    emit_json(document_json_schema())
+    emit_json({"ok": True, "schema": document_json_schema()} if as_json else document_json_schema(), camel=as_json)
 
 
 def register(app: typer.Typer) -> None:

@@ -6,18 +6,24 @@ from pathlib import Path
 
 import typer
 
-from arfsec.cli._output import emit_json, err, errors_handled, out
+from arfsec.cli._output import emit_json, err, out
+from arfsec.cli._paths import input_file
 
 policy_app = typer.Typer(help="Evaluate access policies (deny by default).", no_args_is_help=True)
 
 
 @policy_app.command("check")
 def check(
-    package: Path = typer.Argument(..., help="Avatar package (its metadata and licence are the avatar facts)."),
-    claims: Path = typer.Option(..., "--claims", help="JSON file with the requester's claims."),
+    package: Path = typer.Argument(..., callback=input_file,
+                                   help="Avatar package (its metadata and licence are the avatar facts)."),
+    claims: Path = typer.Option(..., "--claims", callback=input_file,
+                                help='JSON file with the requester\'s claims, e.g. {"subject": "bob", "verified_age": '
+                                     '30, "intended_use": ["personal"]}; members: subject, roles, verified_age, '
+                                     'licenses, intended_use (docs/formats.md).'),
     action: str = typer.Option(..., "--action",
                                help="read-metadata, download, get-key, animate, redistribute, modify."),
-    policy: Path | None = typer.Option(None, "--policy", help="Policy file (.json or .toml); default: arfsec's."),
+    policy: Path | None = typer.Option(None, "--policy", callback=input_file,
+                                       help="Policy file (.json or .toml); default: arfsec's."),
     access: str = typer.Option("private", "--access", help="How the package is published: public, private, gated."),
     owner: str | None = typer.Option(None, "--owner", help="Subject that owns the avatar."),
     allow: list[str] = typer.Option([], "--allow", help="Subject on the allow list (repeatable)."),
@@ -28,15 +34,14 @@ def check(
     from arfsec.package import Package
     from arfsec.policy import ACTIONS, decide, load_request
 
-    with errors_handled(as_json):
-        if action not in ACTIONS:
-            raise UsageError(f"unknown action {action!r}; known: {', '.join(ACTIONS)}")
-        rules, settings, req = load_request(claims, access, owner, allow, policy)
-        with Package.open(package) as pkg:
-            metadata = pkg.document.metadata
-        decision = decide(rules, metadata, settings, req, action)
+    if action not in ACTIONS:
+        raise UsageError(f"unknown action {action!r}; known: {', '.join(ACTIONS)}")
+    rules, settings, req = load_request(claims, access, owner, allow, policy)
+    with Package.open(package) as pkg:
+        metadata = pkg.document.metadata
+    decision = decide(rules, metadata, settings, req, action)
     if as_json:
-        emit_json({"ok": True, "policy": rules.name, **decision.to_dict()})
+        emit_json({"ok": decision.allowed, "policy": rules.name, **decision.to_dict()})
     else:
         verdict = "[green]allowed[/]" if decision.allowed else "[red]denied[/]"
         out.print(f"{action}: {verdict} by rule [bold]{decision.rule}[/] ({rules.name})")
@@ -47,11 +52,16 @@ def check(
 
 
 @policy_app.command("show-default")
-def show_default() -> None:
-    """Print arfsec's default policy (TOML)."""
+def show_default(as_json: bool = typer.Option(False, "--json", help="The policy as a JSON object.")) -> None:
+    """Print arfsec's default policy (TOML; the format is in docs/policy.md)."""
+    import tomllib
     from importlib import resources
 
-    typer.echo(resources.files("arfsec.policy").joinpath("default.toml").read_text(), nl=False)
+    text = resources.files("arfsec.policy").joinpath("default.toml").read_text()
+    if as_json:
+        emit_json({"ok": True, "policy": tomllib.loads(text)})
+    else:
+        typer.echo(text, nl=False)
 
 
 def register(app: typer.Typer) -> None:

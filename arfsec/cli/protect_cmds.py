@@ -20,7 +20,9 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from arfsec.cli._output import emit_json, err, errors_handled, out, progress
+from arfsec.cli._output import emit_json, err, out, progress, size_of
+from arfsec.cli._paths import input_file, output_file
+from arfsec.cli._secrets import new_passphrase, unlock
 from arfsec.errors import UsageError
 
 if TYPE_CHECKING:
@@ -30,7 +32,7 @@ if TYPE_CHECKING:
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
 PASSPHRASE_OPT = typer.Option(
-    None, "--passphrase-file",
+    None, "--passphrase-file", callback=input_file,
     help="Read the passphrase (of --key, or of the grant file) from this file "
          "(else $ARFSEC_PASSPHRASE, else a prompt).",
 )
@@ -44,17 +46,6 @@ def _say(message: str) -> None:
 
 def _warn(message: str) -> None:
     err.print(message, emoji=False)
-
-
-def _passphrase(file: Path | None, *, prompt: str = "Passphrase", confirm: bool = False) -> bytes:
-    from arfsec.security.keystore import passphrase_from_sources
-
-    value = passphrase_from_sources(file)
-    if value is None:
-        value = typer.prompt(prompt, hide_input=True, confirmation_prompt=confirm, err=True).encode("utf-8")
-        if not value:
-            raise UsageError("empty passphrase: keys are always encrypted at rest")
-    return value
 
 
 def _recipient(value: str) -> PublicKey:
@@ -79,18 +70,16 @@ def _keys_held(path: Path, key: str | None, grant: Path | None,
 
     if (key is None) == (grant is None):
         raise UsageError("give exactly one of --key NAME (your X25519 key) or --grant FILE")
-    if not path.exists():
-        raise UsageError(f"{path} does not exist")
     with Package.open(path) as pkg:
         document = pkg.document
     if grant is not None:
-        return read_grant(grant, _passphrase(passphrase_file, prompt="Grant passphrase")), document
+        return unlock(f"grant {str(grant)!r}", passphrase_file, lambda secret: read_grant(grant, secret)), document
     assert key is not None
     store = Keystore()
     info = store.info(key)  # KeyNotFound before asking for a passphrase
     if info.type != "x25519":
         raise UsageError(f"--key {key} is a {info.type} key; wrapped content keys open with an X25519 key")
-    private = store.private_key(key, _passphrase(passphrase_file))
+    private = unlock(f"key {key!r}", passphrase_file, lambda secret: store.private_key(key, secret))
     return KeyRing.from_document(document, private), document
 
 
@@ -98,7 +87,7 @@ def _keys_held(path: Path, key: str | None, grant: Path | None,
 
 
 def protect(
-    path: Path = typer.Argument(..., help="Package to protect."),
+    path: Path = typer.Argument(..., callback=input_file, help="Package to protect."),
     items: str = typer.Option(..., "--items", help="What to encrypt: data ids (12), uri globs (meshes/*.glb), "
                               "components (mesh:0, skin:0, skeleton:0, blendshapeSet:0, landmarkSet:0, "
                               "textureSet:0) or a LOD (lod:high_quality = its items no other LOD uses); "
@@ -110,8 +99,10 @@ def protect(
     group: bool = typer.Option(False, "--group", help="One content key for all selected items (default: one each)."),
     seg_size: int = typer.Option(65536, "--segment-size", help="Plaintext bytes per encrypted record "
                                  "(4096 .. 16777216)."),
-    output: Path | None = typer.Option(None, "-o", "--output", help="Write here (default: re-write PKG in place)."),
-    grant_out: Path | None = typer.Option(None, "--grant-out", help="Also keep the content keys in this encrypted "
+    output: Path | None = typer.Option(None, "-o", "--output", callback=output_file,
+                                       help="Write here (default: re-write PKG in place)."),
+    grant_out: Path | None = typer.Option(None, "--grant-out", callback=output_file,
+                                          help="Also keep the content keys in this encrypted "
                                           "grant file (to deposit with the key service later)."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -120,25 +111,22 @@ def protect(
     from arfsec.security.contentkeys import write_grant
     from arfsec.security.package_protect import protect_package
 
-    with errors_handled(as_json):
-        if not path.exists():
-            raise UsageError(f"{path} does not exist")
-        if not recipient and grant_out is None:
-            raise UsageError("give at least one --recipient (X25519 key) or --grant-out FILE: the content keys "
-                             "would otherwise exist nowhere and nobody could ever decrypt")
-        if grant_out is not None and grant_out.exists():
-            raise UsageError(f"{grant_out} exists; choose another name (a grant is never overwritten)")
-        keys = [_recipient(r) for r in recipient]
-        grant_pass = _passphrase(passphrase_file, prompt="Grant passphrase", confirm=True) if grant_out else None
-        with progress("protecting", not as_json):
-            result = protect_package(path, output, items, recipients=keys, key_uri=key_uri, group=group,
-                                     seg_size=seg_size)
-        try:
-            if grant_out is not None:
-                assert grant_pass is not None
-                write_grant(grant_out, result.keys, passphrase=grant_pass, avatar_id=result.avatar_id)
-        finally:
-            result.keys.wipe()
+    if not recipient and grant_out is None:
+        raise UsageError("give at least one --recipient (X25519 key) or --grant-out FILE: the content keys "
+                         "would otherwise exist nowhere and nobody could ever decrypt")
+    if grant_out is not None and grant_out.exists():
+        raise UsageError(f"{grant_out} exists; choose another name (a grant is never overwritten)")
+    keys = [_recipient(r) for r in recipient]
+    grant_pass = new_passphrase(f"grant {str(grant_out)!r}", passphrase_file) if grant_out else None
+    with progress("protecting", not as_json, total=size_of(path)):
+        result = protect_package(path, output, items, recipients=keys, key_uri=key_uri, group=group,
+                                 seg_size=seg_size)
+    try:
+        if grant_out is not None:
+            assert grant_pass is not None
+            write_grant(grant_out, result.keys, passphrase=grant_pass, avatar_id=result.avatar_id)
+    finally:
+        result.keys.wipe()
     if as_json:
         emit_json({"ok": True, **result.to_dict(), "grant": str(grant_out) if grant_out else None})
         return
@@ -162,10 +150,11 @@ def protect(
 
 
 def unprotect(
-    path: Path = typer.Argument(..., help="Protected package."),
+    path: Path = typer.Argument(..., callback=input_file, help="Protected package."),
     key: str | None = typer.Option(None, "--key", help="Your keystore X25519 key (unwraps wrappedKeys)."),
-    grant: Path | None = typer.Option(None, "--grant", help="A grant file holding the content keys."),
-    output: Path = typer.Option(..., "-o", "--output", help="Clear package to write."),
+    grant: Path | None = typer.Option(None, "--grant", callback=input_file,
+                                      help="A grant file holding the content keys."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Clear package to write."),
     partial: bool = typer.Option(False, "--partial", help="Leave items whose key you do not hold protected "
                                  "(default: refuse)."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
@@ -174,13 +163,12 @@ def unprotect(
     """Decrypt protected items with the keys you hold and write a clear package."""
     from arfsec.security.package_protect import unprotect_package
 
-    with errors_handled(as_json):
-        ring, _doc = _keys_held(path, key, grant, passphrase_file)
-        try:
-            with progress("unprotecting", not as_json):
-                result = unprotect_package(path, output, ring, partial=partial)
-        finally:
-            ring.wipe()
+    ring, _doc = _keys_held(path, key, grant, passphrase_file)
+    try:
+        with progress("unprotecting", not as_json, total=size_of(path)):
+            result = unprotect_package(path, output, ring, partial=partial)
+    finally:
+        ring.wipe()
     if as_json:
         emit_json({"ok": True, **result.to_dict()})
         return
@@ -196,11 +184,12 @@ def unprotect(
 
 @grant_app.command("export")
 def grant_export(
-    path: Path = typer.Argument(..., help="Protected package whose wrapped keys name your key."),
+    path: Path = typer.Argument(..., callback=input_file, help="Protected package whose wrapped keys name your key."),
     key: str = typer.Option(..., "--key", help="Your keystore X25519 key."),
-    output: Path = typer.Option(..., "-o", "--output", help="Grant file to write (mode 0600)."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Grant file to write (mode 0600)."),
     grant_passphrase_file: Path | None = typer.Option(
-        None, "--grant-passphrase-file", help="Passphrase for the new grant (else $ARFSEC_PASSPHRASE, else a prompt)."),
+        None, "--grant-passphrase-file", callback=input_file,
+        help="Passphrase for the new grant (else $ARFSEC_PASSPHRASE, else a prompt)."),
     force: bool = typer.Option(False, "--force", help="Replace an existing grant file."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -208,22 +197,21 @@ def grant_export(
     """Unwrap the package's content keys for your key into an encrypted grant file."""
     from arfsec.security.contentkeys import NotLicensed, write_grant
 
-    with errors_handled(as_json):
-        if output.exists() and not force:
-            raise UsageError(f"{output} exists; pass --force to replace it")
-        ring, doc = _keys_held(path, key, None, passphrase_file)
-        try:
-            configs = doc.structure.protectionConfigurations or []
-            if not configs:
-                raise UsageError(f"{path} has no protected items")
-            if not len(ring):
-                raise NotLicensed(f"{path} wraps no content key to your key {key!r}", kid=configs[0].kid)
-            avatar_id = doc.metadata.id
-            info = write_grant(output, ring, passphrase=_passphrase(grant_passphrase_file, prompt="Grant passphrase",
-                                                                    confirm=True),
-                               avatar_id=avatar_id if isinstance(avatar_id, str) else None, overwrite=force)
-        finally:
-            ring.wipe()
+    if output.exists() and not force:
+        raise UsageError(f"{output} exists; pass --force to replace it")
+    ring, doc = _keys_held(path, key, None, passphrase_file)
+    try:
+        configs = doc.structure.protectionConfigurations or []
+        if not configs:
+            raise UsageError(f"{path} has no protected items")
+        if not len(ring):
+            raise NotLicensed(f"{path} wraps no content key to your key {key!r}", kid=configs[0].kid)
+        avatar_id = doc.metadata.id
+        info = write_grant(output, ring, passphrase=new_passphrase(f"grant {str(output)!r}", grant_passphrase_file,
+                                                             option="--grant-passphrase-file"),
+                           avatar_id=avatar_id if isinstance(avatar_id, str) else None, overwrite=force)
+    finally:
+        ring.wipe()
     if as_json:
         emit_json({"ok": True, **info.to_dict()})
     else:
@@ -232,14 +220,13 @@ def grant_export(
 
 @grant_app.command("show")
 def grant_show(
-    grant: Path = typer.Argument(..., help="Grant file."),
+    grant: Path = typer.Argument(..., callback=input_file, help="Grant file."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """List a grant's avatar and kids (no passphrase: the keys stay encrypted)."""
     from arfsec.security.contentkeys import grant_info
 
-    with errors_handled(as_json):
-        info = grant_info(grant)
+    info = grant_info(grant)
     if as_json:
         emit_json({"ok": True, **info.to_dict()})
         return

@@ -6,11 +6,12 @@ from pathlib import Path
 
 import typer
 
-from arfsec.cli._output import emit_json, errors_handled, human_size, out, progress
+from arfsec.cli._output import emit_json, human_size, out, progress
+from arfsec.cli._paths import output_file
 
 
 def sample(
-    output: Path = typer.Option(..., "-o", "--output", help="Package to write (.arf)."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
     vertices: int = typer.Option(30_000, "--vertices", min=200, max=5_000_000, help="Body vertices (about)."),
     joints: int = typer.Option(65, "--joints", min=2, max=1000, help="Skeleton joints."),
     blendshapes: int = typer.Option(52, "--blendshapes", min=1, max=52, help="ARKit blendshapes (first K)."),
@@ -24,7 +25,7 @@ def sample(
 
     opts = SampleOptions(vertices=vertices, joints=joints, blendshapes=blendshapes, seed=seed,
                          animation=with_animation)
-    with errors_handled(as_json), progress("sample", not as_json) as step:
+    with progress("sample", not as_json) as step:
         doc = generate_sample(output, opts, progress=step)
     size = output.stat().st_size
     info = {"output": str(output), "size": size, "avatar_id": doc.metadata.id,

@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from arfsec.cli._output import emit_json, err, errors_handled, fail, out, progress
-from arfsec.errors import KeyExists, UsageError
+from arfsec.cli._output import emit_json, err, out, progress, size_of
+from arfsec.cli._paths import input_dir, input_file, output_file
+from arfsec.errors import KeyExists, TamperedPackage, UsageError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -26,7 +27,8 @@ if TYPE_CHECKING:
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
 PASSPHRASE_OPT = typer.Option(
-    None, "--passphrase-file", help="Read the key passphrase from this file (else $ARFSEC_PASSPHRASE, else a prompt)."
+    None, "--passphrase-file", callback=input_file,
+    help="Read the key passphrase from this file (else $ARFSEC_PASSPHRASE, else a prompt)."
 )
 _MAX_NPY = 4 << 20
 TRUST_OPT = typer.Option([], "--trust", help="Trusted public key: a keystore name, a path holding a '/' "
@@ -50,24 +52,13 @@ def _warn(message: str) -> None:
     err.print(message, emoji=False)
 
 
-def _passphrase(file: Path | None, *, confirm: bool = False) -> bytes:
-    from arfsec.security.keystore import passphrase_from_sources
-
-    value = passphrase_from_sources(file)
-    if value is None:
-        text = typer.prompt("Passphrase", hide_input=True, confirmation_prompt=confirm, err=True)
-        value = text.encode("utf-8")
-        if not value:
-            raise UsageError("empty passphrase: private keys are always encrypted at rest")
-    return value
-
-
 def _private_key(name: str, passphrase_file: Path | None) -> PrivateKey:
+    from arfsec.cli._secrets import unlock
     from arfsec.security.keystore import Keystore
 
     store = Keystore()
     store.info(name)  # KeyNotFound before asking for a passphrase
-    return store.private_key(name, _passphrase(passphrase_file))
+    return unlock(f"key {name!r}", passphrase_file, lambda secret: store.private_key(name, secret))
 
 
 def _public_key_arg(value: str) -> tuple[PublicKey, str | None]:
@@ -121,20 +112,108 @@ def keys_generate(
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Create a key in the keystore ($ARFSEC_HOME/keys), encrypted under a passphrase."""
+    """Create a key in the keystore ($ARFSEC_HOME/keys), encrypted under a passphrase (8+ characters)."""
+    from arfsec.cli._secrets import new_passphrase
     from arfsec.security.keystore import Keystore
 
-    with errors_handled(as_json):
-        if key_type not in ("ed25519", "p256", "x25519"):
-            raise UsageError(f"--type must be ed25519, p256 or x25519, not {key_type!r}")
-        store = Keystore()
-        if store.exists(name):  # before asking for a passphrase
-            raise KeyExists(f"a key named {name!r} already exists in {store.directory}")
-        info = store.generate(name, key_type, passphrase=_passphrase(passphrase_file, confirm=True))
+    if key_type not in ("ed25519", "p256", "x25519"):
+        raise UsageError(f"--type must be ed25519, p256 or x25519, not {key_type!r}")
+    store = Keystore()
+    if store.exists(name):  # before asking for a passphrase
+        raise KeyExists(f"a key named {name!r} already exists in {store.directory}")
+    info = store.generate(name, key_type, passphrase=new_passphrase(f"key {name!r}", passphrase_file))
+    path = store.directory / f"{info.name}.key.json"
+    export = f"arf keys export {info.name} > {info.name}.pub.pem"
+    if as_json:
+        emit_json({"ok": True, **info.to_dict(), "directory": str(store.directory), "path": str(path),
+                   "export": export})
+    else:
+        _say(f"generated {info.type} key [bold]{info.name}[/] keyid {info.keyid}")
+        _say(f"  stored in {path} (encrypted; back it up, it cannot be recovered without the passphrase)")
+        _say(f"  share the public key: {export}")
+
+
+@keys_app.command("import")
+def keys_import(
+    name: str = typer.Argument(..., help="Name for the key in the keystore."),
+    key_file: Path = typer.Argument(..., callback=input_file, help="Private key: PKCS#8 PEM (ed25519, p256, x25519)."),
+    pem_passphrase_file: Path | None = typer.Option(None, "--pem-passphrase-file", callback=input_file,
+                                                    help="Passphrase of an encrypted PEM (else none)."),
+    passphrase_file: Path | None = PASSPHRASE_OPT,
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Store an existing private key in the keystore, encrypted under a new passphrase."""
+    from arfsec.cli._secrets import new_passphrase
+    from arfsec.errors import KeyFormatError, LimitExceeded
+    from arfsec.limits import DEFAULT_LIMITS
+    from arfsec.security import Keystore, PrivateKey
+    from arfsec.security.keystore import passphrase_from_sources
+
+    store = Keystore()
+    if store.exists(name):
+        raise KeyExists(f"a key named {name!r} already exists in {store.directory}")
+    cap = DEFAULT_LIMITS.max_key_size
+    with key_file.open("rb") as f:
+        data = f.read(cap + 1)
+    if len(data) > cap:
+        raise LimitExceeded("max_key_size", len(data), cap, where=str(key_file))
+    pem_secret = passphrase_from_sources(pem_passphrase_file, {}) if pem_passphrase_file else None
+    try:
+        key = PrivateKey.from_pem(data, pem_secret)
+    except (TypeError, ValueError) as e:
+        raise KeyFormatError(f"{key_file} is not a usable private key PEM ({e})") from None
+    info = store.add(name, key, passphrase=new_passphrase(f"key {name!r}", passphrase_file))
     if as_json:
         emit_json({"ok": True, **info.to_dict(), "directory": str(store.directory)})
     else:
-        _say(f"generated {info.type} key [bold]{info.name}[/] keyid {info.keyid}")
+        _say(f"imported {info.type} key [bold]{info.name}[/] keyid {info.keyid} into {store.directory}")
+
+
+@keys_app.command("delete")
+def keys_delete(
+    name: str = typer.Argument(..., help="Key to delete."),
+    yes: bool = typer.Option(False, "--yes", help="Do not ask for confirmation (needed without a terminal)."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Delete a key from the keystore. Export its public key first if it signed packages."""
+    from arfsec.security import Keystore
+
+    store = Keystore()
+    info = store.info(name)
+    if not yes:
+        if not sys.stdin.isatty():
+            raise UsageError(f"deleting key {name!r} cannot be undone: pass --yes to confirm")
+        typer.confirm(f"delete {info.type} key {name!r} ({info.keyid})? This cannot be undone", abort=True,
+                      err=True)
+    store.delete(name)
+    if as_json:
+        emit_json({"ok": True, "deleted": info.to_dict()})
+    else:
+        _say(f"deleted key {name} ({info.keyid})")
+
+
+@keys_app.command("passwd")
+def keys_passwd(
+    name: str = typer.Argument(..., help="Key whose passphrase changes."),
+    passphrase_file: Path | None = PASSPHRASE_OPT,
+    new_passphrase_file: Path | None = typer.Option(None, "--new-passphrase-file", callback=input_file,
+                                                    help="The new passphrase (else a prompt at a terminal)."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Re-encrypt a key under a new passphrase (atomic: the old file stays until the new one is whole)."""
+    from arfsec.cli._secrets import new_passphrase, unlock
+    from arfsec.security import Keystore
+
+    store = Keystore()
+    store.info(name)
+    old = unlock(f"key {name!r}", passphrase_file, lambda secret: (store.private_key(name, secret), secret)[1])
+    new = new_passphrase(f"the new passphrase of key {name!r}", new_passphrase_file, option="--new-passphrase-file",
+                         use_env=False)
+    info = store.change_passphrase(name, old, new)
+    if as_json:
+        emit_json({"ok": True, **info.to_dict()})
+    else:
+        _say(f"changed the passphrase of key {name}")
 
 
 @keys_app.command("list")
@@ -142,9 +221,8 @@ def keys_list(as_json: bool = JSON_OPT) -> None:
     """List the keys in the keystore (no passphrase needed: public parts only)."""
     from arfsec.security.keystore import Keystore
 
-    with errors_handled(as_json):
-        store = Keystore()
-        infos = store.list()
+    store = Keystore()
+    infos = store.list()
     if as_json:
         emit_json({"ok": True, "directory": str(store.directory), "keys": [i.to_dict() for i in infos]})
         return
@@ -167,11 +245,10 @@ def keys_export(
     from arfsec.security.keystore import Keystore
     from arfsec.security.keyuri import did_key_from_public
 
-    with errors_handled(as_json):
-        key = Keystore().public_key(name)
-        did_uri = did_key_from_public(key) if key.type != "p256" else None
-        if did and did_uri is None:
-            raise UsageError("did:key export is for ed25519 and x25519 keys")
+    key = Keystore().public_key(name)
+    did_uri = did_key_from_public(key) if key.type != "p256" else None
+    if did and did_uri is None:
+        raise UsageError("did:key export is for ed25519 and x25519 keys")
     if as_json:
         emit_json({"ok": True, "name": name, "type": key.type, "keyid": key.keyid, "pem": key.to_pem().decode(),
                    "jwk": key.to_jwk(), "did": did_uri})
@@ -187,13 +264,15 @@ def keys_export(
 
 
 def sign(
-    path: Path = typer.Argument(..., help="Package to sign: the signature is written in place when the package is "
+    path: Path = typer.Argument(..., callback=input_file,
+                                help="Package to sign: the signature is written in place when the package is "
                                 "stored and canonical (as `arf pack --store` and signing make it), else the "
                                 "package is re-written atomically."),
     key: str = typer.Option(..., "--key", help="Keystore key to sign with (ed25519 or p256)."),
     name: str | None = typer.Option(None, "--name", help="Package name owner/avatar (first signature)."),
     version: str | None = typer.Option(None, "--version", help="Package version, SemVer (first signature)."),
-    output: Path | None = typer.Option(None, "-o", "--output", help="Write the signed package here instead."),
+    output: Path | None = typer.Option(None, "-o", "--output", callback=output_file,
+                                       help="Write the signed package here instead."),
     replace: bool = typer.Option(False, "--replace", help="Drop existing signatures and sign afresh."),
     rewrite: bool = typer.Option(False, "--rewrite", help="Copy the whole package to a new file and rename it "
                                  "over the old one even when the signature could be written in place."),
@@ -204,19 +283,16 @@ def sign(
     from arfsec.errors import VerificationError
     from arfsec.security.sign import sign_package
 
-    with errors_handled(as_json):
-        if not path.exists():
-            raise UsageError(f"{path} does not exist")
-        private = _private_key(key, passphrase_file)
-        try:
-            with progress("signing", not as_json):
-                result = sign_package(path, private, name=name, version=version, output=output, replace=replace,
-                                      rewrite=rewrite)
-        except VerificationError as e:
-            if not as_json:
-                _warn("[yellow]the existing signature does not match the package (it changed after "
-                          "signing); check why, then sign afresh with --replace[/]")
-            fail(e, as_json)
+    private = _private_key(key, passphrase_file)
+    try:
+        with progress("signing", not as_json, total=size_of(path)):
+            result = sign_package(path, private, name=name, version=version, output=output, replace=replace,
+                                  rewrite=rewrite)
+    except VerificationError:
+        if not as_json:
+            _warn("[yellow]the existing signature does not match the package (it changed after "
+                      "signing); check why, then sign afresh with --replace[/]")
+        raise
     if as_json:
         emit_json({"ok": True, **result.to_dict()})
     else:
@@ -228,10 +304,11 @@ def sign(
 
 
 def verify(
-    path: Path = typer.Argument(..., help="Package to verify."),
+    path: Path = typer.Argument(..., callback=input_file, help="Package to verify."),
     trust: list[str] = TRUST_OPT,
     trust_files: list[Path] = TRUST_FILE_OPT,
-    trust_store: Path | None = typer.Option(None, "--trust-store", help="Directory of trusted public keys "
+    trust_store: Path | None = typer.Option(None, "--trust-store", callback=input_dir,
+                                            help="Directory of trusted public keys "
                                             "(default $ARFSEC_HOME/trust when no --trust is given)."),
     threshold: int = typer.Option(1, "--threshold", min=1, help="At least N distinct trusted keys must have signed."),
     entry: str | None = typer.Option(None, "--entry", help="Verify only this entry (partial access)."),
@@ -243,35 +320,75 @@ def verify(
 
     A partial package (a subset of the signed entries under the same envelope) is reported as
     valid and partial, with the entries it lacks; never as complete (`--complete` refuses it).
-    Exit 0 verified and trusted, 3 valid but untrusted, 4 invalid, 1 malformed, 2 usage.
+    Exit 0 verified and trusted, 3 valid but untrusted, 4 integrity failure (any byte of a
+    signed package changed, CRC and zip structure included), 1 malformed and not signed, 2 usage.
+    Trust comes from --trust, --trust-file, --trust-store, or $ARFSEC_HOME/trust (`arf trust add`).
     """
+    from arfsec.errors import MalformedError
     from arfsec.security.verify import check_package, verify_entry
 
-    with errors_handled(as_json):
-        if not path.exists():
-            raise UsageError(f"{path} does not exist")
-        policy = _trust_policy(trust, trust_store, threshold, trust_files)
-        if entry is not None:
+    policy = _trust_policy(trust, trust_store, threshold, trust_files)
+    if entry is not None:
+        try:
             verified = verify_entry(path, entry, policy=policy)
-            if as_json:
-                emit_json({"ok": True, "status": "trusted", "entry": entry, "size": len(verified.data),
-                           "package": {"name": verified.manifest.name, "version": verified.manifest.version},
-                           "signatures": [s.to_dict() for s in verified.signatures]})
-            else:
-                _say(f"{path}: entry {entry} verified and trusted ({len(verified.data)} bytes)")
-            return
-        with progress("verifying", not as_json):
-            result = check_package(path, policy=policy, complete=complete)
+        except MalformedError as e:
+            if _claims_signature(path):
+                raise TamperedPackage(f"{path} is signed, but its bytes changed: {e.message}",
+                                      cause=e.code) from e
+            raise
+        if as_json:
+            emit_json({"ok": True, "status": "trusted", "entry": entry, "size": len(verified.data),
+                       "package": {"name": verified.manifest.name, "version": verified.manifest.version},
+                       "signatures": [s.to_dict() for s in verified.signatures]})
+        else:
+            _say(f"{path}: entry {entry} verified and trusted ({len(verified.data)} bytes)")
+        return
+    with progress("verifying", not as_json, total=size_of(path)):
+        result = check_package(path, policy=policy, complete=complete)
+    if result.error is not None and result.error.exit_code == 7:
+        raise result.error  # busy or interrupted: no verdict on the package, say what to do
+    code, status = result.exit_code, result.status
+    if code == 1 and _claims_signature(path):
+        code, status = 4, "invalid"  # a changed byte in a signed package, wherever it landed
     if as_json:
-        emit_json({"ok": bool(result), "path": str(path), **result.to_dict()})
+        emit_json({"ok": bool(result), "path": str(path), **result.to_dict(), "status": status, "exitCode": code,
+                   **({"trustSources": _trust_sources([*trust, *map(str, trust_files)], trust_store)} if code == 3 else {})})
     else:
-        _render_verify(path, result)
-    raise typer.Exit(result.exit_code)
+        _render_verify(path, result, status, [*trust, *map(str, trust_files)], trust_store)
+    raise typer.Exit(code)
 
 
-def _render_verify(path: Path, result: Any) -> None:
+def _claims_signature(path: Path) -> bool:
+    """Does the file name a signature envelope in its tail (central directory or envelope header)?
+
+    Read directly, not through the container reader: the container may be the broken part.
+    """
+    from arfsec.security.dsse import ENVELOPE_PATH
+
+    try:
+        with path.open("rb") as f:
+            size = f.seek(0, 2)
+            f.seek(max(0, size - (1 << 20)))
+            tail = f.read()
+    except OSError:
+        return False
+    return ENVELOPE_PATH.encode() in tail
+
+
+def _trust_sources(trust: list[str], trust_store: Path | None) -> list[str]:
+    from arfsec.security.keystore import arfsec_home
+
+    sources = [f"--trust {t}" for t in trust]
+    if trust_store is not None:
+        sources.append(f"--trust-store {trust_store}")
+    elif not trust:
+        sources.append(f"the trust store {arfsec_home() / 'trust'}")
+    return sources
+
+
+def _render_verify(path: Path, result: Any, status: str, trust: list[str], trust_store: Path | None) -> None:
     label = {"trusted": "[green]verified and trusted[/]", "valid_untrusted": "[yellow]valid but NOT trusted[/]",
-             "invalid": "[red]INVALID[/]", "malformed": "[red]MALFORMED[/]"}[result.status]
+             "invalid": "[red]INVALID[/]", "malformed": "[red]MALFORMED[/]"}[status]
     _say(f"{path}: {label}")
     m = result.manifest
     if m is not None:
@@ -283,11 +400,18 @@ def _render_verify(path: Path, result: Any) -> None:
                                                  if len(result.missing) > 5 else "")
         _say(f"  [yellow]PARTIAL[/]: {len(result.missing)} signed entries are not in this copy: {shown}")
     for s in result.signatures:
-        state = "trusted" if s.trusted else (s.reason or s.status)
+        if not result.valid:  # a failing package is trusted by nobody, whoever signed it
+            state = "signature checks out, but the package does not" if s.status == "valid" else (
+                s.reason or s.status)
+        else:
+            state = "trusted" if s.trusted else (s.reason or s.status)
         _say(f"  signature {s.keyid} ({s.key_type or '?'}): {state}")
     for r in result.reasons:
         (_warn if not result.valid else _say)(f"  [{'red' if not result.valid else 'yellow'}]{r.code}[/]: "
                                                  f"{r.message}")
+    if status == "valid_untrusted":
+        _say(f"  trust comes from {', '.join(_trust_sources(trust, trust_store))}; add the signer's key with "
+             "`arf trust add KEY.pem` (or pass --trust KEY.pem) once you know whose key it is")
 
 
 # --- authentication features ---------------------------------------------------------------
@@ -295,9 +419,9 @@ def _render_verify(path: Path, result: Any) -> None:
 
 @auth_app.command("set")
 def auth_set(
-    path: Path = typer.Argument(..., help="Package to update (re-written atomically)."),
-    face: Path | None = typer.Option(None, "--face", help="Face feature vector (.npy, 1-D)."),
-    voice: Path | None = typer.Option(None, "--voice", help="Voice feature vector (.npy, 1-D)."),
+    path: Path = typer.Argument(..., callback=input_file, help="Package to update (re-written atomically)."),
+    face: Path | None = typer.Option(None, "--face", callback=input_file, help="Face feature vector (.npy, 1-D)."),
+    voice: Path | None = typer.Option(None, "--voice", callback=input_file, help="Voice feature vector (.npy, 1-D)."),
     recipient: str = typer.Option(..., "--recipient", help="Verifier's X25519 key: keystore name, a path holding a "
                                   "'/' (PEM/JWK), or did:key:/file:/https: URI (recorded as publicKeyUri)."),
     as_json: bool = JSON_OPT,
@@ -308,22 +432,21 @@ def auth_set(
     from arfsec.security.keyuri import did_key_from_public
 
     vectors: list[Any] = []
-    with errors_handled(as_json):
-        if face is None and voice is None:
-            raise UsageError("give --face and/or --voice")
-        key, uri = _public_key_arg(recipient)
-        if key.type != "x25519":
-            raise UsageError(f"--recipient must be an x25519 key (arf keys generate NAME --type x25519), "
-                             f"not {key.type}")
-        face_vec = _load_vector(face, "face") if face else None
-        voice_vec = _load_vector(voice, "voice") if voice else None
-        vectors = [v for v in (face_vec, voice_vec) if v is not None]
-        try:
-            result = set_auth_features(path, recipient=key, public_key_uri=uri or did_key_from_public(key),
-                                       face=face_vec, voice=voice_vec)
-        finally:
-            for v in vectors:
-                v.fill(0)
+    if face is None and voice is None:
+        raise UsageError("give --face and/or --voice")
+    key, uri = _public_key_arg(recipient)
+    if key.type != "x25519":
+        raise UsageError(f"--recipient must be an x25519 key (arf keys generate NAME --type x25519), "
+                         f"not {key.type}")
+    face_vec = _load_vector(face, "face") if face else None
+    voice_vec = _load_vector(voice, "voice") if voice else None
+    vectors = [v for v in (face_vec, voice_vec) if v is not None]
+    try:
+        result = set_auth_features(path, recipient=key, public_key_uri=uri or did_key_from_public(key),
+                                   face=face_vec, voice=voice_vec)
+    finally:
+        for v in vectors:
+            v.fill(0)
     if as_json:
         emit_json({"ok": True, **result.to_dict()})
         return
@@ -339,15 +462,17 @@ def auth_set(
 
 @auth_app.command("check")
 def auth_check(
-    path: Path = typer.Argument(..., help="Package holding the sealed templates."),
-    face: Path | None = typer.Option(None, "--face", help="Live face feature vector (.npy)."),
-    voice: Path | None = typer.Option(None, "--voice", help="Live voice feature vector (.npy)."),
+    path: Path = typer.Argument(..., callback=input_file, help="Package holding the sealed templates."),
+    face: Path | None = typer.Option(None, "--face", callback=input_file, help="Live face feature vector (.npy)."),
+    voice: Path | None = typer.Option(None, "--voice", callback=input_file,
+                                      help="Live voice feature vector (.npy)."),
     key: str = typer.Option(..., "--key", help="Keystore X25519 key the templates are sealed to."),
     face_threshold: float = typer.Option(0.80, "--face-threshold", help="Cosine similarity needed (face)."),
     voice_threshold: float = typer.Option(0.75, "--voice-threshold", help="Cosine similarity needed (voice)."),
     trust: list[str] = TRUST_OPT,
     trust_files: list[Path] = TRUST_FILE_OPT,
-    trust_store: Path | None = typer.Option(None, "--trust-store", help="Verify against this trust store first."),
+    trust_store: Path | None = typer.Option(None, "--trust-store", callback=input_dir,
+                                            help="Verify against this trust store first."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -358,22 +483,19 @@ def auth_check(
     from arfsec.security.authfeatures import check_user_association
 
     vectors: list[Any] = []
-    with errors_handled(as_json):
-        if face is None and voice is None:
-            raise UsageError("give --face and/or --voice")
-        if not path.exists():
-            raise UsageError(f"{path} does not exist")
-        policy = _trust_policy(trust, trust_store, 1, trust_files) if (trust or trust_files or trust_store) else None
-        face_vec = _load_vector(face, "face") if face else None
-        voice_vec = _load_vector(voice, "voice") if voice else None
-        vectors = [v for v in (face_vec, voice_vec) if v is not None]
-        private = _private_key(key, passphrase_file)
-        try:
-            result = check_user_association(path, private, face=face_vec, voice=voice_vec, policy=policy,
-                                            thresholds={"face": face_threshold, "voice": voice_threshold})
-        finally:
-            for v in vectors:
-                v.fill(0)
+    if face is None and voice is None:
+        raise UsageError("give --face and/or --voice")
+    policy = _trust_policy(trust, trust_store, 1, trust_files) if (trust or trust_files or trust_store) else None
+    face_vec = _load_vector(face, "face") if face else None
+    voice_vec = _load_vector(voice, "voice") if voice else None
+    vectors = [v for v in (face_vec, voice_vec) if v is not None]
+    private = _private_key(key, passphrase_file)
+    try:
+        result = check_user_association(path, private, face=face_vec, voice=voice_vec, policy=policy,
+                                        thresholds={"face": face_threshold, "voice": voice_threshold})
+    finally:
+        for v in vectors:
+            v.fill(0)
     if as_json:
         emit_json({"ok": result.match, "signature_checked": policy is not None, **result.to_dict()})
     else:

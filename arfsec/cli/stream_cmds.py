@@ -15,11 +15,12 @@ from typing import Any
 
 import typer
 
-from arfsec.cli._output import emit_json, err, errors_handled, human_size, out, progress
+from arfsec.cli._output import emit_json, err, human_size, out, progress, size_of
+from arfsec.cli._paths import input_file, output_file
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
-STREAM_IN = typer.Argument(..., exists=True, dir_okay=False, help="AAU stream file (.aau, or libarf's .bin).")
-PACKAGE_IN = typer.Argument(..., exists=True, dir_okay=False, help="Avatar package (.arf).")
+STREAM_IN = typer.Argument(..., callback=input_file, help="AAU stream file (.aau, or libarf's .bin).")
+PACKAGE_IN = typer.Argument(..., callback=input_file, help="Avatar package (.arf).")
 
 stream_app = typer.Typer(name="stream", help="Encode, dump and validate AAU animation streams.",
                          no_args_is_help=True)
@@ -30,26 +31,32 @@ tracks_app = typer.Typer(name="tracks", help="List, add and extract the animatio
 # --- stream -----------------------------------------------------------------------------------
 @stream_app.command("encode")
 def encode(
-    source: Path = typer.Argument(..., help="JSON array of units, as `arf stream dump --json` prints; - for stdin."),
-    output: Path = typer.Option(..., "-o", "--output", help="Stream to write (.aau)."),
+    source: Path = typer.Argument(..., callback=input_file,
+                                  help="JSON array of units, as `arf stream dump --json` prints; - for stdin."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Stream to write (.aau)."),
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Encode JSON units into an AAU stream; refuses what the decoder would refuse (CONFIG first, ...)."""
+    """Encode JSON units into an AAU stream; refuses what the decoder would refuse (CONFIG first, ...).
+
+    Input: a JSON array, one object per AAU, e.g. [{"type": "CONFIG", "timestamp": 0, "profile":
+    "urn:arfsec:framework:arkit:blendshapes:52", "timescale": 30.0}, {"type": "BLENDSHAPE",
+    "timestamp": 0, "set": 0, "entries": [{"index": 43, "weight": 0.5}]}]. Every type and member:
+    docs/formats.md.
+    """
     from arfsec._internal import strictjson
     from arfsec._internal.atomic import atomic_write
     from arfsec.errors import MalformedError
     from arfsec.stream import decode_stream, encode_stream, units_from_json
 
-    with errors_handled(as_json):
-        raw = sys.stdin.buffer.read() if str(source) == "-" else _read_file(source)
-        try:
-            units = units_from_json(strictjson.loads(raw))
-        except ValueError as e:
-            raise MalformedError(f"{source}: {e}") from None
-        data = encode_stream(units)
-        result = decode_stream(data, keep_unknown=True)  # nothing is written that we would refuse to read
-        with atomic_write(output, mode=0o644) as f:
-            f.write(data)
+    raw = sys.stdin.buffer.read() if str(source) == "-" else _read_file(source)
+    try:
+        units = units_from_json(strictjson.loads(raw))
+    except ValueError as e:
+        raise MalformedError(f"{source}: {e}") from None
+    data = encode_stream(units)
+    result = decode_stream(data, keep_unknown=True)  # nothing is written that we would refuse to read
+    with atomic_write(output, mode=0o644) as f:
+        f.write(data)
     if as_json:
         emit_json({"ok": True, "output": str(output), "units": len(units), "size": len(data),
                    "skipped": len(result.skipped)})
@@ -66,11 +73,10 @@ def dump(
     """Show every unit of a stream: a table, or with --json the input `arf stream encode` takes."""
     from arfsec.stream import decode_stream, units_to_json
 
-    with errors_handled(as_json):
-        data = _read_file(source)
-        result = decode_stream(data, keep_unknown=True)
+    data = _read_file(source)
+    result = decode_stream(data, keep_unknown=True)
     if as_json:
-        emit_json(units_to_json(result.units))
+        emit_json(units_to_json(result.units), camel=False)  # the input `encode` takes
         return
     timescale = result.config.timescale if result.config else None
     from rich.table import Table
@@ -90,7 +96,7 @@ def dump(
 @stream_app.command("validate")
 def validate(
     source: Path = STREAM_IN,
-    avatar: Path | None = typer.Option(None, "--avatar", exists=True, dir_okay=False,
+    avatar: Path | None = typer.Option(None, "--avatar", callback=input_file,
                                        help="Package whose sets the stream must address (all assets and LODs)."),
     lenient: bool = typer.Option(False, "--lenient", help="Report unknown sets and out-of-range indices as "
                                  "warnings (libarf drops them) instead of errors."),
@@ -99,7 +105,7 @@ def validate(
     """Decode the whole stream and check it; exit 0 when valid, 1 when invalid, 2 on a usage error."""
     from arfsec.tracks import check_stream, peek_profile, stream_constraints
 
-    with errors_handled(as_json), progress("validating", not as_json):
+    with progress("validating", not as_json):
         data = _read_file(source)
         constraints = None
         if avatar is not None:
@@ -120,8 +126,7 @@ def list_cmd(package: Path = PACKAGE_IN, as_json: bool = JSON_OPT) -> None:
     """List stored tracks and their named sequences (reads only arf.json and index.json)."""
     from arfsec.tracks import list_tracks
 
-    with errors_handled(as_json):
-        listing = list_tracks(package)
+    listing = list_tracks(package)
     if as_json:
         emit_json({"ok": True, "path": str(package), "tracks": [t.to_dict() for t in listing.tracks],
                    "unattached_sequences": [s.to_json() for s in listing.unattached]})
@@ -145,7 +150,8 @@ def add(
     stream: Path = STREAM_IN,
     sequence: list[str] = typer.Option([], "--sequence", "-s", help="Named range NAME:START:END in ticks "
                                        "(inclusive); repeat for several."),
-    output: Path | None = typer.Option(None, "-o", "--output", help="Write here instead of rewriting PACKAGE."),
+    output: Path | None = typer.Option(None, "-o", "--output", callback=output_file,
+                                       help="Write here instead of rewriting PACKAGE."),
     replace: bool = typer.Option(False, "--replace", help="Overwrite an existing track of that name."),
     declare_profile: bool = typer.Option(True, "--declare-profile/--no-declare-profile",
                                          help="List the stream's profile URN in preamble.supportedAnimations."),
@@ -157,7 +163,7 @@ def add(
     """
     from arfsec.tracks import add_track, parse_sequence_spec
 
-    with errors_handled(as_json), progress("adding track", not as_json):
+    with progress("adding track", not as_json):
         seqs = [parse_sequence_spec(s) for s in sequence]
         result = add_track(package, name, _read_file(stream), sequences=seqs, replace=replace, output=output,
                            declare_profile=declare_profile)
@@ -176,8 +182,8 @@ def add(
 
 @tracks_app.command("import")
 def import_(
-    animation: Path = typer.Argument(..., exists=True, dir_okay=False, help="VRM Animation file (.vrma)."),
-    avatar: Path = typer.Option(..., "--avatar", exists=True, dir_okay=False,
+    animation: Path = typer.Argument(..., callback=input_file, help="VRM Animation file (.vrma)."),
+    avatar: Path = typer.Option(..., "--avatar", callback=input_file,
                                 help="VRM-based avatar package (.arf) to add the track to."),
     name: str | None = typer.Option(None, "--name", help="Track name (default: the file's stem)."),
     rate: float = typer.Option(30.0, "--rate", help="Sample at this many frames per second and at every key; "
@@ -193,9 +199,10 @@ def import_(
     from arfsec.exchange.vrma import import_vrma
 
     if not (rate >= 0 and rate < float("inf")):
-        err.print("[bold red]error:[/] --rate must be a number of frames per second (0: key times only)")
-        raise typer.Exit(2)
-    with errors_handled(as_json), progress("importing animation", not as_json):
+        from arfsec.errors import UsageError
+
+        raise UsageError("--rate must be a number of frames per second (0: key times only)")
+    with progress("importing animation", not as_json, total=size_of(animation)):
         result = import_vrma(animation, avatar, name=name, rate=rate or None, replace=replace)
     if as_json:
         emit_json({"ok": True, "input": str(animation), "package": str(avatar), **result.to_dict()})
@@ -210,17 +217,16 @@ def import_(
 def extract(
     package: Path = PACKAGE_IN,
     name: str = typer.Argument(..., help="Track name (as `arf tracks list` shows), item name or entry."),
-    output: Path = typer.Option(..., "-o", "--output", help="Stream file to write (.aau)."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Stream file to write (.aau)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Write one track's stored bytes, reading nothing else of the package but arf.json."""
     from arfsec._internal.atomic import atomic_write
     from arfsec.tracks import extract_track
 
-    with errors_handled(as_json):
-        data = extract_track(package, name)
-        with atomic_write(output, mode=0o644) as f:
-            f.write(data)
+    data = extract_track(package, name)
+    with atomic_write(output, mode=0o644) as f:
+        f.write(data)
     if as_json:
         emit_json({"ok": True, "output": str(output), "size": len(data)})
     else:

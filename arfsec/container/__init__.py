@@ -16,12 +16,15 @@ Example:
 from arfsec.container.extract import safe_extract
 from arfsec.container.inplace import Recovery, recover
 from arfsec.container.reader import EntryInfo, ZipReader
+from arfsec.container.rewrite import PackageRewrite, RewriteOutcome
 from arfsec.container.writer import SECURITY_PREFIX, ZipWriter, canonical_order, write_package
 
 __all__ = [
     "SECURITY_PREFIX",
     "EntryInfo",
+    "PackageRewrite",
     "Recovery",
+    "RewriteOutcome",
     "ZipReader",
     "ZipWriter",
     "canonical_order",

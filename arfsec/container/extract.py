@@ -52,7 +52,10 @@ def safe_extract(reader: ZipReader, dest_dir: str | os.PathLike[str]) -> list[Pa
             this call wrote remains.
     """
     reader.verify_layout()
-    dest = str(Path(dest_dir).absolute())
+    # normpath: `-o ../x` or `./sub/../x` names the folder x; compared unnormalised, every
+    # entry would seem to "leave" it. Entry names never hold `..` (checked below), so the
+    # containment test stays exact.
+    dest = os.path.normpath(Path(dest_dir).absolute())
     plan = [(info, _components(info, dest)) for info in reader.entries]
     missing = _missing_directories(dest)
     if not missing:

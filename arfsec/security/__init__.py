@@ -52,6 +52,7 @@ _EXPORTS: dict[str, str] = {
     "SignResult": "arfsec.security.sign",
     "sign_package": "arfsec.security.sign",
     "TrustPolicy": "arfsec.security.trust",
+    "TrustStore": "arfsec.security.truststore",
     "VerificationResult": "arfsec.security.verify",
     "VerifiedEntry": "arfsec.security.verify",
     "check_package": "arfsec.security.verify",
@@ -82,6 +83,7 @@ __all__ = [
     "SetFeaturesResult",
     "SignResult",
     "TrustPolicy",
+    "TrustStore",
     "VerificationResult",
     "VerifiedEntry",
     "VerifiedPackage",
@@ -133,6 +135,7 @@ if TYPE_CHECKING:
     from arfsec.security.protect import SCHEME
     from arfsec.security.sign import SignResult, sign_package
     from arfsec.security.trust import TrustPolicy
+    from arfsec.security.truststore import TrustStore
     from arfsec.security.verified import VerifiedPackage, open_verified
     from arfsec.security.verify import (
         VerificationResult,

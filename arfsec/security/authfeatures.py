@@ -211,9 +211,8 @@ def set_auth_features(
     other entries copied as stored. An existing signature no longer covers the new
     `arf.json`, so it is removed (`removed_signature`): sign the package again afterwards.
     """
-    from arfsec.container.inplace import write_lock
+    from arfsec.container import PackageRewrite
     from arfsec.model import parse_document
-    from arfsec.security.sign import rewrite_package
 
     if face is None and voice is None:
         raise UsageError("give at least one of face or voice features")
@@ -223,7 +222,8 @@ def set_auth_features(
     dst = Path(output) if output is not None else src
     if not src.exists():
         raise UsageError(f"{src} does not exist")
-    with write_lock(src), ZipReader(src, limits=limits) as reader:
+    with PackageRewrite(src, limits=limits) as rw:
+        reader = rw.reader
         reader.verify_layout()
         raw = reader.read(DOCUMENT_PATH)
         parse_document(raw, mode="lenient", entry_names=set(reader.names()), limits=limits)
@@ -248,7 +248,7 @@ def set_auth_features(
         new_doc = strictjson.dumps_canonical_form(obj)
         parse_document(new_doc, mode="lenient", entry_names=set(reader.names()), limits=limits)
         signed = ENVELOPE_PATH in reader
-        rewrite_package(reader, dst, {DOCUMENT_PATH: new_doc}, drop={ENVELOPE_PATH}, limits=limits)
+        rw.write(dst, replace_entries={DOCUMENT_PATH: new_doc}, security="drop")  # arf.json changed
     set_fields = [name for name, v in ((FIELDS["face"], face), (FIELDS["voice"], voice)) if v is not None]
     logger.info("sealed %s in %s to %s", ", ".join(set_fields), dst, recipient.keyid)
     return SetFeaturesResult(dst, set_fields, public_key_uri, signed, dropped)

@@ -36,10 +36,21 @@ from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
 
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
-from arfsec.errors import ArfError, BadPassphrase, KeyExists, KeyNotFound, KeystoreError
+from arfsec.errors import (
+    ArfError,
+    BadPassphrase,
+    KeyExists,
+    KeyNotFound,
+    KeystoreError,
+    LimitExceeded,
+    UsageError,
+    WeakPassphrase,
+)
+from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security.keys import KEY_TYPES, KeyType, PrivateKey, PublicKey, b64url_decode, b64url_encode
 
-__all__ = ["PASSPHRASE_ENV", "KeyInfo", "Keystore", "arfsec_home", "passphrase_from_sources"]
+__all__ = ["MIN_PASSPHRASE_LENGTH", "PASSPHRASE_ENV", "KeyInfo", "Keystore", "arfsec_home", "check_new_passphrase",
+           "passphrase_from_sources"]
 
 HOME_ENV = "ARFSEC_HOME"
 PASSPHRASE_ENV = "ARFSEC_PASSPHRASE"  # noqa: S105 (the variable's name, not a secret)
@@ -51,6 +62,8 @@ _SUFFIX = ".key.json"
 DEFAULT_SCRYPT_N = 2**15
 _MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = 2**18, 16, 4
 _MAX_KEY_FILE = 16 * 1024
+# NIST SP 800-63B section 5.1.1.2 asks at least 8 characters of a memorized secret.
+MIN_PASSPHRASE_LENGTH = 8
 
 
 def arfsec_home(environ: Mapping[str, str] | None = None) -> Path:
@@ -60,21 +73,37 @@ def arfsec_home(environ: Mapping[str, str] | None = None) -> Path:
     return Path(value).expanduser() if value else Path.home() / ".arfsec"
 
 
+def check_new_passphrase(passphrase: bytes) -> None:
+    """Refuse a new passphrase shorter than `MIN_PASSPHRASE_LENGTH` characters."""
+    try:
+        length = len(passphrase.decode("utf-8"))
+    except UnicodeDecodeError:
+        length = len(passphrase)
+    if length < MIN_PASSPHRASE_LENGTH:
+        raise WeakPassphrase(f"the passphrase has {length} characters; use at least {MIN_PASSPHRASE_LENGTH} "
+                             "(a few words are easier to type and to remember)")
+
+
 def passphrase_from_sources(
-    file: Path | None = None, environ: Mapping[str, str] | None = None
+    file: Path | None = None, environ: Mapping[str, str] | None = None, *, limits: Limits = DEFAULT_LIMITS
 ) -> bytes | None:
     """The passphrase from `file` (one trailing newline stripped), else `$ARFSEC_PASSPHRASE`.
 
     Returns None when neither is given, so the caller can prompt. An empty passphrase is
-    refused: it would leave the key readable by anyone who copies the file.
+    refused: it would leave the key readable by anyone who copies the file. A file over
+    `limits.max_passphrase_file` is refused, never truncated (a truncated secret would unlock
+    nothing, or worse, be stored as the new passphrase).
     """
     env = os.environ if environ is None else environ
     value: bytes | None = None
     if file is not None:
         try:
-            data = file.read_bytes()[:4096]
+            with file.open("rb") as f:
+                data = f.read(limits.max_passphrase_file + 1)
         except OSError as e:
             raise KeystoreError(f"cannot read passphrase file {file}: {e.strerror}") from None
+        if len(data) > limits.max_passphrase_file:
+            raise LimitExceeded("max_passphrase_file", len(data), limits.max_passphrase_file, where=str(file))
         value = data[:-1] if data.endswith(b"\n") else data
         value = value[:-1] if value.endswith(b"\r") else value
     elif env.get(PASSPHRASE_ENV) is not None:
@@ -119,17 +148,37 @@ class Keystore:
                  now: dt.datetime | None = None) -> KeyInfo:
         """Create a random key named `name`. Raises `KeyExists`, `KeystoreError`."""
         if key_type not in KEY_TYPES:
-            raise KeystoreError(f"unknown key type {key_type!r} (use one of {', '.join(KEY_TYPES)})")
+            raise UsageError(f"unknown key type {key_type!r} (use one of {', '.join(KEY_TYPES)})")
         return self.add(name, PrivateKey.generate(key_type), passphrase=passphrase, now=now)
 
     def add(self, name: str, key: PrivateKey, *, passphrase: bytes, now: dt.datetime | None = None) -> KeyInfo:
-        """Store an existing private key under `name`, encrypted under `passphrase`."""
+        """Store an existing private key under `name`, encrypted under `passphrase`.
+
+        Raises `KeyExists`, `WeakPassphrase` (shorter than `MIN_PASSPHRASE_LENGTH`).
+        """
         path = self._path(name)
         if not passphrase:
             raise KeystoreError("empty passphrase: private keys are always encrypted at rest")
+        check_new_passphrase(passphrase)
         if path.exists():
             raise KeyExists(f"a key named {name!r} already exists in {self.directory}")
         created = (now or dt.datetime.now(dt.UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
+        return self._write(path, name, key, passphrase, created)
+
+    def delete(self, name: str) -> KeyInfo:
+        """Remove a key's file (it cannot be undone: export the public key first if it signed anything)."""
+        info = self.info(name)
+        self._path(name).unlink()
+        return info
+
+    def change_passphrase(self, name: str, old: bytes, new: bytes) -> KeyInfo:
+        """Re-encrypt a key under a new passphrase, atomically (the old file stays until the new
+        one is complete). Raises `BadPassphrase` for a wrong `old`, `WeakPassphrase` for `new`."""
+        check_new_passphrase(new)
+        key = self.private_key(name, old)
+        return self._write(self._path(name), name, key, new, self.info(name).created)
+
+    def _write(self, path: Path, name: str, key: PrivateKey, passphrase: bytes, created: str) -> KeyInfo:
         salt, nonce = os.urandom(16), os.urandom(12)
         n, r, p = self._scrypt_n, 8, 1
         pub = key.public_key
@@ -217,7 +266,7 @@ class Keystore:
 
     def _path(self, name: str) -> Path:
         if not isinstance(name, str) or not _NAME.fullmatch(name):
-            raise KeystoreError(f"invalid key name {name!r}: use letters, digits, '.', '_' or '-' "
+            raise UsageError(f"invalid key name {name!r}: use letters, digits, '.', '_' or '-' "
                                 "(at most 64, starting with a letter or digit)")
         return self.directory / f"{name}{_SUFFIX}"
 

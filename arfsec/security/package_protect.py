@@ -45,27 +45,26 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import hmac
 import logging
 import os
 import re
 import tempfile
 import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, cast
 
 from arfsec._internal import strictjson
-from arfsec._internal.atomic import atomic_write
-from arfsec.container import EntryInfo, ZipReader, ZipWriter, canonical_order
-from arfsec.container.inplace import locked
-from arfsec.errors import CorruptEntry, ProtectedItemMalformed, UsageError
+from arfsec.container import EntryInfo, PackageRewrite, ZipReader, ZipWriter
+from arfsec.container.rewrite import EntryWriter
+from arfsec.errors import ProtectedItemMalformed, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, DataItem, Document, DocumentIndex, Lod, LodSelection, parse_document
 from arfsec.model.index import IdMap
-from arfsec.package import SECURITY_PREFIX, Package
-from arfsec.security._hashing import FileIdentity
+from arfsec.package import Package
 from arfsec.security._package_io import read_document
 from arfsec.security.contentkeys import ContentKey, KeyRing, NotLicensed, wrap_key
 from arfsec.security.keys import PublicKey
@@ -331,41 +330,11 @@ def _check_protectable(doc: Document, items: list[DataItem], reader: ZipReader) 
             raise UsageError(f"{what} names a directory entry")
 
 
-def _entry_stream(reader: ZipReader, name: str) -> Iterator[bytes]:
-    """An entry's stored bytes for `ZipWriter.add_raw`, CRC-32 checked before they count.
-
-    STORED entries are checked as they stream (the last chunk raises on a mismatch, so the
-    atomic write is abandoned); DEFLATE entries are inflated and checked first, then copied
-    without recompressing.
-    """
-    info = reader.info(name)
-    if not info.is_stored:
-        for _ in reader.iter_data(name):
-            pass
-        yield from reader.iter_raw(name)
-        return
-    crc = 0
-    for chunk in reader.iter_raw(name):
-        crc = zlib.crc32(chunk, crc)
-        yield chunk
-    if crc != info.crc32:
-        raise CorruptEntry("CRC-32 mismatch while copying", entry=name, offset=info.offset)
-
-
 def _check_output(dst: Path) -> None:
     if not dst.absolute().parent.is_dir():
         raise UsageError(f"cannot write {dst}: directory {dst.absolute().parent} does not exist")
     if dst.is_dir():
         raise UsageError(f"cannot write {dst}: it is a directory")
-
-
-def _open_source(src: Path) -> BinaryIO:
-    try:
-        return open(src, "rb", buffering=0)  # the caller closes it (its with block)
-    except FileNotFoundError:
-        raise UsageError(f"{src} does not exist") from None
-    except OSError as e:
-        raise UsageError(f"cannot open {src}: {e.strerror}") from None
 
 
 def protect_package(
@@ -403,9 +372,8 @@ def protect_package(
     source = Path(src)
     dst = Path(out) if out is not None else source
     _check_output(dst)
-    f = _open_source(source)
-    with f, locked(f, source), ZipReader(f, limits=limits) as reader:
-        before = FileIdentity.of(f)
+    with PackageRewrite(source, limits=limits) as rw:
+        reader = rw.reader
         # Step 1: container and document, read as every consumer reads them.
         reader.verify_layout()
         raw = read_document(reader, limits)
@@ -449,21 +417,13 @@ def protect_package(
         new_doc = strictjson.dumps_canonical_form(obj)
         parse_document(new_doc, mode="lenient", entry_names=set(names), limits=limits)  # still valid ARF
         # Step 4: write.
-        drop = {n for n in names if n.startswith(SECURITY_PREFIX)}
-        order = canonical_order(n for n in names if n not in drop)
-        with atomic_write(dst, mode=0o644) as fout:
-            writer = ZipWriter(fout, limits=limits)
-            for n in order:
-                if n == DOCUMENT_ENTRY:
-                    writer.add(n, new_doc)
-                elif n in plan:
-                    item, key, _cid = plan[n]
-                    _add_encrypted(writer, reader, n, key, avatar_id, seg_size, dst.parent)
-                else:
-                    writer.add_raw(reader.info(n), _entry_stream(reader, n))
-            writer.close()
-            if FileIdentity.of(f) != before:
-                raise UsageError("the package changed while it was being protected; nothing was written")
+        new_entries: dict[str, bytes | EntryWriter] = {DOCUMENT_ENTRY: new_doc}
+        for n, (_item, key, _cid) in plan.items():
+            new_entries[n] = functools.partial(_encrypting, reader=reader, key=key, avatar_id=avatar_id,
+                                               seg_size=seg_size, tmp_dir=dst.parent)
+        # The signature covered the clear bytes: it goes (the caller signs the protected package).
+        outcome = rw.write(dst, replace_entries=new_entries, security="drop")
+        drop = outcome.dropped_security
     logger.info("protected %d item(s) of %s into %s under %d kid(s)", len(done), source, dst, len(ring))
     return ProtectResult(dst, avatar_id, done, [r.keyid for r in keys_to], key_uri, group, seg_size,
                          bool(drop), ring)
@@ -663,9 +623,8 @@ def unprotect_package(
     """
     source, dst = Path(src), Path(out)
     _check_output(dst)
-    f = _open_source(source)
-    with f, locked(f, source), ZipReader(f, limits=limits) as reader:
-        before = FileIdentity.of(f)
+    with PackageRewrite(source, limits=limits) as rw:
+        reader = rw.reader
         reader.verify_layout()
         raw = read_document(reader, limits)
         names = reader.names()
@@ -706,21 +665,21 @@ def unprotect_package(
             obj["structure"].pop("protectionConfigurations", None)
         new_doc = strictjson.dumps_canonical_form(obj)
         parse_document(new_doc, mode="lenient", entry_names=set(names), limits=limits)
-        drop = {n for n in names if n.startswith(SECURITY_PREFIX)}
-        with atomic_write(dst, mode=0o644) as fout:
-            writer = ZipWriter(fout, limits=limits)
-            for n in canonical_order(n for n in names if n not in drop):
-                if n == DOCUMENT_ENTRY:
-                    writer.add(n, new_doc)
-                elif n in plan:
-                    _add_decrypted(writer, n, plan[n], dst.parent)
-                else:
-                    writer.add_raw(reader.info(n), _entry_stream(reader, n))
-            writer.close()
-            if FileIdentity.of(f) != before:
-                raise UsageError("the package changed while it was being unprotected; nothing was written")
+        decrypted: dict[str, bytes | EntryWriter] = {DOCUMENT_ENTRY: new_doc}
+        for n, r in plan.items():
+            decrypted[n] = functools.partial(_decrypting, r=r, tmp_dir=dst.parent)
+        drop = rw.write(dst, replace_entries=decrypted, security="drop").dropped_security
     logger.info("unprotected %d item(s) of %s into %s", len(plan), source, dst)
     return UnprotectResult(dst, sorted(r.item.id for r in plan.values()), sorted(kept), bool(drop))
+
+
+def _decrypting(writer: ZipWriter, name: str, *, r: ProtectedItemReader, tmp_dir: Path) -> None:
+    _add_decrypted(writer, name, r, tmp_dir)
+
+
+def _encrypting(writer: ZipWriter, name: str, *, reader: ZipReader, key: ContentKey, avatar_id: str, seg_size: int,
+                tmp_dir: Path) -> None:
+    _add_encrypted(writer, reader, name, key, avatar_id, seg_size, tmp_dir)
 
 
 def _add_decrypted(writer: ZipWriter, name: str, r: ProtectedItemReader, tmp_dir: Path) -> None:

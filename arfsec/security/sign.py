@@ -42,12 +42,11 @@ import errno
 import io
 import logging
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
-from arfsec._internal.atomic import atomic_write
-from arfsec.container import ZipReader, ZipWriter, canonical_order
+from arfsec.container import ZipReader, ZipWriter
 from arfsec.container.inplace import IN_PLACE_SUPPORTED, MAX_TAIL, locked, replace_tail
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import ContainerNotCanonical, UsageError
@@ -276,23 +275,11 @@ def rewrite_package(
     every entry is written STORED (DEFLATE entries inflated on the way, CRC-checked), as a
     signed package requires (see the module docstring).
 
-    @private: shared by `sign` and `authfeatures`.
+    @private: the copy itself is `arfsec.container.rewrite.write_rewrite`, the one rewrite
+    primitive every rewriter uses.
     """
-    names = [n for n in reader.names() if n not in drop and n not in replacements]
-    order = canonical_order([*names, *replacements])
-    with atomic_write(dst, mode=0o644) as out:
-        writer = ZipWriter(out, limits=limits)
-        for n in order:
-            if n in replacements:
-                writer.add(n, replacements[n], compress=False if store else None)
-                continue
-            info = reader.info(n)
-            if store and info.method != STORED:
-                # iter_data checks size and CRC-32 at the end; a mismatch breaks the writer
-                # and atomic_write discards the output.
-                writer.add_raw(replace(info, method=STORED, compressed_size=info.size), reader.iter_data(n))
-            else:
-                writer.add_raw(info, reader.iter_raw(n))
-        writer.close()
-        if guard is not None and FileIdentity.of(guard[0]) != guard[1]:
-            raise UsageError("the package changed while it was being rewritten; nothing was written")
+    from arfsec.container.rewrite import write_rewrite
+
+    unchanged = None if guard is None else (lambda: FileIdentity.of(guard[0]) == guard[1])
+    write_rewrite(reader, dst, replace_entries=replacements, drop=drop, security="keep", store=store,
+                  unchanged=unchanged, limits=limits)

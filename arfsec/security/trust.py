@@ -13,17 +13,26 @@ Example:
 
 from __future__ import annotations
 
+import stat
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from arfsec.errors import ArfError, UsageError
+from arfsec.errors import ArfError, TrustStoreError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security.keys import PublicKey, load_public_key
 
-__all__ = ["TRUST_STORE_SUFFIXES", "TrustPolicy"]
+__all__ = ["TRUST_STORE_SUFFIXES", "TrustPolicy", "check_not_writable_by_others"]
 
 TRUST_STORE_SUFFIXES = (".pem", ".jwk", ".pub", ".json")
+
+
+def check_not_writable_by_others(path: Path, what: str) -> None:
+    """Refuse `path` when its group or others may write it: they could change whom you trust."""
+    mode = path.stat().st_mode
+    if mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise TrustStoreError(f"{what} {path} is writable by others (mode {stat.S_IMODE(mode):o}), so anyone could "
+                              f"change whom you trust: run `chmod go-w {path}`, then check its keys", path=str(path))
 
 
 @dataclass(frozen=True, init=False)
@@ -53,14 +62,17 @@ class TrustPolicy:
         """Every public key file in `directory` (suffixes `TRUST_STORE_SUFFIXES`), plus `extra`.
 
         Raises `UsageError` when the directory is missing or a file is not a public key: a
-        trust store that is silently half-read is worse than one that refuses.
+        trust store that is silently half-read is worse than one that refuses. Raises
+        `TrustStoreError` when the directory or a key file is writable by group or others.
         """
         if not directory.is_dir():
             raise UsageError(f"trust store {directory} is not a directory")
+        check_not_writable_by_others(directory, "trust store")
         keys = list(extra)
         for path in sorted(directory.iterdir()):
             if path.suffix not in TRUST_STORE_SUFFIXES or not path.is_file():
                 continue
+            check_not_writable_by_others(path, "trust store file")
             try:
                 keys.append(load_public_key(path.read_bytes()[: limits.max_key_size + 1], limits=limits))
             except ArfError as e:

@@ -4,15 +4,13 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from arfsec._internal import strictjson
-from arfsec._internal.atomic import atomic_write
-from arfsec.container import ZipReader, ZipWriter, canonical_order
-from arfsec.container.inplace import write_lock
+from arfsec.container import PackageRewrite
 from arfsec.errors import StreamError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, DataItem, DataType, Mode, parse_document, serialize_document
@@ -80,7 +78,7 @@ def add_track(
     uri = track_uri(name)
     data = bytes(stream)
     out = Path(output) if output is not None else Path(package)
-    with write_lock(package), Package.open(package, mode=mode, limits=limits) as pkg:
+    with PackageRewrite(package, limits=limits) as rw, Package.open(rw.handle, mode=mode, limits=limits) as pkg:
         existing = _existing_item(pkg, uri, replace)
         replaced = existing is not None or uri in pkg.reader
         check = _checked_stream(data, pkg, limits)
@@ -100,7 +98,7 @@ def add_track(
                       if not n.startswith(SECURITY_PREFIX) and n not in new_entries and n != DOCUMENT_ENTRY]
         parsed = parse_document(obj, mode=mode, entry_names={*kept_names, *new_entries, DOCUMENT_ENTRY}, limits=limits)
         new_entries[DOCUMENT_ENTRY] = serialize_document(parsed.document)
-        _rewrite(pkg.reader, out, kept_names, new_entries, limits)
+        rw.write(out, replace_entries=new_entries, security="drop")  # arf.json changed: a signature would not verify
     notes = _notes(check, listed, security, dropped, declare_profile)
     return AddResult(str(out), name, uri, data_id, replaced, check, new_seqs, dropped, listed, security, notes)
 
@@ -170,25 +168,6 @@ def _declare_profile(obj: dict[str, Any], check: TrackCheck) -> list[str]:
             urns.append(profile)
             listed.append(group)
     return listed
-
-
-def _rewrite(reader: ZipReader, out: Path, keep: list[str], new: Mapping[str, bytes], limits: Limits) -> None:
-    """Kept entries streamed from the open package (CRC-checked as read), new ones from bytes.
-
-    `atomic_write` writes a temporary file beside `out`, fsyncs and renames it, so `out` (which
-    may be the package being read: the open file stays readable) is never half written.
-    """
-    with atomic_write(out, mode=0o644) as f:
-        writer = ZipWriter(f, limits=limits)
-        for n in canonical_order([*keep, *new]):
-            if n in new:
-                writer.add(n, new[n])
-            elif n.endswith("/"):
-                writer.add(n, b"")
-            else:
-                with reader.open(n) as src:
-                    writer.add(n, src)
-        writer.close()
 
 
 def _notes(

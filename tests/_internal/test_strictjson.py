@@ -84,6 +84,7 @@ from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from arfsec._internal import strictjson  # noqa: E402
+from tests._hypothesis import examples  # noqa: E402
 
 _scalars = (st.none() | st.booleans() | st.integers(-(2**60), 2**60) | st.floats(allow_nan=True, allow_infinity=True)
             | st.text(alphabet=st.characters(codec="utf-8"), max_size=6))
@@ -111,7 +112,7 @@ def _verdict(parse, text: str, depth: int) -> tuple[str, str]:  # type: ignore[n
 _SIGNIFICANT = '[]{}",:\\ 0123456789eE.-+ntfalsruNI\x01\n'
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(value=_values, sep=st.sampled_from([",", ", ", ",\n  "]), wrap=st.integers(0, 66),
        edits=st.lists(st.tuples(st.integers(0, 10_000), st.sampled_from(["insert", "delete", "replace"]),
                                 st.sampled_from(_SIGNIFICANT)), max_size=3))

@@ -8,6 +8,7 @@ from arfsec.animate.pose import PoseSolver
 from arfsec.animate.skin import SkinKernel, numba_available
 from arfsec.animate.surface import TextureBlender, landmark_positions
 from arfsec.animate.transforms import compose_trs, global_transforms, hierarchy_order, quat_to_matrix
+from tests._hypothesis import examples
 from tests.animate import reference as ref
 
 BACKENDS = ["numpy"] + (["numba"] if numba_available() else [])
@@ -114,7 +115,7 @@ def test_blendshape_kernel_picks_by_density():
     assert BlendshapeKernel(base, np.ones((4, 100, 3), np.float32)).kind == "dense"
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40), deadline=None)
 @given(st.lists(st.floats(-2, 2, width=32), min_size=5, max_size=5))
 def test_blendshapes_are_linear(ws):
     rng = np.random.default_rng(0)

@@ -22,7 +22,7 @@ def test_validate_exit_codes_and_json(small_sample, tmp_path):
     assert "valid" in ok.output
     js = run("validate", "--json", str(small_sample))
     report = json.loads(js.stdout)
-    assert report["valid"] is True and report["lods_checked"] == 2
+    assert report["valid"] is True and report["lodsChecked"] == 2
     with ZipReader(small_sample) as r:
         entries = {n: r.read(n) for n in r.names()}
     doc = json.loads(entries["arf.json"])
@@ -46,7 +46,7 @@ def test_inspect_json_and_tree(small_sample):
     info = json.loads(res.stdout)
     assert [lod["name"] for lod in info["assets"][0]["lods"]] == ["high_quality", "low_quality"]
     assert info["license"]["avatarPermission"] == "everyone"
-    assert info["skeleton_joints"] == {"0": 65}
+    assert info["skeletonJoints"] == {"0": 65}
     tree = run("inspect", str(small_sample))
     assert "LOD high_quality" in tree.stdout and "avatarPermission: everyone" in tree.stdout
 

@@ -162,7 +162,7 @@ def test_tracks_add_list_extract(pkg: Path, tmp_path: Path) -> None:
     res = run("tracks", "add", pkg, "smile", stream, "--sequence", "smile:0:30", "-s", "start:0:5", "--json")
     assert res.exit_code == 0, res.output
     added = json.loads(res.stdout)
-    assert added["uri"] == "animations/smile.aau" and added["signature_invalidated"] is True
+    assert added["uri"] == "animations/smile.aau" and added["signatureInvalidated"] is True
     listed = json.loads(run("tracks", "list", pkg, "--json").stdout)
     [track] = listed["tracks"]
     assert track["name"] == "smile" and [s["name"] for s in track["sequences"]] == ["smile", "start"]

@@ -25,6 +25,7 @@ from arfsec.codec import (
 )
 from arfsec.errors import LimitExceeded, TensorError
 from arfsec.limits import DEFAULT_LIMITS
+from tests._hypothesis import examples
 
 
 def header(dims: list[int], component_type: int, ndims: int | None = None) -> bytes:
@@ -223,7 +224,7 @@ def test_encode_writes_the_documented_layout() -> None:
 _DTYPES = st.sampled_from(["<i1", "<u1", "<i2", "<u2", "<u4", "<f4"])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(hnp.arrays(dtype=_DTYPES, shape=hnp.array_shapes(min_dims=0, max_dims=4, min_side=1,
                                                         max_side=5)))
 def test_tensor_round_trip(arr: np.ndarray) -> None:

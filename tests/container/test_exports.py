@@ -10,7 +10,9 @@ import arfsec.container as container
 def test_all_is_the_public_surface():
     assert sorted(container.__all__) == [
         "EntryInfo",
+        "PackageRewrite",
         "Recovery",
+        "RewriteOutcome",
         "SECURITY_PREFIX",
         "ZipReader",
         "ZipWriter",

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from arfsec.container import ZipReader, ZipWriter
 from arfsec.errors import ArfError
 from arfsec.limits import MiB
+from tests._hypothesis import examples
 from tests.container import craft
 
 
@@ -67,7 +68,7 @@ def _exercise(data: bytes) -> None:
 
 
 COMMON = settings(
-    max_examples=200,
+    max_examples=examples(200),
     deadline=None,
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow],

@@ -38,11 +38,12 @@ def alice(tmp_path: Path) -> Path:
     return path
 
 
-def test_keys_generate_list_export(tmp_path: Path) -> None:
+def test_keys_generate_list_export(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     res = arf("keys", "generate", "rec", "--type", "x25519", "--json")
     info = json.loads(res.stdout)
     assert res.exit_code == 0 and info["type"] == "x25519" and len(info["keyid"]) == 64
-    prompted = arf("keys", "generate", "signer", input="pw one\npw one\n", env={})
+    monkeypatch.setattr("arfsec.cli._secrets._interactive", lambda: True)  # as at a terminal
+    prompted = arf("keys", "generate", "signer", input="pass one two\npass one two\n", env={})
     assert prompted.exit_code == 0, prompted.output
     listed = json.loads(arf("keys", "list", "--json").stdout)
     assert [k["name"] for k in listed["keys"]] == ["rec", "signer"]
@@ -60,7 +61,7 @@ def test_keys_usage_errors() -> None:
     assert again.exit_code == 2 and json.loads(again.stdout)["error"] == "key_exists"
     assert arf("keys", "generate", "k2", "--type", "rsa").exit_code == 2
     assert arf("keys", "generate", "k3", "--passphrase", "visible-in-ps").exit_code == 2  # no such option
-    assert arf("keys", "export", "nobody").exit_code == 2
+    assert arf("keys", "export", "nobody").exit_code == 6  # unknown key: credentials
     assert arf("keys", "generate", "../evil").exit_code == 2
 
 
@@ -96,8 +97,8 @@ def test_sign_and_verify_exit_codes(pkg: Path, alice: Path, tmp_path: Path) -> N
         "message": "entry bytes differ from the signed manifest (sha256): 'meshes/body.glb'"}
     countersign = arf("sign", str(pkg), "--key", "alice")
     assert countersign.exit_code == 4 and "--replace" in countersign.output
-    pkg.write_bytes(pkg.read_bytes() + b"junk")
-    assert arf("verify", str(pkg), "--trust", str(alice)).exit_code == 1
+    pkg.write_bytes(pkg.read_bytes() + b"junk")  # a byte changed in a signed package: integrity, not "malformed"
+    assert arf("verify", str(pkg), "--trust", str(alice)).exit_code == 4
 
 
 def test_verify_trust_by_did_key(pkg: Path, tmp_path: Path) -> None:
@@ -112,10 +113,10 @@ def test_verify_trust_by_did_key(pkg: Path, tmp_path: Path) -> None:
     assert arf("verify", str(pkg), "--trust", "http://127.0.0.1/alice.pem").exit_code == 1  # refused scheme
 
 
-def test_wrong_passphrase_is_a_usage_error(pkg: Path, alice: Path) -> None:
+def test_wrong_passphrase_is_a_credentials_error(pkg: Path, alice: Path) -> None:
     res = arf("sign", str(pkg), "--key", "alice", "--name", "a/b", "--version", "1.0.0",
               env={"ARFSEC_PASSPHRASE": "wrong"})
-    assert res.exit_code == 2 and "wrong passphrase" in res.output
+    assert res.exit_code == 6 and "wrong passphrase" in res.output
 
 
 def test_auth_features_set_and_check(pkg: Path, alice: Path, tmp_path: Path) -> None:
@@ -138,7 +139,7 @@ def test_auth_features_set_and_check(pkg: Path, alice: Path, tmp_path: Path) -> 
     match = arf("auth-features", "check", str(pkg), "--face", str(tmp_path / "face.npy"), "--voice",
                 str(tmp_path / "voice.npy"), "--key", "verifier", "--trust", str(alice), "--json")
     out = json.loads(match.stdout)
-    assert match.exit_code == 0 and out["match"] and out["signature_checked"]
+    assert match.exit_code == 0 and out["match"] and out["signatureChecked"]
     no = arf("auth-features", "check", str(pkg), "--face", str(tmp_path / "stranger.npy"), "--key", "verifier")
     assert no.exit_code == 3 and "NO MATCH" in no.stdout
     wrong_key = arf("auth-features", "check", str(pkg), "--face", str(tmp_path / "face.npy"), "--key", "other",

@@ -12,7 +12,7 @@ from tests.conftest import ROOT
 def test_security_all_is_pinned() -> None:
     assert sorted(security.__all__) == sorted([
         "ENVELOPE_PATH", "KEY_TYPES", "PAYLOAD_TYPE", "AssociationResult", "KeyResolver", "Keystore", "Manifest",
-        "PrivateKey", "PublicKey", "ResolvedKey", "SetFeaturesResult", "SignResult", "TrustPolicy",
+        "PrivateKey", "PublicKey", "ResolvedKey", "SetFeaturesResult", "SignResult", "TrustPolicy", "TrustStore",
         "VerificationResult", "VerifiedEntry", "arfsec_home", "check_package", "check_user_association",
         "did_key_from_public", "load_public_key", "public_from_did_key", "set_auth_features", "sign_package",
         "verify_entry", "verify_package",
@@ -41,4 +41,4 @@ def test_error_codes_are_unique_and_exported() -> None:
     for name in ("HashMismatch", "UntrustedSigner", "DecryptionError", "KeyPinMismatch", "FetchTimeout"):
         assert name in errors.__doc__  # the tree in the docstring is kept up to date
     assert errors.UntrustedSigner.exit_code == 3 and errors.HashMismatch.exit_code == 4
-    assert errors.DecryptionError.exit_code == 4 and errors.KeystoreError.exit_code == 2
+    assert errors.DecryptionError.exit_code == 4 and errors.KeystoreError.exit_code == 6

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from arfsec.errors import BadPassphrase, KeyExists, KeyNotFound, KeystoreError
+from arfsec.errors import BadPassphrase, KeyExists, KeyNotFound, KeystoreError, UsageError
 from arfsec.security.keys import b64url_encode
 from arfsec.security.keystore import Keystore, arfsec_home, passphrase_from_sources
 
@@ -74,11 +74,11 @@ def test_names_existing_missing_and_empty_passphrase(store: Keystore) -> None:
     with pytest.raises(KeyNotFound):
         store.private_key("bob", PW)
     for bad in ("../evil", "a/b", "", ".hidden", "x" * 65):
-        with pytest.raises(KeystoreError, match="invalid key name"):
+        with pytest.raises(UsageError, match="invalid key name"):
             store.generate(bad, passphrase=PW)
     with pytest.raises(KeystoreError, match="empty passphrase"):
         store.generate("new", passphrase=b"")
-    with pytest.raises(KeystoreError, match="unknown key type"):
+    with pytest.raises(UsageError, match="unknown key type"):
         store.generate("new", "rsa", passphrase=PW)
     assert not (store.home.parent / "evil.key.json").exists()
 

@@ -13,6 +13,7 @@ from arfsec.container import ZipWriter, canonical_order
 from arfsec.security import TrustPolicy, check_package, verify_package
 from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE, Envelope, Signature, pae
 from arfsec.security.manifest import EntryDigest, Manifest
+from tests._hypothesis import examples
 from tests.security.helpers import ALICE, minimal_entries
 
 POLICY = TrustPolicy([ALICE.public_key])
@@ -39,7 +40,7 @@ def _signed_bytes(entries: dict[str, bytes]) -> bytes:
     return buf.getvalue()
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(extra=st.dictionaries(_names, st.binary(max_size=300), max_size=4), seed=st.integers(0, 2**32 - 1),
        data=st.data())
 def test_sign_verify_and_any_single_byte_change_fails(extra: dict[str, bytes], seed: int, data: st.DataObject) -> None:
@@ -63,7 +64,7 @@ def test_sign_package_and_in_memory_signing_agree(tmp_path) -> None:  # type: ig
     assert check_package(pkg, policy=POLICY).trusted
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(extra=st.dictionaries(_names, st.binary(max_size=3000), max_size=5), compressed=st.booleans(),
        data=st.data())
 def test_signing_files_in_place_or_by_copy_gives_one_package_and_every_byte_counts(

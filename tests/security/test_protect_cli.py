@@ -68,7 +68,7 @@ def test_protect_inspect_grant_unprotect(pkg: Path, tmp_path: Path, keystore: Ke
               "--recipient", str(OTHER_JWK), "-o", str(out), "--json")
     assert res.exit_code == 0, res.output
     report = json.loads(res.stdout)
-    assert report["ok"] and len(report["items"]) == 57 and report["removed_signature"] is False
+    assert report["ok"] and len(report["items"]) == 57 and report["removedSignature"] is False
     assert report["recipients"] == [VERIFIER.keyid, OTHER.keyid] and report["keyUri"] is None
     secrets = _secrets(out, VERIFIER)
     assert secrets and not any(s in res.output for s in secrets)  # keys are never printed
@@ -78,7 +78,7 @@ def test_protect_inspect_grant_unprotect(pkg: Path, tmp_path: Path, keystore: Ke
     assert "protected meshes/body.glb" in human.stdout and f"wrapped to {VERIFIER.keyid}" in human.stdout
     assert "protects meshes/body.glb" in human.stdout
     inspected = json.loads(arf("inspect", str(out), "--json").stdout)
-    assert inspected["protection"][0]["recipient_keyids"] == [VERIFIER.keyid, OTHER.keyid]
+    assert inspected["protection"][0]["recipientKeyids"] == [VERIFIER.keyid, OTHER.keyid]
     validated = arf("validate", "--strict", str(out))
     assert validated.exit_code == 0 and "57 protected items and 1 LODs need keys" in validated.stdout
 
@@ -126,14 +126,14 @@ def test_grant_out_keeps_keys_when_only_a_key_uri_is_given(pkg: Path, tmp_path: 
     assert arf("unprotect", str(pkg), "--grant", str(grant), "-o", str(out)).exit_code == 0
     wrong = arf("unprotect", str(pkg), "--grant", str(grant), "-o", str(out),
                 env={"ARFSEC_PASSPHRASE": "not it"})
-    assert wrong.exit_code == 2 and "wrong passphrase" in wrong.output
+    assert wrong.exit_code == 6 and "wrong passphrase" in wrong.output
 
 
 @pytest.mark.parametrize("args, code, message", [
     (["--items", "mesh:0"], 2, "at least one --recipient"),
     (["--items", "mesh:7", "--recipient", str(VERIFIER_PEM)], 2, "no mesh with id 7"),
     (["--items", "mesh:0", "--recipient", str(KEYS / "alice-ed25519.pub.pem")], 2, "X25519"),
-    (["--items", "mesh:0", "--recipient", "nobody"], 2, "no key named"),
+    (["--items", "mesh:0", "--recipient", "nobody"], 6, "no key named"),
     (["--items", "mesh:0", "--recipient", "missing/key.pem"], 2, "does not exist"),
     (["--items", "mesh:0", "--recipient", str(VERIFIER_PEM), "--key-uri", "http://x.example/"], 2, "https://"),
 ])

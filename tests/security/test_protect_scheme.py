@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from arfsec.errors import DecryptionError, MalformedError, ProtectedItemMalformed
 from arfsec.security import protect as scheme
+from tests._hypothesis import examples
 
 KEY = bytes(range(32))
 KID = bytes.fromhex("00112233445566778899aabbccddeeff")
@@ -298,7 +299,7 @@ def test_decrypt_range_refuses_short_reads_and_tampered_records() -> None:
     assert scheme.decrypt_range(lambda o, s: swapped[o : o + s], len(swapped), KEY, 0, 100, **CTX) == data[:100]  # type: ignore[arg-type]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(length=st.integers(0, 6 * SEG), seg=st.sampled_from([4096, 5000, 8192]), data=st.data())
 def test_any_range_equals_the_plaintext_slice(length: int, seg: int, data: st.DataObject) -> None:
     plain = os.urandom(length)
@@ -316,7 +317,7 @@ def _nonces(blob: bytes) -> list[bytes]:
     return [h.prefix + struct.pack(">I", i) for i in range(h.records)]
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40), deadline=None)
 @given(lengths=st.lists(st.integers(0, 5 * SEG), min_size=1, max_size=12))
 def test_property_nonces_never_repeat_under_one_key(lengths: list[int]) -> None:
     seen: set[bytes] = set()

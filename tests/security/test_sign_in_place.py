@@ -214,7 +214,7 @@ def test_cli_pack_store_sign_in_place_and_recover(tmp_path: Path, monkeypatch: p
     journal_path(pkg).write_bytes(b"")  # as a signing killed while writing its journal leaves it
     journal_path(pkg).chmod(0o600)
     res = runner.invoke(app, ["verify", str(pkg), "--json"])
-    assert res.exit_code == 1 and json.loads(res.stdout)["reasons"][0]["code"] == "interrupted_write"
+    assert res.exit_code == 7 and json.loads(res.stdout)["error"] == "interrupted_write"  # busy or interrupted
     res = runner.invoke(app, ["recover", str(pkg), "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["action"] == "discarded"
     assert pkg.read_bytes() == signed

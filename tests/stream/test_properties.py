@@ -23,9 +23,10 @@ from arfsec.stream import (
     decode_track,
     encode_stream,
 )
+from tests._hypothesis import examples
 from tests.stream.helpers import assert_agree, live_units
 
-FAST = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=examples(120), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _floats(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
