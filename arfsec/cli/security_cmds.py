@@ -350,11 +350,12 @@ def verify(
     code, status = result.exit_code, result.status
     if code == 1 and _claims_signature(path):
         code, status = 4, "invalid"  # a changed byte in a signed package, wherever it landed
+    named = [*trust, *map(str, trust_files)]
     if as_json:
         emit_json({"ok": bool(result), "path": str(path), **result.to_dict(), "status": status, "exitCode": code,
-                   **({"trustSources": _trust_sources([*trust, *map(str, trust_files)], trust_store)} if code == 3 else {})})
+                   **({"trustSources": _trust_sources(named, trust_store)} if code == 3 else {})})
     else:
-        _render_verify(path, result, status, [*trust, *map(str, trust_files)], trust_store)
+        _render_verify(path, result, status, named, trust_store)
     raise typer.Exit(code)
 
 
