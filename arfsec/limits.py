@@ -157,6 +157,29 @@ class Limits:
     # Everyday use (CLI, keystore). A passphrase file holds one line; 4 KiB is far above any
     # passphrase and below a file given by mistake (a key, a package): refused, not truncated.
     max_passphrase_file: int = 4 * KiB
+    # Key and grant files read from disk (they may be planted): one key record is < 1 KiB;
+    # a grant of max_grant_keys content keys is ~100 bytes a key.
+    max_key_file: int = 16 * KiB
+    max_grant_file: int = 1 * MiB
+    max_grant_keys: int = 10_000
+    # scrypt parameters a key or grant file may ask for: N=2**18, r=16 is 512 MiB of memory,
+    # p=4 four times the work; a planted file asking more is refused before deriving.
+    max_scrypt_n: int = 2**18
+    max_scrypt_r: int = 16
+    max_scrypt_p: int = 4
+    # A face/voice feature vector file (.npy): max_feature_elements float32 values and a header.
+    max_feature_file: int = 4 * MiB
+    # PNG textures: 8192 x 8192 pixels is the largest texture GPUs commonly take (GL_MAX_TEXTURE_SIZE).
+    max_png_pixels: int = 8192 * 8192
+    # One HTTP Range read of a remote package (client/range_file.py): the largest entry read at once.
+    max_http_read: int = 64 * MiB
+    # A did:key of a 32-byte key is 56 characters; 128 bounds the base58 work on hostile input.
+    max_did_length: int = 128
+    # A decoded signature: Ed25519 and P-256 r||s are 64 bytes; 512 bounds hostile base64 work.
+    max_signature_bytes: int = 512
+    # Names and ids: a sequence name, a manifest's package id.
+    max_sequence_name: int = 256
+    max_manifest_id: int = 256
 
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""

@@ -17,6 +17,7 @@ import typer
 from arfsec.cli._output import emit_json, err, out, progress, size_of
 from arfsec.cli._paths import input_dir, input_file, output_file
 from arfsec.errors import KeyExists, TamperedPackage, UsageError
+from arfsec.limits import DEFAULT_LIMITS
 
 if TYPE_CHECKING:
     import numpy as np
@@ -30,7 +31,7 @@ PASSPHRASE_OPT = typer.Option(
     None, "--passphrase-file", callback=input_file,
     help="Read the key passphrase from this file (else $ARFSEC_PASSPHRASE, else a prompt)."
 )
-_MAX_NPY = 4 << 20
+_MAX_NPY = DEFAULT_LIMITS.max_feature_file
 TRUST_OPT = typer.Option([], "--trust", help="Trusted public key: a keystore name, a path holding a '/' "
                          "(./alice.pem), or a did:key:/file:/https: URI (pinned). A bare name is never read as a "
                          "file. Repeatable.")

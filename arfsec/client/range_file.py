@@ -33,12 +33,13 @@ from types import TracebackType
 import httpx
 
 from arfsec.errors import FetchTimeout, LimitExceeded, ResponseTooLarge, TransportError, UsageError
+from arfsec.limits import DEFAULT_LIMITS
 
 __all__ = ["HttpRangeFile"]
 
 _CONTENT_RANGE = re.compile(r"bytes (\d+)-(\d+)/(\d+)$")
 #: One read is at most this much; `ZipReader` reads entries in chunks far below it.
-MAX_READ = 64 * 1024 * 1024
+MAX_READ = DEFAULT_LIMITS.max_http_read
 #: Response bodies are read this much at a time (never whole, never past the promised length).
 _BODY_CHUNK = 1 << 20
 

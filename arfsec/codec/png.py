@@ -15,13 +15,14 @@ import numpy as np
 import numpy.typing as npt
 
 from arfsec.errors import LimitExceeded, MalformedError
+from arfsec.limits import DEFAULT_LIMITS
 
 __all__ = ["PNG_SIGNATURE", "decode_png", "encode_png", "png_info"]
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _CHANNELS_TO_COLOR = {1: 0, 3: 2, 4: 6}
 _COLOR_TO_CHANNELS = {v: k for k, v in _CHANNELS_TO_COLOR.items()}
-MAX_PIXELS = 8192 * 8192
+MAX_PIXELS = DEFAULT_LIMITS.max_png_pixels
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:

@@ -50,6 +50,7 @@ from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
 from arfsec.errors import ArfError, BadPassphrase, DecryptionError, KeystoreError, NotLicensed, UsageError
+from arfsec.limits import DEFAULT_LIMITS
 from arfsec.security.keys import PrivateKey, PublicKey, b64url_decode, b64url_encode
 from arfsec.security.keystore import DEFAULT_SCRYPT_N, read_record
 
@@ -86,9 +87,10 @@ _ENC_SIZE = 32  # X25519 encapsulated key
 _WRAPPED_CT_SIZE = KEY_SIZE + 16  # the content key plus the AES-256-GCM tag
 _KID = re.compile(r"[0-9a-f]{32}")
 # Same caps as the keystore: a planted file cannot ask for gigabytes of scrypt memory.
-_MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = 2**18, 16, 4
-_MAX_GRANT_FILE = 1 << 20
-_MAX_GRANT_KEYS = 10_000
+_MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = (DEFAULT_LIMITS.max_scrypt_n, DEFAULT_LIMITS.max_scrypt_r,
+                                              DEFAULT_LIMITS.max_scrypt_p)
+_MAX_GRANT_FILE = DEFAULT_LIMITS.max_grant_file
+_MAX_GRANT_KEYS = DEFAULT_LIMITS.max_grant_keys
 
 
 def check_kid(kid: object, *, what: str = "kid") -> str:

@@ -45,7 +45,7 @@ ENVELOPE_PATH = "META-INF/arfsec/signature.dsse.json"
 PAYLOAD_TYPE = "application/vnd.arfsec.manifest+json"
 KEY_HINT_KIND = "application/vnd.arfsec.publickey+jwk"
 _KEYID = re.compile(r"[0-9a-f]{64}")
-_MAX_SIG_BYTES = 512  # Ed25519 and P-256 r||s are 64 bytes; bounds hostile base64 work
+_MAX_SIG_BYTES = DEFAULT_LIMITS.max_signature_bytes
 
 
 def pae(payload_type: str, payload: bytes) -> bytes:

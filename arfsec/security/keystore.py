@@ -60,8 +60,9 @@ _SUFFIX = ".key.json"
 # scrypt cost. The default follows the `cryptography` docs' interactive-login guidance; the
 # caps stop a planted key file from asking for gigabytes of memory on unlock.
 DEFAULT_SCRYPT_N = 2**15
-_MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = 2**18, 16, 4
-_MAX_KEY_FILE = 16 * 1024
+_MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = (DEFAULT_LIMITS.max_scrypt_n, DEFAULT_LIMITS.max_scrypt_r,
+                                              DEFAULT_LIMITS.max_scrypt_p)
+_MAX_KEY_FILE = DEFAULT_LIMITS.max_key_file
 # NIST SP 800-63B section 5.1.1.2 asks at least 8 characters of a memorized secret.
 MIN_PASSPHRASE_LENGTH = 8
 

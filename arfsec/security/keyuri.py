@@ -63,7 +63,7 @@ _B58 = "123456789ABCDEFGHJKLMNPQRSTUVWXYZabcdefghijkmnopqrstuvwxyz"
 _B58_INDEX = {c: i for i, c in enumerate(_B58)}
 # Multicodec varint prefixes (github.com/multiformats/multicodec table.csv).
 _MULTICODEC = {"ed25519": b"\xed\x01", "x25519": b"\xec\x01"}
-_MAX_DID_LENGTH = 128  # a did:key of a 32-byte key is 56 characters; bounds the base58 work
+_MAX_DID_LENGTH = DEFAULT_LIMITS.max_did_length
 _PIN_TYPE = "arfsec/pins/v1"
 
 

@@ -43,7 +43,7 @@ _CREATED = re.compile(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}Z")
 # case rules belong to the registry; the manifest only refuses what no registry accepts.
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}/[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
 _VERSION = re.compile(r"(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)(?:-[0-9A-Za-z.-]+)?(?:\+[0-9A-Za-z.-]+)?")
-_MAX_ID = 256
+_MAX_ID = DEFAULT_LIMITS.max_manifest_id
 _MEMBERS = {"_type", "package", "avatarId", "document", "entries", "created"}
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 
 from arfsec.errors import UsageError
+from arfsec.limits import DEFAULT_LIMITS
 from arfsec.stream import layout
 
 TRACK_DIR = "animations/"
@@ -28,7 +29,7 @@ WARNINGS_PER_STREAM = 20
 _STEM = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,63}")
 _DEVICE_NAMES = {"con", "prn", "aux", "nul", *(f"com{i}" for i in range(10)), *(f"lpt{i}" for i in range(10))}
 _INDEX_KEYS = ("name", "uri", "start", "end")
-_MAX_SEQUENCE_NAME = 256
+_MAX_SEQUENCE_NAME = DEFAULT_LIMITS.max_sequence_name
 
 
 
