@@ -413,7 +413,7 @@ def _render_verify(path: Path, result: Any, status: str, trust: list[str], trust
                                                  f"{r.message}")
     if status == "valid_untrusted":
         _say(f"  trust comes from {', '.join(_trust_sources(trust, trust_store))}; add the signer's key with "
-             "`arf trust add KEY.pem` (or pass --trust KEY.pem) once you know whose key it is")
+             "`arf trust add ./KEY.pem` (or pass --trust-file KEY.pem) once you know whose key it is")
 
 
 # --- authentication features ---------------------------------------------------------------

@@ -23,7 +23,8 @@ trust_app = typer.Typer(help="The public keys `arf verify` trusts (the trust sto
 
 @trust_app.command("add")
 def add(
-    key: str = typer.Argument(..., help="Public key: PEM/JWK file, keystore name, or did:key:/file:/https: URI."),
+    key: str = typer.Argument(..., help="Public key: a path holding a / (PEM/JWK), a keystore name, or a "
+                              "did:key:/file:/https: URI."),
     name: str | None = typer.Option(None, "--name", help="Name in the trust store (default: type and key id)."),
     trust_store: Path | None = STORE_OPT,
     as_json: bool = JSON_OPT,
@@ -51,7 +52,7 @@ def list_cmd(trust_store: Path | None = STORE_OPT, as_json: bool = JSON_OPT) -> 
         emit_json({"ok": True, "directory": str(store.directory), "keys": [e.to_dict() for e in entries]})
         return
     if not entries:
-        out.print(f"no trusted keys in {store.directory} (add one with `arf trust add KEY.pem`)", emoji=False)
+        out.print(f"no trusted keys in {store.directory} (add one with `arf trust add ./KEY.pem`)", emoji=False)
     for e in entries:
         out.print(f"{e.name:<24} {e.key.type:<8} {e.key.keyid}", emoji=False)
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from arfsec.errors import UsageError
+from arfsec.errors import PathError, PathIsDirectory, PathNotFound
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security.keys import PublicKey, load_public_key
 
@@ -38,17 +38,17 @@ def is_path(value: str) -> bool:
 
 
 def public_key_file(path: str | os.PathLike[str], *, limits: Limits = DEFAULT_LIMITS) -> PublicKey:
-    """A PEM or JWK public key file, read bounded (`UsageError` when it is not there)."""
+    """A PEM or JWK public key file, read bounded (`PathError`, a `UsageError`, when it cannot be read)."""
     p = Path(path)
     try:
         with p.open("rb") as f:
             data = f.read(limits.max_key_size + 1)
     except FileNotFoundError:
-        raise UsageError(f"{p} does not exist") from None
+        raise PathNotFound(f"{p} does not exist: check the path", path=str(p)) from None
     except IsADirectoryError:
-        raise UsageError(f"{p} is a directory, not a key file") from None
+        raise PathIsDirectory(f"{p} is a directory, not a key file", path=str(p)) from None
     except OSError as e:
-        raise UsageError(f"cannot read {p}: {e.strerror}") from None
+        raise PathError(f"cannot read {p}: {e.strerror}", path=str(p)) from None
     return load_public_key(data, limits=limits)
 
 

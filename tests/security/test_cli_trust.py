@@ -37,7 +37,7 @@ def test_a_pem_named_like_a_key_in_the_working_directory_is_not_trusted(
     monkeypatch.chdir(d)
     before = snapshot(d)
     res = arf("verify", mallory_pkg.name, "--trust", "alice", "--json")
-    assert res.exit_code == 2 and json.loads(res.stdout)["error"] == "key_not_found"  # no keystore key "alice"
+    assert res.exit_code == 6 and json.loads(res.stdout)["error"] == "key_not_found"  # no keystore key "alice"
     assert arf("keys", "generate", "alice").exit_code == 0  # now the real alice is in the keystore
     res = arf("verify", mallory_pkg.name, "--trust", "alice", "--json")
     body = json.loads(res.stdout)
@@ -53,10 +53,10 @@ def test_a_pem_named_like_a_key_in_the_working_directory_is_not_trusted(
     np.save(d / "face.npy", np.ones(8, dtype=np.float32))
     before = snapshot(d)
     res = arf("auth-features", "set", mallory_pkg.name, "--face", "face.npy", "--recipient", "verifier", "--json")
-    assert res.exit_code == 2 and json.loads(res.stdout)["error"] == "key_not_found"
+    assert res.exit_code == 6 and json.loads(res.stdout)["error"] == "key_not_found"
     res = arf("protect", mallory_pkg.name, "-o", "p.arf", "--items", "lod:low_quality", "--recipient", "verifier",
               "--json")
-    assert res.exit_code == 2 and json.loads(res.stdout)["error"] == "key_not_found"
+    assert res.exit_code == 6 and json.loads(res.stdout)["error"] == "key_not_found"
     assert snapshot(d) == before
     # a path is a path: with a separator, or given as --trust-file
     assert arf("verify", mallory_pkg.name, "--trust", "./alice").exit_code == 0
