@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, BinaryIO, cast
 
 from arfsec.container import ZipReader
+from arfsec.container.rewrite import FileIdentity  # one definition, shared with the rewrite primitive
 from arfsec.errors import ContainerError
 from arfsec.limits import Limits
 
@@ -38,21 +39,6 @@ _CHUNK = 1 << 20
 class Digest:
     size: int
     sha256: bytes
-
-
-@dataclass(frozen=True)
-class FileIdentity:
-    """What must not change about a file while it is read twice (or by two handles)."""
-
-    device: int
-    inode: int
-    size: int
-    mtime_ns: int
-
-    @classmethod
-    def of(cls, f: BinaryIO) -> FileIdentity:
-        st = os.fstat(f.fileno())
-        return cls(st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
 
 
 class PositionalFile(io.RawIOBase):
