@@ -36,7 +36,6 @@ import datetime as dt
 import hmac
 import os
 import re
-import stat
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,8 +43,6 @@ from typing import TYPE_CHECKING, Any, cast
 
 from cryptography.exceptions import InvalidTag
 from cryptography.hazmat.primitives import hpke
-from cryptography.hazmat.primitives.ciphers.aead import AESGCM
-from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
 
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
@@ -53,6 +50,7 @@ from arfsec.errors import ArfError, BadPassphrase, DecryptionError, KeystoreErro
 from arfsec.limits import DEFAULT_LIMITS
 from arfsec.security.keys import PrivateKey, PublicKey, b64url_decode, b64url_encode
 from arfsec.security.keystore import DEFAULT_SCRYPT_N, read_record
+from arfsec.security.sealed import check_private_mode, check_scrypt_n, open_sealed, seal, zero
 
 if TYPE_CHECKING:
     from arfsec.model import DataItem, Document, ProtectionConfiguration
@@ -87,8 +85,6 @@ _ENC_SIZE = 32  # X25519 encapsulated key
 _WRAPPED_CT_SIZE = KEY_SIZE + 16  # the content key plus the AES-256-GCM tag
 _KID = re.compile(r"[0-9a-f]{32}")
 # Same caps as the keystore: a planted file cannot ask for gigabytes of scrypt memory.
-_MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = (DEFAULT_LIMITS.max_scrypt_n, DEFAULT_LIMITS.max_scrypt_r,
-                                              DEFAULT_LIMITS.max_scrypt_p)
 _MAX_GRANT_FILE = DEFAULT_LIMITS.max_grant_file
 _MAX_GRANT_KEYS = DEFAULT_LIMITS.max_grant_keys
 
@@ -344,10 +340,6 @@ def _grant_aad(avatar_id: str | None, kids: list[str], created: str) -> bytes:
                          created.encode()))
 
 
-def _zero(buf: bytearray) -> None:
-    buf[:] = bytes(len(buf))
-
-
 def write_grant(
     path: str | os.PathLike[str],
     keyring: KeyRing,
@@ -376,28 +368,17 @@ def write_grant(
         raise UsageError(f"cannot write {target}: directory {target.absolute().parent} does not exist")
     if target.exists() and not overwrite:
         raise UsageError(f"{target} exists; remove it or choose another name (a grant is never overwritten silently)")
-    if not 2 <= scrypt_n <= _MAX_SCRYPT_N or scrypt_n & (scrypt_n - 1):
-        raise ValueError(f"scrypt_n must be a power of two in 2..{_MAX_SCRYPT_N}")
+    check_scrypt_n(scrypt_n)
     created = (now or dt.datetime.now(dt.UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
     keys = sorted(keyring, key=lambda k: k.kid)
     kids = [k.kid for k in keys]
     plain = bytearray(strictjson.dumps_canonical_form(
         {"keys": [{"kty": "oct", "kid": k.kid, "k": b64url_encode(k.secret())} for k in keys]}))
-    salt, nonce = os.urandom(16), os.urandom(12)
-    n, r, p = scrypt_n, 8, 1
     try:
-        kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=p).derive(passphrase))
-        try:
-            ct = AESGCM(bytes(kek)).encrypt(nonce, bytes(plain), _grant_aad(avatar_id, kids, created))
-        finally:
-            _zero(kek)
+        sealed = seal(plain, passphrase, _grant_aad(avatar_id, kids, created), scrypt_n=scrypt_n)
     finally:
-        _zero(plain)
-    record = {
-        "_type": GRANT_TYPE, "avatarId": avatar_id, "kids": kids, "created": created,
-        "kdf": {"alg": "scrypt", "n": n, "r": r, "p": p, "salt": b64url_encode(salt)},
-        "aead": "AES-256-GCM", "nonce": b64url_encode(nonce), "ct": b64url_encode(ct),
-    }
+        zero(plain)
+    record = {"_type": GRANT_TYPE, "avatarId": avatar_id, "kids": kids, "created": created, **sealed}
     with atomic_write(target, mode=0o600) as f:
         f.write(strictjson.dumps_canonical_form(record))
     return GrantInfo(target, avatar_id, kids, created)
@@ -443,37 +424,18 @@ def read_grant(path: str | os.PathLike[str], passphrase: bytes) -> KeyRing:
     """
     p = Path(path)
     record = _load_grant(p)
-    mode = p.stat().st_mode
-    if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise KeystoreError(f"{p} is readable by other users (mode {stat.S_IMODE(mode):o}); run chmod 600 on it")
+    check_private_mode(p)
     info = _info_of(p, record)
-    try:
-        kdf = record["kdf"]
-        n, r, pp = int(kdf["n"]), int(kdf["r"]), int(kdf["p"])
-        if kdf["alg"] != "scrypt" or record["aead"] != "AES-256-GCM":
-            raise ValueError("unsupported algorithm")
-        if not (2 <= n <= _MAX_SCRYPT_N and n & (n - 1) == 0 and 1 <= r <= _MAX_SCRYPT_R and 1 <= pp <= _MAX_SCRYPT_P):
-            raise ValueError("scrypt parameters out of range")
-        salt = b64url_decode(kdf["salt"], what="salt")
-        nonce = b64url_decode(record["nonce"], what="nonce")
-        ct = b64url_decode(record["ct"], what="ct")
-    except (KeyError, TypeError, ValueError) as e:
-        raise KeystoreError(f"grant file {p} is malformed ({e})") from None
     bad = BadPassphrase(f"cannot unlock grant {p}: wrong passphrase or the grant file was altered")
-    kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=pp).derive(passphrase))
-    try:
-        plain = bytearray(AESGCM(bytes(kek)).decrypt(nonce, ct, _grant_aad(info.avatar_id, info.kids, info.created)))
-    except (InvalidTag, ValueError):
-        raise bad from None
-    finally:
-        _zero(kek)
+    plain = open_sealed(record, passphrase, _grant_aad(info.avatar_id, info.kids, info.created),
+                        what=f"grant file {p}", bad=bad)
     try:
         obj = strictjson.loads(bytes(plain))
         ring = KeyRing(ContentKey(check_kid(k["kid"]), b64url_decode(k["k"], what="k")) for k in obj["keys"])
     except (ArfError, KeyError, TypeError, ValueError):
         raise bad from None
     finally:
-        _zero(plain)
+        zero(plain)
     if ring.kids() != info.kids:
         ring.wipe()
         raise bad

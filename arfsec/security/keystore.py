@@ -24,15 +24,10 @@ from __future__ import annotations
 import datetime as dt
 import os
 import re
-import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
-
-from cryptography.exceptions import InvalidTag
-from cryptography.hazmat.primitives.ciphers.aead import AESGCM
-from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
 
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
@@ -48,6 +43,7 @@ from arfsec.errors import (
 )
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security.keys import KEY_TYPES, KeyType, PrivateKey, PublicKey, b64url_decode, b64url_encode
+from arfsec.security.sealed import check_private_mode, check_scrypt_n, open_sealed, seal, zero
 
 __all__ = ["MIN_PASSPHRASE_LENGTH", "PASSPHRASE_ENV", "KeyInfo", "Keystore", "arfsec_home", "check_new_passphrase",
            "passphrase_from_sources"]
@@ -58,10 +54,8 @@ _TYPE = "arfsec/key/v1"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 _SUFFIX = ".key.json"
 # scrypt cost. The default follows the `cryptography` docs' interactive-login guidance; the
-# caps stop a planted key file from asking for gigabytes of memory on unlock.
+# caps (Limits.max_scrypt_*) stop a planted key file from asking for gigabytes on unlock.
 DEFAULT_SCRYPT_N = 2**15
-_MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = (DEFAULT_LIMITS.max_scrypt_n, DEFAULT_LIMITS.max_scrypt_r,
-                                              DEFAULT_LIMITS.max_scrypt_p)
 _MAX_KEY_FILE = DEFAULT_LIMITS.max_key_file
 # NIST SP 800-63B section 5.1.1.2 asks at least 8 characters of a memorized secret.
 MIN_PASSPHRASE_LENGTH = 8
@@ -139,8 +133,7 @@ class Keystore:
     def __init__(self, home: Path | None = None, *, scrypt_n: int = DEFAULT_SCRYPT_N) -> None:
         self.home = Path(home) if home is not None else arfsec_home()
         self.directory = self.home / "keys"
-        if not 2 <= scrypt_n <= _MAX_SCRYPT_N or scrypt_n & (scrypt_n - 1):
-            raise ValueError(f"scrypt_n must be a power of two in 2..{_MAX_SCRYPT_N}")
+        check_scrypt_n(scrypt_n)
         self._scrypt_n = scrypt_n
 
     # --- writing -------------------------------------------------------------------------
@@ -180,23 +173,15 @@ class Keystore:
         return self._write(self._path(name), name, key, new, self.info(name).created)
 
     def _write(self, path: Path, name: str, key: PrivateKey, passphrase: bytes, created: str) -> KeyInfo:
-        salt, nonce = os.urandom(16), os.urandom(12)
-        n, r, p = self._scrypt_n, 8, 1
         pub = key.public_key
         secret = bytearray(key.private_bytes_raw())
         try:
-            kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=p).derive(passphrase))
-            try:
-                ct = AESGCM(bytes(kek)).encrypt(nonce, bytes(secret), _aad(pub))
-            finally:
-                _zero(kek)
+            sealed = seal(secret, passphrase, _aad(pub), scrypt_n=self._scrypt_n)
         finally:
-            _zero(secret)
+            zero(secret)
         record = {
             "_type": _TYPE, "name": name, "type": pub.type, "keyid": pub.keyid,
-            "public": b64url_encode(pub.raw), "created": created,
-            "kdf": {"alg": "scrypt", "n": n, "r": r, "p": p, "salt": b64url_encode(salt)},
-            "aead": "AES-256-GCM", "nonce": b64url_encode(nonce), "ct": b64url_encode(ct),
+            "public": b64url_encode(pub.raw), "created": created, **sealed,
         }
         self._ensure_directory()
         with atomic_write(path, mode=0o600) as f:
@@ -228,37 +213,17 @@ class Keystore:
         """Unlock a key. Raises `KeyNotFound`, `BadPassphrase` (wrong or tampered), `KeystoreError`."""
         path = self._path(name)
         record = self._load(name)
-        mode = path.stat().st_mode
-        if mode & (stat.S_IRWXG | stat.S_IRWXO):
-            raise KeystoreError(f"{path} is readable by other users (mode {stat.S_IMODE(mode):o}); "
-                                "run chmod 600 on it")
+        check_private_mode(path)
         info = _key_info(name, record)
-        try:
-            kdf = record["kdf"]
-            n, r, p = int(kdf["n"]), int(kdf["r"]), int(kdf["p"])
-            if kdf["alg"] != "scrypt" or record["aead"] != "AES-256-GCM":
-                raise ValueError("unsupported algorithm")
-            if not (2 <= n <= _MAX_SCRYPT_N and n & (n - 1) == 0 and 1 <= r <= _MAX_SCRYPT_R
-                    and 1 <= p <= _MAX_SCRYPT_P):
-                raise ValueError("scrypt parameters out of range")
-            salt = b64url_decode(kdf["salt"], what="salt")
-            nonce = b64url_decode(record["nonce"], what="nonce")
-            ct = b64url_decode(record["ct"], what="ct")
-        except (KeyError, TypeError, ValueError) as e:
-            raise KeystoreError(f"key file {path} is malformed ({e})") from None
-        kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=p).derive(passphrase))
-        try:
-            secret = bytearray(AESGCM(bytes(kek)).decrypt(nonce, ct, _aad(info.public_key)))
-        except (InvalidTag, ValueError):
-            raise BadPassphrase(f"cannot unlock key {name!r}: wrong passphrase or the key file was altered") from None
-        finally:
-            _zero(kek)
+        secret = open_sealed(record, passphrase, _aad(info.public_key), what=f"key file {path}",
+                             bad=BadPassphrase(f"cannot unlock key {name!r}: wrong passphrase or the key file was "
+                                               "altered"))
         try:
             key = PrivateKey.from_raw(info.type, bytes(secret))
         except ArfError:
             raise BadPassphrase(f"key file for {name!r} is corrupt") from None
         finally:
-            _zero(secret)
+            zero(secret)
         if key.public_key != info.public_key:
             raise BadPassphrase(f"key file for {name!r} holds a private key that does not match its public key")
         return key
@@ -321,8 +286,3 @@ def _key_info(name: str, record: dict[str, Any]) -> KeyInfo:
 
 def _aad(pub: PublicKey) -> bytes:
     return b"arfsec/key/v1\x00" + pub.type.encode() + b"\x00" + pub.keyid.encode()
-
-
-def _zero(buf: bytearray) -> None:
-    """Overwrite a secret we own (best effort: copies made by libraries are out of reach)."""
-    buf[:] = bytes(len(buf))
