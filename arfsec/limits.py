@@ -180,6 +180,9 @@ class Limits:
     # Names and ids: a sequence name, a manifest's package id.
     max_sequence_name: int = 256
     max_manifest_id: int = 256
+    # Members of a content-rating list read by the policy (policy/ratings.py); a longer list
+    # reads as unreadable. Rating vocabularies have a few dozen descriptors.
+    max_rating_list: int = 64
 
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""

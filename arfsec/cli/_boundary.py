@@ -52,9 +52,11 @@ def _debug() -> bool:
 
 def from_os_error(e: OSError) -> ArfError:
     """The typed error an `OSError` means, naming its path and what to do about it."""
-    path = e.filename if e.filename is not None else None
-    shown = os.fsdecode(path) if path is not None else "a file"
+    path = e.filename
     code = e.errno
+    if path is None:  # raised with a message of its own (a plugin's, say): keep it as it is
+        return PathError(e.strerror or str(e), errno=code)
+    shown = os.fsdecode(path)
     if code == errno.ENOENT:
         parent = str(Path(shown).absolute().parent) if path is not None else None
         if parent and not Path(parent).is_dir():

@@ -21,10 +21,12 @@ from __future__ import annotations
 import re
 from typing import Any
 
+from arfsec.limits import DEFAULT_LIMITS
+
 __all__ = ["ADULT_AGE", "min_age"]
 
 ADULT_AGE = 18
-_MAX_LIST = 64  # members of a rating list read; a longer list reads as unreadable
+_MAX_LIST = DEFAULT_LIMITS.max_rating_list  # a longer list reads as unreadable
 
 _WORDS: dict[str, int] = {
     **dict.fromkeys(["adult", "adults", "adultsonly", "adultonly", "mature", "explicit", "nsfw", "xxx", "x",

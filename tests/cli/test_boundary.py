@@ -59,6 +59,9 @@ INPUTS: dict[str, list[str]] = {
 # Commands whose only paths are outputs, or that take none.
 OUTPUTS_ONLY: dict[str, list[str]] = {"sample": ["-o", "{out}"]}
 NO_PATHS = {"schema", "keys list", "keys export", "keys delete", "policy show-default"}
+# Commands added by entry-point plugins (registry/): their own paths; the boundary still catches
+# their failures by family (test_a_plugin_command_fails_through_the_boundary).
+PLUGINS = {"registry init", "registry serve", "registry gc"}
 DIRECTORY_INPUTS = {"pack", "trust list", "trust remove"}
 # Every command that writes a file: {pkg} is a real package, {out} the output under test.
 WRITERS: dict[str, list[str]] = {
@@ -100,7 +103,7 @@ def _no_traceback(*texts: str) -> None:
 
 def test_the_table_lists_every_command() -> None:
     leaves = _leaves(get_command(app))
-    listed = set(INPUTS) | set(OUTPUTS_ONLY) | NO_PATHS
+    listed = set(INPUTS) | set(OUTPUTS_ONLY) | NO_PATHS | (PLUGINS & leaves)
     assert leaves == listed, f"add these commands to the tables: {sorted(leaves - listed)}"
 
 
@@ -259,3 +262,14 @@ def test_short_help_and_version_json() -> None:
     assert "Usage: arf keys generate" in runner.invoke(app, ["keys", "generate", "-h"]).stdout
     res = runner.invoke(app, ["--version", "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["ok"] is True
+
+
+def test_a_plugin_command_fails_through_the_boundary(tmp_path: Path) -> None:
+    if "registry gc" not in _leaves(get_command(app)):
+        import pytest as _pytest
+
+        _pytest.skip("the registry plugin is not installed")
+    code, out, err = _run("registry gc", ["--data", str(tmp_path / "nowhere"), "--json"])
+    _no_traceback(out, err)
+    report = json.loads(out)
+    assert code == 2 and report["ok"] is False and "nowhere" in report["message"]
