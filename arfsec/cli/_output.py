@@ -156,3 +156,11 @@ def human_size(n: int) -> str:
             return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"
         size /= 1024
     return f"{n} B"
+
+
+@contextmanager
+def errors_handled(as_json: bool) -> Iterator[None]:
+    """A no-op kept for command modules written before the boundary (`_boundary.ArfGroup`),
+    which now reports every error itself: new commands need no block of their own."""
+    del as_json
+    yield
