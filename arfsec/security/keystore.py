@@ -24,22 +24,29 @@ from __future__ import annotations
 import datetime as dt
 import os
 import re
-import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
 
-from cryptography.exceptions import InvalidTag
-from cryptography.hazmat.primitives.ciphers.aead import AESGCM
-from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
-
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
-from arfsec.errors import ArfError, BadPassphrase, KeyExists, KeyNotFound, KeystoreError
+from arfsec.errors import (
+    ArfError,
+    BadPassphrase,
+    KeyExists,
+    KeyNotFound,
+    KeystoreError,
+    LimitExceeded,
+    UsageError,
+    WeakPassphrase,
+)
+from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security.keys import KEY_TYPES, KeyType, PrivateKey, PublicKey, b64url_decode, b64url_encode
+from arfsec.security.sealed import check_private_mode, check_scrypt_n, open_sealed, seal, zero
 
-__all__ = ["PASSPHRASE_ENV", "KeyInfo", "Keystore", "arfsec_home", "passphrase_from_sources"]
+__all__ = ["MIN_PASSPHRASE_LENGTH", "PASSPHRASE_ENV", "KeyInfo", "Keystore", "arfsec_home", "check_new_passphrase",
+           "passphrase_from_sources"]
 
 HOME_ENV = "ARFSEC_HOME"
 PASSPHRASE_ENV = "ARFSEC_PASSPHRASE"  # noqa: S105 (the variable's name, not a secret)
@@ -47,10 +54,11 @@ _TYPE = "arfsec/key/v1"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 _SUFFIX = ".key.json"
 # scrypt cost. The default follows the `cryptography` docs' interactive-login guidance; the
-# caps stop a planted key file from asking for gigabytes of memory on unlock.
+# caps (Limits.max_scrypt_*) stop a planted key file from asking for gigabytes on unlock.
 DEFAULT_SCRYPT_N = 2**15
-_MAX_SCRYPT_N, _MAX_SCRYPT_R, _MAX_SCRYPT_P = 2**18, 16, 4
-_MAX_KEY_FILE = 16 * 1024
+_MAX_KEY_FILE = DEFAULT_LIMITS.max_key_file
+# NIST SP 800-63B section 5.1.1.2 asks at least 8 characters of a memorized secret.
+MIN_PASSPHRASE_LENGTH = 8
 
 
 def arfsec_home(environ: Mapping[str, str] | None = None) -> Path:
@@ -60,21 +68,37 @@ def arfsec_home(environ: Mapping[str, str] | None = None) -> Path:
     return Path(value).expanduser() if value else Path.home() / ".arfsec"
 
 
+def check_new_passphrase(passphrase: bytes) -> None:
+    """Refuse a new passphrase shorter than `MIN_PASSPHRASE_LENGTH` characters."""
+    try:
+        length = len(passphrase.decode("utf-8"))
+    except UnicodeDecodeError:
+        length = len(passphrase)
+    if length < MIN_PASSPHRASE_LENGTH:
+        raise WeakPassphrase(f"the passphrase has {length} characters; use at least {MIN_PASSPHRASE_LENGTH} "
+                             "(a few words are easier to type and to remember)")
+
+
 def passphrase_from_sources(
-    file: Path | None = None, environ: Mapping[str, str] | None = None
+    file: Path | None = None, environ: Mapping[str, str] | None = None, *, limits: Limits = DEFAULT_LIMITS
 ) -> bytes | None:
     """The passphrase from `file` (one trailing newline stripped), else `$ARFSEC_PASSPHRASE`.
 
     Returns None when neither is given, so the caller can prompt. An empty passphrase is
-    refused: it would leave the key readable by anyone who copies the file.
+    refused: it would leave the key readable by anyone who copies the file. A file over
+    `limits.max_passphrase_file` is refused, never truncated (a truncated secret would unlock
+    nothing, or worse, be stored as the new passphrase).
     """
     env = os.environ if environ is None else environ
     value: bytes | None = None
     if file is not None:
         try:
-            data = file.read_bytes()[:4096]
+            with file.open("rb") as f:
+                data = f.read(limits.max_passphrase_file + 1)
         except OSError as e:
             raise KeystoreError(f"cannot read passphrase file {file}: {e.strerror}") from None
+        if len(data) > limits.max_passphrase_file:
+            raise LimitExceeded("max_passphrase_file", len(data), limits.max_passphrase_file, where=str(file))
         value = data[:-1] if data.endswith(b"\n") else data
         value = value[:-1] if value.endswith(b"\r") else value
     elif env.get(PASSPHRASE_ENV) is not None:
@@ -109,8 +133,7 @@ class Keystore:
     def __init__(self, home: Path | None = None, *, scrypt_n: int = DEFAULT_SCRYPT_N) -> None:
         self.home = Path(home) if home is not None else arfsec_home()
         self.directory = self.home / "keys"
-        if not 2 <= scrypt_n <= _MAX_SCRYPT_N or scrypt_n & (scrypt_n - 1):
-            raise ValueError(f"scrypt_n must be a power of two in 2..{_MAX_SCRYPT_N}")
+        check_scrypt_n(scrypt_n)
         self._scrypt_n = scrypt_n
 
     # --- writing -------------------------------------------------------------------------
@@ -119,34 +142,46 @@ class Keystore:
                  now: dt.datetime | None = None) -> KeyInfo:
         """Create a random key named `name`. Raises `KeyExists`, `KeystoreError`."""
         if key_type not in KEY_TYPES:
-            raise KeystoreError(f"unknown key type {key_type!r} (use one of {', '.join(KEY_TYPES)})")
+            raise UsageError(f"unknown key type {key_type!r} (use one of {', '.join(KEY_TYPES)})")
         return self.add(name, PrivateKey.generate(key_type), passphrase=passphrase, now=now)
 
     def add(self, name: str, key: PrivateKey, *, passphrase: bytes, now: dt.datetime | None = None) -> KeyInfo:
-        """Store an existing private key under `name`, encrypted under `passphrase`."""
+        """Store an existing private key under `name`, encrypted under `passphrase`.
+
+        Raises `KeyExists`, `WeakPassphrase` (shorter than `MIN_PASSPHRASE_LENGTH`).
+        """
         path = self._path(name)
         if not passphrase:
             raise KeystoreError("empty passphrase: private keys are always encrypted at rest")
+        check_new_passphrase(passphrase)
         if path.exists():
             raise KeyExists(f"a key named {name!r} already exists in {self.directory}")
         created = (now or dt.datetime.now(dt.UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
-        salt, nonce = os.urandom(16), os.urandom(12)
-        n, r, p = self._scrypt_n, 8, 1
+        return self._write(path, name, key, passphrase, created)
+
+    def delete(self, name: str) -> KeyInfo:
+        """Remove a key's file (it cannot be undone: export the public key first if it signed anything)."""
+        info = self.info(name)
+        self._path(name).unlink()
+        return info
+
+    def change_passphrase(self, name: str, old: bytes, new: bytes) -> KeyInfo:
+        """Re-encrypt a key under a new passphrase, atomically (the old file stays until the new
+        one is complete). Raises `BadPassphrase` for a wrong `old`, `WeakPassphrase` for `new`."""
+        check_new_passphrase(new)
+        key = self.private_key(name, old)
+        return self._write(self._path(name), name, key, new, self.info(name).created)
+
+    def _write(self, path: Path, name: str, key: PrivateKey, passphrase: bytes, created: str) -> KeyInfo:
         pub = key.public_key
         secret = bytearray(key.private_bytes_raw())
         try:
-            kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=p).derive(passphrase))
-            try:
-                ct = AESGCM(bytes(kek)).encrypt(nonce, bytes(secret), _aad(pub))
-            finally:
-                _zero(kek)
+            sealed = seal(secret, passphrase, _aad(pub), scrypt_n=self._scrypt_n)
         finally:
-            _zero(secret)
+            zero(secret)
         record = {
             "_type": _TYPE, "name": name, "type": pub.type, "keyid": pub.keyid,
-            "public": b64url_encode(pub.raw), "created": created,
-            "kdf": {"alg": "scrypt", "n": n, "r": r, "p": p, "salt": b64url_encode(salt)},
-            "aead": "AES-256-GCM", "nonce": b64url_encode(nonce), "ct": b64url_encode(ct),
+            "public": b64url_encode(pub.raw), "created": created, **sealed,
         }
         self._ensure_directory()
         with atomic_write(path, mode=0o600) as f:
@@ -178,37 +213,17 @@ class Keystore:
         """Unlock a key. Raises `KeyNotFound`, `BadPassphrase` (wrong or tampered), `KeystoreError`."""
         path = self._path(name)
         record = self._load(name)
-        mode = path.stat().st_mode
-        if mode & (stat.S_IRWXG | stat.S_IRWXO):
-            raise KeystoreError(f"{path} is readable by other users (mode {stat.S_IMODE(mode):o}); "
-                                "run chmod 600 on it")
+        check_private_mode(path)
         info = _key_info(name, record)
-        try:
-            kdf = record["kdf"]
-            n, r, p = int(kdf["n"]), int(kdf["r"]), int(kdf["p"])
-            if kdf["alg"] != "scrypt" or record["aead"] != "AES-256-GCM":
-                raise ValueError("unsupported algorithm")
-            if not (2 <= n <= _MAX_SCRYPT_N and n & (n - 1) == 0 and 1 <= r <= _MAX_SCRYPT_R
-                    and 1 <= p <= _MAX_SCRYPT_P):
-                raise ValueError("scrypt parameters out of range")
-            salt = b64url_decode(kdf["salt"], what="salt")
-            nonce = b64url_decode(record["nonce"], what="nonce")
-            ct = b64url_decode(record["ct"], what="ct")
-        except (KeyError, TypeError, ValueError) as e:
-            raise KeystoreError(f"key file {path} is malformed ({e})") from None
-        kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=p).derive(passphrase))
-        try:
-            secret = bytearray(AESGCM(bytes(kek)).decrypt(nonce, ct, _aad(info.public_key)))
-        except (InvalidTag, ValueError):
-            raise BadPassphrase(f"cannot unlock key {name!r}: wrong passphrase or the key file was altered") from None
-        finally:
-            _zero(kek)
+        secret = open_sealed(record, passphrase, _aad(info.public_key), what=f"key file {path}",
+                             bad=BadPassphrase(f"cannot unlock key {name!r}: wrong passphrase or the key file was "
+                                               "altered"))
         try:
             key = PrivateKey.from_raw(info.type, bytes(secret))
         except ArfError:
             raise BadPassphrase(f"key file for {name!r} is corrupt") from None
         finally:
-            _zero(secret)
+            zero(secret)
         if key.public_key != info.public_key:
             raise BadPassphrase(f"key file for {name!r} holds a private key that does not match its public key")
         return key
@@ -217,7 +232,7 @@ class Keystore:
 
     def _path(self, name: str) -> Path:
         if not isinstance(name, str) or not _NAME.fullmatch(name):
-            raise KeystoreError(f"invalid key name {name!r}: use letters, digits, '.', '_' or '-' "
+            raise UsageError(f"invalid key name {name!r}: use letters, digits, '.', '_' or '-' "
                                 "(at most 64, starting with a letter or digit)")
         return self.directory / f"{name}{_SUFFIX}"
 
@@ -271,8 +286,3 @@ def _key_info(name: str, record: dict[str, Any]) -> KeyInfo:
 
 def _aad(pub: PublicKey) -> bytes:
     return b"arfsec/key/v1\x00" + pub.type.encode() + b"\x00" + pub.keyid.encode()
-
-
-def _zero(buf: bytearray) -> None:
-    """Overwrite a secret we own (best effort: copies made by libraries are out of reach)."""
-    buf[:] = bytes(len(buf))
