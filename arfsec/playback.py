@@ -169,9 +169,22 @@ def open_animation(req: AnimateRequest) -> Playback:
                 decisions.append(req.policy.require(metadata, "get-key").to_dict())
         keys = req.key_source(pkg.document) if req.key_source is not None else req.keys
         avatar = Avatar.load(pkg, asset=asset, lod=lod, keys=keys)
-    animator = Animator(avatar, mesh=req.mesh, backend=req.backend)
+    animator = Animator(avatar, mesh=req.mesh, backend=_backend(req, avatar, data))
     return Playback(animator, data, source, window, req.strict, decisions,
                     [w.to_dict() for w in avatar.warnings])
+
+
+def _backend(req: AnimateRequest, avatar: Avatar, data: bytes) -> Backend:
+    """`auto` resolved by the work ahead: frames (counted from the unit headers, up to where the
+    answer cannot change) x the animated mesh's vertices (`arfsec.animate.skin.choose_backend`)."""
+    if req.backend != "auto":
+        return req.backend
+    from arfsec.animate.skin import AUTO_NUMBA_MIN_WORK, choose_backend
+    from arfsec.stream.batch import frame_count
+
+    vertices = Animator._pick_mesh(avatar, req.mesh).vertex_count
+    frames = frame_count(data, at_most=AUTO_NUMBA_MIN_WORK // max(1, vertices) + 1)
+    return choose_backend("auto", vertices=vertices, frames=frames)
 
 
 def run_animation(req: AnimateRequest) -> dict[str, Any]:
@@ -201,6 +214,7 @@ def run_animation(req: AnimateRequest) -> dict[str, Any]:
         "output": str(req.output), "stream": play.source, "frames": writer.count, "vertices": writer.vertices,
         "duration": duration, "fps": writer.count / compute if compute > 0 else float("inf"),
         "previews": [str(p) for p in previews],
+        "backend": play.animator.skin.backend if play.animator.skin is not None else None,
         "policy": play.decisions,
         "warnings": play.warnings,
     }

@@ -39,6 +39,8 @@ def animate(
                                     "signed manifest. Repeatable."),
     trust_files: list[Path] = typer.Option([], "--trust-file", help="As --trust, a public key file. Repeatable."),
     trust_store: Path | None = typer.Option(None, "--trust-store", help="As --trust, every key in this directory."),
+    backend: str = typer.Option("auto", "--backend", help="Skinning kernel: numpy, numba, or auto ($ARFSEC_BACKEND "
+                                "if set, else numba when frames x vertices pay for loading it)."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable summary on stdout."),
 ) -> None:
     """Decode the stream, deform the mesh frame by frame, write the frames and a summary.
@@ -70,7 +72,7 @@ def animate(
         req = AnimateRequest(package=package, stream=stream, output=output, asset=asset, lod=lod, mesh=mesh,
                              sequence=sequence, preview=preview, preview_frames=preview_frames, strict=not lenient,
                              keys=keys, policy=policy_check, trust=trust_policy, key_source=key_source,
-                             views=tuple(dict.fromkeys(view)))
+                             views=tuple(dict.fromkeys(view)), backend=_skin_backend(backend))
         started = time.perf_counter()
         summary = run_animation(req)
         summary["wall_seconds"] = round(time.perf_counter() - started, 3)
@@ -81,6 +83,13 @@ def animate(
               f"deformed at {summary['fps']:.0f} fps ({summary['vertices']} vertices) -> {output}")
     for p in summary["previews"]:
         out.print(f"preview: {p}")
+
+
+def _skin_backend(name: str) -> Any:
+    """Checked before the package is opened; `auto` is resolved against the work in playback."""
+    from arfsec.animate.skin import choose_backend
+
+    return name if name == "auto" else choose_backend(name)
 
 
 def _deferred_ring(key: str, passphrase_file: Path | None) -> Any:

@@ -68,7 +68,7 @@ from arfsec.stream.units import (
     UnknownUnit,
 )
 
-__all__ = ["JointRun", "KindTrack", "LandmarkRun", "Run", "Track", "WeightRun", "decode_track"]
+__all__ = ["JointRun", "KindTrack", "LandmarkRun", "Run", "Track", "WeightRun", "decode_track", "frame_count"]
 
 _I64 = np.dtype(np.int64)
 _MAX_PERIOD = 4  # longest repeating pattern of sample shapes the walk looks for
@@ -711,3 +711,23 @@ def _make_run(
             confidences=f.get("confidence"),
         )
     return WeightRun(**common, weights=f["weight"], confidences=f.get("confidence"))
+
+
+def frame_count(data: bytes | bytearray | memoryview, at_most: int | None = None) -> int:
+    """Frames a player would make of `data` (a new frame at each change of sample timestamp),
+    from the unit headers alone, stopping at `at_most`: a cheap estimate of the work ahead
+    (the skinning backend's choice), not a check. Stops quietly at a malformed header; the
+    decoder reports it."""
+    buf = memoryview(data)
+    n, pos, frames = len(buf), 0, 0
+    last: int | None = None
+    head, size = layout.HEADER.unpack_from, layout.HEADER_SIZE
+    while n - pos >= size + 4 and (at_most is None or frames < at_most):
+        h, length = head(buf, pos)
+        if h >> layout.TYPE_SHIFT in layout.SAMPLE_TYPES:
+            ts = int.from_bytes(buf[pos + size : pos + size + 4], "big")
+            if ts != last:
+                frames += 1
+                last = ts
+        pos += size + length
+    return frames
