@@ -13,6 +13,16 @@ the rest, and skipped units are counted, not kept (pass `keep_unknown=True` to r
 After an error the parser refuses all further input: resynchronising on a hostile stream would
 mean guessing where the next unit starts.
 
+Speed (<= 5 us per unit, issue 15): a complete sample unit inside a chunk first goes through a
+fast path that runs the same checks in the same order but only confirms the good case, with one
+numpy call per column, finiteness read from the floats' first bytes (one strided bytes slice
+each, no arithmetic) or one `isfinite` for wide entries, and the index range checked once per
+distinct index list of a track. Whenever a check would fail or report (reserved bits, an unknown set,
+a non-finite value, an index out of range, a decreasing timestamp, a size mismatch, no CONFIG
+yet), it returns nothing and the reference reader decodes that unit, so errors, warnings and
+offsets are the reference's by construction. CONFIG, unknown and split units always take the
+reference path.
+
 ```python
 >>> from arfsec.stream import ConfigUnit, LiveParser, encode_stream
 >>> data = encode_stream([ConfigUnit(0, "arf-face-v1", 60.0)])
@@ -26,13 +36,30 @@ mean guessing where the next unit starts.
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from arfsec.errors import ArfError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.stream import layout
-from arfsec.stream.codec import _Reader, _truncated_header, _truncated_payload
+from arfsec.stream.codec import _Reader, _shape, _truncated_header, _truncated_payload
 from arfsec.stream.units import ConfigUnit, StreamConstraints, StreamWarning, Unit, UnknownUnit
 
 __all__ = ["LiveParser"]
+
+_U16 = np.dtype(np.uint16)
+_F32 = np.dtype(np.float32)
+_HEADER = layout.HEADER.unpack_from
+_HEAD = layout.SAMPLE_HEAD.unpack_from
+_HSIZE = layout.HEADER_SIZE
+_SAMPLE_MIN = layout.HEADER_SIZE + layout.SAMPLE_HEAD_SIZE
+_ENTRIES_AT = layout.SAMPLE_PREFIX_SIZE
+_SAMPLE_TYPES = layout.SAMPLE_TYPES
+_RESERVED = layout.RESERVED_HEADER_MASK
+_ISFINITE = np.isfinite
+_TOPS_MAX = 4  # floats per entry up to which finiteness is checked on the bytes (a slice each)
+_U16_MAX = 0xFFFF
 
 
 class LiveParser:
@@ -66,6 +93,11 @@ class LiveParser:
         self._start = 0  # stream offset where the pending (or next) unit starts
         self._error: ArfError | None = None
         self._closed = False
+        #: The fast path for complete sample units (module docstring); off only to measure
+        #: or test the reference path against it.
+        self.fast = self._reader.max_units is None
+        self._plans: dict[int, Any] = {}  # code << 8 | flags -> `_plan`, or None
+        self._checked: dict[int, bytes] = {}  # code << 16 | set id -> last index list in range
 
     # --- reports ---------------------------------------------------------------------------
     @property
@@ -108,10 +140,20 @@ class LiveParser:
             raise self._error
         if self._closed:
             raise ValueError("feed() after close()")
-        data = bytes(chunk)
+        data = chunk if type(chunk) is bytes else bytes(chunk)
+        if self.fast and not self._pending and len(data) >= _SAMPLE_MIN:
+            # One whole sample unit per chunk, the live case (a frame's unit as it arrives):
+            # no loop, no list growing, straight to the fast path.
+            h, length = _HEADER(data, 0)
+            if len(data) == _HSIZE + length and length <= self._reader.cap and not h & _RESERVED:
+                unit = self._fast_sample(data, 0, h >> layout.TYPE_SHIFT, length)
+                if unit is not None:
+                    self._reader.count += 1
+                    self._start += _HSIZE + length
+                    return [unit]
         out: list[Unit] = []
         try:
-            i = self._fill(data, out)
+            i = self._fill(data, out) if self._pending else 0
             self._direct(data, i, out)
         except ArfError as e:
             self._error = e
@@ -166,13 +208,27 @@ class LiveParser:
         if self._pending:  # `data` ran out before the pending unit completed
             return
         n = len(data)
+        fast = self.fast
+        reader = self._reader
         while n - i >= layout.HEADER_SIZE:
+            if fast:
+                h, length = _HEADER(data, i)
+                end = i + _HSIZE + length
+                if end <= n and length <= reader.cap and not h & _RESERVED:
+                    unit = self._fast_sample(data, i, h >> layout.TYPE_SHIFT, length)
+                    if unit is not None:
+                        out.append(unit)
+                        reader.count += 1
+                        self._start += _HSIZE + length
+                        i = end
+                        continue
             self._header(data, i)
             assert self._length is not None
             if n - i < layout.HEADER_SIZE + self._length:
                 break
             i = self._emit(data, i, out)
-        self._pending += data[i:]
+        if i < n:
+            self._pending += data[i:]
 
     def _header(self, buf: bytes, pos: int) -> None:
         h, length = layout.HEADER.unpack_from(buf, pos)
@@ -190,3 +246,115 @@ class LiveParser:
         self._start += layout.HEADER_SIZE + self._length
         self._length = None
         return end
+
+    def _fast_sample(self, buf: bytes, pos: int, code: int, length: int) -> Unit | None:
+        """The unit at buf[pos:] when it is a sample that passes every check without a report;
+        None (and no state changed) for anything else, which the reference reader then decodes."""
+        reader = self._reader
+        if code not in _SAMPLE_TYPES or reader.config is None or length < layout.SAMPLE_HEAD_SIZE:
+            return None
+        ts, sid, flags, cm1 = _HEAD(buf, pos + _HSIZE)
+        key = code << 8 | flags
+        plan = self._plans.get(key, False)
+        if plan is False:
+            plan = self._plans[key] = _plan(code, flags)
+        if plan is None:
+            return None
+        dtype, itemsize, columns, make = plan
+        n = cm1 + layout.COUNT_BIAS
+        if length != layout.SAMPLE_HEAD_SIZE + n * itemsize:
+            return None
+        track = code << 16 | sid
+        last = reader.last.get(track)
+        if last is not None and ts < last:
+            return None
+        constraints = reader.constraints
+        view = np.frombuffer(buf, dtype=dtype, count=n, offset=pos + _ENTRIES_AT)
+        indices = view["index"].astype(_U16)
+        if constraints is not None:
+            count = constraints.count_for_code(code, sid)
+            if count is None:
+                return None
+            if count <= _U16_MAX:
+                # A live track usually repeats its index list: one bytes comparison with the
+                # last list this track passed with stands in for the maximum.
+                raw = indices.tobytes()
+                if self._checked.get(track) != raw:
+                    if int(indices.max()) >= count:
+                        return None
+                    self._checked[track] = raw
+        a = b = c = None
+        entries, end = pos + _ENTRIES_AT, pos + _HSIZE + length
+        for k, name, tops in columns:
+            if tops:
+                # Big-endian: a float is infinite or NaN only if its first byte is 0x7F or 0xFF
+                # (sign, then an exponent of all ones). The first bytes of a column are one
+                # strided slice; neither value among them proves every value finite without
+                # arithmetic (which would raise floating-point flags on hostile bits).
+                for t in tops:
+                    firsts = buf[entries + t : end : itemsize]
+                    if b"\x7f" in firsts or b"\xff" in firsts:
+                        return None  # a huge value or a non-finite one: the reference decides
+                col = view[name].astype(_F32)
+            else:
+                col = view[name].astype(_F32)
+                if not _ISFINITE(col).all():
+                    return None
+            if k == 0:
+                a = col
+            elif k == 1:
+                b = col
+            else:
+                c = col
+        reader.last[track] = ts
+        return make(ts, sid, indices, a, b, c)  # type: ignore[no-any-return]
+
+
+_Plan = tuple[np.dtype[Any], int, tuple[tuple[int, str, tuple[int, ...]], ...], Any]
+
+
+def _plan(code: int, flags: int) -> _Plan | None:
+    """Per (type, flags): the entry dtype, its size, the float columns present (position among
+    the unit's value fields, dtype field, the offsets in an entry of its floats' first bytes when
+    they are few), and a builder filling the slots directly. None for reserved flags, which the
+    reference reader reports."""
+    shape = _shape(code, flags)
+    if shape.reserved:
+        return None
+    fields: dict[str, Any] = dict(shape.dtype.fields or {})
+    columns: list[tuple[int, str, tuple[int, ...]]] = []
+    for k, name in enumerate(shape.columns):
+        if name:
+            sub, offset = fields[name][0], fields[name][1]
+            floats = int(np.prod(sub.shape)) if sub.shape else 1
+            tops = tuple(offset + 4 * f for f in range(floats)) if floats <= _TOPS_MAX else ()
+            columns.append((k, name, tops))
+    new, cls = object.__new__, shape.cls
+    setters = shape.setters
+    if shape.landmark:
+        s_ts, s_sid, s_3d, s_idx, s_a, s_b, s_c = setters
+        is_3d = shape.is_3d
+
+        def make(ts: int, sid: int, idx: Any, a: Any, b: Any, c: Any) -> Any:
+            obj = new(cls)
+            s_ts(obj, ts)
+            s_sid(obj, sid)
+            s_3d(obj, is_3d)
+            s_idx(obj, idx)
+            s_a(obj, a)
+            s_b(obj, b)
+            s_c(obj, c)
+            return obj
+    else:
+        t_ts, t_sid, t_idx, t_a, t_b = setters
+
+        def make(ts: int, sid: int, idx: Any, a: Any, b: Any, c: Any) -> Any:
+            obj = new(cls)
+            t_ts(obj, ts)
+            t_sid(obj, sid)
+            t_idx(obj, idx)
+            t_a(obj, a)
+            t_b(obj, b)
+            return obj
+
+    return shape.dtype, shape.itemsize, tuple(columns), make

@@ -1,0 +1,103 @@
+"""The live parser's fast path against its reference path: same units (values, dtypes, layout),
+same warnings, same errors at the same offsets, whatever the chunking."""
+
+from __future__ import annotations
+
+import struct
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from arfsec.errors import ArfError
+from arfsec.stream import BlendshapeUnit, JointUnit, LandmarkUnit, LiveParser, StreamConstraints, encode_unit
+from tests.stream.helpers import CONFIG
+from tests.stream.test_properties import FAST, streams
+
+
+def _unit_chunks(data: bytes) -> list[bytes]:
+    chunks, pos = [], 0
+    while pos + 5 <= len(data):
+        end = pos + 5 + int.from_bytes(data[pos + 1 : pos + 5], "big")
+        chunks.append(data[pos:end])
+        pos = end
+    if pos < len(data):
+        chunks.append(data[pos:])
+    return chunks
+
+
+def _run(chunks: list[bytes], fast: bool, constraints: StreamConstraints | None) -> Any:
+    p = LiveParser(constraints, report_cap=50)
+    p.fast = fast
+    got: list[Any] = []
+    try:
+        for c in chunks:
+            got += p.feed(c)
+        p.close()
+        result: Any = "ok"
+    except ArfError as e:
+        result = (type(e).__name__, str(e))
+    arrays = [(type(u).__name__, {k: (v.dtype.str, v.flags.c_contiguous, v.shape)
+                                  for k in u.__slots__ if isinstance(v := getattr(u, k), np.ndarray)})
+              for u in got]
+    return got, arrays, result, [(w.offset, w.unit, w.message) for w in p.warnings], p.warning_count, p.offset
+
+
+def _constraints(strict: bool | None) -> StreamConstraints | None:
+    if strict is None:
+        return None
+    return StreamConstraints({(k, s): 40 for k in ("blendshape", "joint", "landmark", "texture") for s in (0, 1)},
+                             strict=strict)
+
+
+@FAST
+@given(streams(),
+       st.lists(st.tuples(st.integers(0, 2**31), st.integers(0, 255)), max_size=3),
+       st.sampled_from([None, True, False]),
+       st.sampled_from(["unit", "whole"]))
+def test_fast_path_is_the_reference_path(stream, edits, strict, chunking) -> None:
+    _, data = stream
+    buf = bytearray(data)
+    for where, value in edits:  # corrupt bytes: every check the fast path skips must fall back
+        buf[where % len(buf)] = value
+    chunks = _unit_chunks(bytes(buf)) if chunking == "unit" else [bytes(buf)]
+    fast = _run(chunks, True, _constraints(strict))
+    ref = _run(chunks, False, _constraints(strict))
+    assert fast == ref
+
+
+@pytest.mark.parametrize("bad", [np.inf, -np.inf, np.nan, 3.0e38, -3.0e38])
+def test_non_finite_and_huge_values_take_the_reference_path(bad: float) -> None:
+    mark = struct.pack(">f", 1.75)  # a placeholder the encoder accepts, then patched in the bytes
+    w = np.array([0.5, 1.75, 0.25], np.float32)
+    mats = np.tile(np.eye(4, dtype=np.float32).reshape(16), (2, 1))
+    mats[1, 5] = 1.75
+    coords = np.array([[0.0, 1.0, 1.75]], np.float32)
+    for unit in (BlendshapeUnit(1, 0, [0, 1, 2], w), JointUnit(1, 0, [0, 1], mats),
+                 LandmarkUnit(1, 0, True, [0], coords)):
+        raw = encode_unit(unit)
+        assert raw.count(mark) == 1
+        chunks = [encode_unit(CONFIG), raw.replace(mark, struct.pack(">f", bad))]
+        fast, ref = _run(chunks, True, None), _run(chunks, False, None)
+        assert fast == ref
+        assert (fast[2] == "ok") == bool(np.isfinite(bad))  # huge but finite is accepted, the rest refused
+
+
+def test_a_repeated_index_list_is_still_checked_when_it_changes() -> None:
+    constraints = StreamConstraints({("blendshape", 0): 3})
+    p = LiveParser(constraints)
+    p.feed(encode_unit(CONFIG))
+    ok = encode_unit(BlendshapeUnit(1, 0, [0, 1, 2], np.zeros(3, np.float32)))
+    assert len(p.feed(ok)) == 1 and len(p.feed(ok)) == 1
+    with pytest.raises(ArfError, match="index 3 out of range for set 0 of 3") as e:
+        p.feed(encode_unit(BlendshapeUnit(2, 0, [0, 3, 2], np.zeros(3, np.float32))))
+    q = LiveParser(constraints)
+    q.fast = False
+    q.feed(encode_unit(CONFIG))
+    q.feed(ok)
+    q.feed(ok)
+    with pytest.raises(ArfError) as f:
+        q.feed(encode_unit(BlendshapeUnit(2, 0, [0, 3, 2], np.zeros(3, np.float32))))
+    assert str(e.value) == str(f.value)
