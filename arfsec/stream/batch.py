@@ -18,6 +18,9 @@ How:
    `bytes.join` of memoryview slices and viewed in one `np.frombuffer`.
 3. Columns are copied out to native arrays, and every check of the reference decoder runs
    vectorised: timestamps per (type, set), finiteness, avatar constraints.
+4. Linear in the number of units: the walk books unit offsets as machine integers
+   (`array("q")`, not lists of int objects), and the cyclic garbage collector is paused while
+   the decode (or `to_units`) makes objects that all stay alive.
 
 The result must equal the reference decoder's (`codec.decode_stream`), errors included: the first
 failing unit in stream order is reported, with the same message and offset (tested).
@@ -35,6 +38,10 @@ failing unit in stream order is reported, with the same message and offset (test
 
 from __future__ import annotations
 
+import gc
+from array import array
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -189,6 +196,10 @@ class Track:
 
     def to_units(self, *, keep_unknown: bool = False) -> list[Unit]:
         """Per-unit objects in stream order, as `decode_stream` returns them."""
+        with _gc_paused():
+            return self._to_units(keep_unknown)
+
+    def _to_units(self, keep_unknown: bool) -> list[Unit]:
         placed: list[tuple[int, Unit]] = []
         placed.extend(zip(self.config_units, self.configs, strict=True))
         if keep_unknown:
@@ -198,6 +209,21 @@ class Track:
                 placed.extend(zip(kt.units[run.rows].tolist(), _run_units(run), strict=True))
         placed.sort(key=lambda pu: pu[0])
         return [u for _, u in placed]
+
+
+@contextmanager
+def _gc_paused() -> Iterator[None]:
+    """No cyclic collection while a decode makes objects that all stay alive: each collection
+    walks every unit made so far, so a million units cost more than ten times 100k (issue 15:
+    36% of `to_units` at 300k units went to the collector). Units hold no cycles; reference
+    counting still frees everything, and the collector runs again afterwards."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _run_units(run: Run) -> list[Unit]:
@@ -246,6 +272,13 @@ def decode_track(
     Raises:
         StreamError, LimitExceeded: exactly as `decode_stream` would on the same bytes.
     """
+    with _gc_paused():
+        return _decode_track(data, constraints, limits)
+
+
+def _decode_track(
+    data: bytes | bytearray | memoryview, constraints: StreamConstraints | None, limits: Limits
+) -> Track:
     buf = data if isinstance(data, bytes) else bytes(data)  # a private, immutable copy
     reader = _Reader(constraints, limits)
     walk = _Walk(buf, reader)
@@ -294,14 +327,17 @@ class _Group:
         self.count = count
         self.length = layout.SAMPLE_HEAD_SIZE + count * layout.entry_size(code, flags)
         self.size = layout.HEADER_SIZE + self.length
-        self.offsets: list[int] = []
-        self.units: list[int] = []
+        # Machine integers, not lists of int objects: a million units would otherwise leave two
+        # million objects for the allocator (and a list-to-array conversion) to walk, which made
+        # the decode grow faster than the stream (issue 15).
+        self.offsets = array("q")
+        self.units = array("q")
         # Probed blocks: (first offset, units, first unit number, unit step, byte stride).
         self.blocks: list[tuple[int, int, int, int, int]] = []
 
     def positions(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        offsets = np.array(self.offsets, dtype=_I64)
-        units = np.array(self.units, dtype=_I64)
+        offsets = np.frombuffer(self.offsets, dtype=_I64).copy() if self.offsets else np.empty(0, _I64)
+        units = np.frombuffer(self.units, dtype=_I64).copy() if self.units else np.empty(0, _I64)
         if self.blocks:
             offsets = np.concatenate(
                 [offsets] + [o + np.arange(m, dtype=_I64) * s for o, m, _, _, s in self.blocks]
