@@ -8,6 +8,16 @@ and a whole sample-avatar frame including the decode of that frame's AAUs. Basel
 naive Python (per vertex, timed on a slice and scaled), plain numpy written the obvious
 way, and the floor = bytes the kernel must touch / copy bandwidth measured here.
 `--scale` shrinks every size for a quick run.
+
+Skinning rows also give each kernel's ratio to the plain C loop measured in the same run (the
+absolute M vertices/s of a loaded shared machine swing 2-3x between runs; the ratio does not),
+and numba's single-threaded build beside its `prange` one.
+
+`--cli` (issue 15) times `arf animate` of the sample avatar (30k vertices x --scale) for tracks
+of 181 and 1,000 frames with each backend and `auto`: the whole process (`python -m arfsec`,
+start-up, numba's import and kernel load included) against `run_animation` in this process
+with everything already loaded (the notebook case), medians of `--cli-repeat` runs, and the
+backend `auto` chose. `--only-cli` skips the kernel rows.
 """
 
 from __future__ import annotations
@@ -175,22 +185,44 @@ def bench_skin(V: int, J: int, repeat: int) -> None:
     print(f"-- linear blend skinning V={V} J={J} k=4")
     row("naive Python (scaled from 2000 vertices)", t_naive, None, floor, f"{V / t_naive / 1e6:.2f} Mverts/s")
     row("plain numpy: gather matrices + einsum", t_plain, t_naive, floor, f"{V / t_plain / 1e6:.1f} Mverts/s")
+    cases: list[tuple[str, Callable[[], object], str]] = []
     k = SkinKernel(joints, w, J, backend="numpy")
-    t = timeit(lambda: k.apply(skin, pos, out), repeat)
-    row("arfsec numpy (CSR blend + apply)", t, t_naive, floor,
-        f"{V / t / 1e6:.1f} Mverts/s, target >= 30" + (" PASS" if V / t >= 30e6 else " MISS"))
+    cases.append(("arfsec numpy (CSR blend + homogeneous apply)", lambda: k.apply(skin, pos, out), "numpy"))
     if numba_available():
-        kn = SkinKernel(joints, w, J, backend="numba")
-        t = timeit(lambda: kn.apply(skin, pos, out), repeat)
-        row("arfsec numba (fused, optional extra)", t, t_naive, floor,
-            f"{V / t / 1e6:.1f} Mverts/s, target >= 100" + (" PASS" if V / t >= 100e6 else " MISS"))
+        from arfsec.animate import _numba_kernels
+
+        j32n = np.ascontiguousarray(joints, dtype=np.int32)
+        for build in ("serial", "parallel"):
+            kern = _numba_kernels.KERNELS[build]
+            _numba_kernels.warm_up(kern)
+            cases.append((f"arfsec numba {build} (fused, optional extra)",
+                          lambda kern=kern: kern(j32n, w, skin, pos, out), f"numba-{build}"))
     else:
         print("arfsec numba: not installed (pip install arfsec[fast])")
     c = c_anchor()
     if c is not None:
         j32 = np.ascontiguousarray(joints, dtype=np.int32)
-        t = timeit(lambda: c(j32, w, skin, pos, out), repeat)
-        row("C anchor: gcc -O3 -march=native, 1 thread", t, t_naive, floor, f"{V / t / 1e6:.1f} Mverts/s")
+        cases.append(("C anchor: gcc -O3 -march=native, 1 thread", lambda: c(j32, w, skin, pos, out), "c"))
+    # Interleaved rounds, so every kernel sees the same machine load; median per kernel.
+    samples: dict[str, list[float]] = {key: [] for _, _, key in cases}
+    for _, fn, _ in cases:
+        fn()
+    for _ in range(repeat):
+        for _, fn, key in cases:
+            t0 = time.perf_counter()
+            fn()
+            samples[key].append(time.perf_counter() - t0)
+    med = {key: statistics.median(v) for key, v in samples.items()}
+    for label, _, key in cases:
+        t = med[key]
+        extra = f"{V / t / 1e6:.1f} Mverts/s"
+        if "c" in med and key != "c":
+            extra += f", {med['c'] / t:.2f}x the C loop"
+        if key == "numpy":
+            extra += ", target >= 30" + (" PASS" if V / t >= 30e6 else " MISS")
+        if key.startswith("numba") and key != "numba-serial" and "numba-serial" in med:
+            extra += f", {med['numba-serial'] / t:.2f}x serial"
+        row(label, t, t_naive, floor, extra)
 
 
 def bench_hierarchy(J: int, repeat: int) -> None:
@@ -262,12 +294,70 @@ def bench_avatar_frame(vertices: int, repeat: int) -> None:
             + (" PASS" if t <= 1.5e-3 else " MISS"))
 
 
+def _median_wall(fn: Callable[[], object], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def bench_cli(vertices: int, repeat: int) -> None:
+    """`arf animate` from a fresh process against the same request in this process."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from arfsec.playback import AnimateRequest, run_animation
+    from arfsec.sample.build import SampleOptions, generate_sample
+    from arfsec.sample.motion import body_track
+    from arfsec.sample.skeleton import humanoid_joints
+
+    backends = ["numpy"] + (["numba"] if numba_available() else []) + ["auto"]
+    env = {k: v for k, v in os.environ.items() if k not in ("ARFSEC_BACKEND", "ARFSEC_NUMBA_PARALLEL")}
+    print(f"-- arf animate, sample avatar ({vertices} vertices), whole process vs in-process, "
+          f"median of {repeat}")
+    print(f"{'frames':>6} {'backend':8} {'chose':6} {'CLI s':>7} {'in-proc s':>9} {'CLI fps':>8} "
+          f"{'in-proc fps':>11} {'CLI/in-proc':>11}")
+    with tempfile.TemporaryDirectory() as tmp:
+        pkg = Path(tmp) / "a.arf"
+        generate_sample(pkg, SampleOptions(vertices=vertices))
+        for frames, seconds in ((181, (2.0, 4.0)), (1000, (11.1, 22.2))):
+            track = Path(tmp) / f"body{frames}.aau"
+            track.write_bytes(body_track(humanoid_joints(65), "urn:mpeg:avatar:animation:body:2024",
+                                         seconds=seconds).data)
+            out = Path(tmp) / "out.npz"
+            for backend in backends:
+                cmd = [sys.executable, "-m", "arfsec", "animate", str(pkg), str(track), "-o", str(out),
+                       "--backend", backend, "--json"]
+                chose: list[str] = []
+
+                def cli(cmd: list[str] = cmd, chose: list[str] = chose) -> None:
+                    res = subprocess.run(cmd, capture_output=True, check=True, env=env)
+                    chose.append(json.loads(res.stdout)["backend"])
+
+                t_cli = _median_wall(cli, repeat)
+                req = AnimateRequest(pkg, str(track), out, backend=backend)  # type: ignore[arg-type]
+                run_animation(req)  # warm: what a notebook has after its first call
+                t_in = _median_wall(lambda req=req: run_animation(req), repeat)
+                print(f"{frames:6d} {backend:8} {chose[-1]:6} {t_cli:7.2f} {t_in:9.2f} {frames / t_cli:8.0f} "
+                      f"{frames / t_in:11.0f} {t_in / t_cli:10.2f}x")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scale", type=float, default=1.0, help="multiply every size by this (e.g. 0.1 for a quick run)")
     ap.add_argument("--repeat", type=int, default=30)
+    ap.add_argument("--cli", action="store_true", help="also time arf animate, CLI vs in-process (issue 15)")
+    ap.add_argument("--only-cli", action="store_true", help="only the arf animate rows")
+    ap.add_argument("--cli-repeat", type=int, default=5)
     args = ap.parse_args()
     s = args.scale
+    if args.only_cli:
+        bench_cli(max(1000, int(30_000 * s)), args.cli_repeat)
+        return
     print("floor column: time of one sdot pass over the bytes the kernel must touch, measured here, / the kernel time"
           " (1.00 = at that bandwidth; above 1 = faster than a plain streaming read)")
     print(f"{'case':<44} {'median':>13} {'vs naive':>9} {'floor':>6}")
@@ -277,6 +367,8 @@ def main() -> None:
         bench_skin(int(V * s), 100, args.repeat)
     bench_hierarchy(100, args.repeat)
     bench_avatar_frame(max(1000, int(30_000 * s)), args.repeat)
+    if args.cli:
+        bench_cli(max(1000, int(30_000 * s)), args.cli_repeat)
 
 
 if __name__ == "__main__":

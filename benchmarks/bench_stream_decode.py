@@ -12,7 +12,17 @@ Streams, built here with the arfsec encoder (ARF.md section 7 layout):
 - mixed-irregular: the same units in a shuffled kind order (per-track times still sorted), which
   defeats the walk's periodic fast path and measures the per-unit header walk.
 
-Usage: python benchmarks/bench_stream_decode.py [--units N] [--repeat R] [--check]
+Live decode (issue 15: <= 5 us per unit): every unit fed in its own chunk, the fast path against
+the reference reader (`LiveParser.fast = False`, the path every unit took before) in the same
+run, interleaved, median of `--repeat` (at least 5) runs of CPU time per unit (process time: on
+a shared machine wall time mostly measures the other jobs), with and without avatar constraints.
+
+Scaling (issue 15: linear in units): `decode_track` per-unit cost at 10k, 100k and 1M units of
+a mixed stream of small units (8 blendshapes, 2 joints, 4 landmarks: 93 MB at 1M, under the
+256 MiB budget), and `to_units` at 10k, 100k and 200k (a million unit objects would pass the
+budget), each as a ratio to the 10k cost.
+
+Usage: python benchmarks/bench_stream_decode.py [--units N] [--repeat R] [--check] [--no-scaling]
 """
 
 from __future__ import annotations
@@ -34,6 +44,7 @@ from arfsec.stream import (
     JointUnit,
     LandmarkUnit,
     LiveParser,
+    StreamConstraints,
     Unit,
     decode_stream,
     decode_track,
@@ -43,7 +54,7 @@ from arfsec.stream import (
 N_BLEND, N_JOINT, N_LANDMARK = 52, 65, 68
 TARGET_HOMOGENEOUS_ENTRIES = 5e6
 TARGET_MIXED_UNITS = 0.35e6
-TARGET_LIVE_US = 10.0
+TARGET_LIVE_US = 5.0
 
 
 # --- stream builders ----------------------------------------------------------------------------
@@ -163,12 +174,114 @@ def live_latency_us(data: bytes, n: int) -> float:
     return (time.perf_counter() - t0) / len(chunks) * 1e6
 
 
+def _unit_chunks(data: bytes, n: int) -> tuple[bytes, list[bytes]]:
+    config_len = 5 + int.from_bytes(data[1:5], "big")
+    chunks: list[bytes] = []
+    pos = config_len
+    while pos < len(data) and len(chunks) < n:
+        length = int.from_bytes(data[pos + 1 : pos + 5], "big")
+        chunks.append(data[pos : pos + 5 + length])
+        pos += 5 + length
+    return data[:config_len], chunks
+
+
+def live_cpu_us(data: bytes, n: int, fast: bool, constraints: StreamConstraints | None) -> float:
+    """CPU time per unit, every unit in its own chunk, on the fast path or the reference one."""
+    config, chunks = _unit_chunks(data, n)
+    p = LiveParser(constraints)
+    p.fast = fast
+    p.feed(config)
+    t0 = time.process_time()
+    for c in chunks:
+        p.feed(c)
+    return (time.process_time() - t0) / len(chunks) * 1e6
+
+
+def live_table(streams: dict[str, tuple[bytes, int, int]], n: int, repeat: int) -> float:
+    """Prints fast vs reference per unit; returns the worst fast-path median."""
+    cons = StreamConstraints({("blendshape", 0): N_BLEND, ("joint", 0): N_JOINT, ("landmark", 0): N_LANDMARK})
+    print(f"\nlive per-unit decode, one unit per chunk, {n} units, median of {repeat} (CPU us per unit)")
+    print(f"{'stream':16} {'constraints':11} {'reference':>10} {'fast':>8} {'speed-up':>9}")
+    worst = 0.0
+    for name in ("homogeneous", "mixed"):
+        for label, c in (("none", None), ("avatar", cons)):
+            ref, fast = [], []
+            for _ in range(repeat):
+                ref.append(live_cpu_us(streams[name][0], n, False, c))
+                fast.append(live_cpu_us(streams[name][0], n, True, c))
+            r, f = statistics.median(ref), statistics.median(fast)
+            worst = max(worst, f)
+            print(f"{name:16} {label:11} {r:10.2f} {f:8.2f} {r / f:8.2f}x")
+    return worst
+
+
+def _small_mixed(n: int) -> bytes:
+    """n small units (8 blendshapes / 2 joints / 4 landmarks) in a random kind order."""
+    rng = np.random.default_rng(5)
+    eye = np.tile(np.eye(4, dtype=np.float32).reshape(16), (2, 1))
+    templates = [
+        encode_stream([BlendshapeUnit(0, 0, np.arange(8), np.full(8, 0.5, np.float32))]),
+        encode_stream([JointUnit(0, 0, np.arange(2), eye)]),
+        encode_stream([LandmarkUnit(0, 0, True, np.arange(4), np.full((4, 3), 0.5, np.float32))]),
+    ]
+    out = bytearray(encode_stream([ConfigUnit(0, "urn:mpeg:avatar:animation:face:2024", 90.0)]))
+    for k, kind in enumerate(rng.integers(0, 3, size=n)):
+        unit = bytearray(templates[kind])
+        struct.pack_into(">I", unit, 5, k // 3)  # per-track times stay sorted
+        out += unit
+    return bytes(out)
+
+
+def scaling_table(repeat: int) -> None:
+    print(f"\nscaling: CPU us per unit, small mixed units in random order, median of {repeat}")
+    print(f"{'units':>9} {'MB':>6} {'decode_track':>13} {'vs 10k':>7} {'to_units':>9} {'vs 10k':>7}")
+    base_track = base_units = 0.0
+    for n in (10_000, 100_000, 1_000_000):
+        data = _small_mixed(n)
+        times = []
+        for _ in range(repeat):
+            t0 = time.process_time()
+            track = decode_track(data)
+            times.append(time.process_time() - t0)
+            del track
+        per_track = statistics.median(times) / n * 1e6
+        per_units = float("nan")
+        if n <= 100_000:
+            track = decode_track(data)
+            ut = []
+            for _ in range(repeat):
+                t0 = time.process_time()
+                units = track.to_units()
+                ut.append(time.process_time() - t0)
+                del units
+            per_units = statistics.median(ut) / n * 1e6
+            del track
+        base_track = base_track or per_track
+        base_units = base_units or per_units
+        ratio_u = f"{per_units / base_units:6.2f}x" if per_units == per_units else "      -"
+        units_col = f"{per_units:9.2f}" if per_units == per_units else "        -"
+        print(f"{n:9d} {len(data) / 1e6:6.0f} {per_track:13.2f} {per_track / base_track:6.2f}x {units_col} {ratio_u}")
+        del data
+    n = 200_000
+    data = _small_mixed(n)
+    track = decode_track(data)
+    ut = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        units = track.to_units()
+        ut.append(time.process_time() - t0)
+        del units
+    print(f"{n:9d} {len(data) / 1e6:6.0f} {'':>13} {'':>7} {statistics.median(ut) / n * 1e6:9.2f} "
+          f"{statistics.median(ut) / n * 1e6 / base_units:6.2f}x")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--units", type=int, default=100_000, help="sample units per stream")
     ap.add_argument("--repeat", type=int, default=3, help="runs per decoder (median)")
     ap.add_argument("--naive-units", type=int, default=10_000, help="prefix decoded by the baseline")
     ap.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
+    ap.add_argument("--no-scaling", action="store_true", help="skip the 10k / 100k / 1M scaling table")
     args = ap.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -197,12 +310,15 @@ def main(argv: list[str] | None = None) -> int:
                 f" {nu_ / secs / 1e6:10.3f} {nb_ / secs / 1e6:8.0f} {ratio:8.1f}"
             )
     live = {name: live_latency_us(streams[name][0], min(args.units, 20_000)) for name in ("homogeneous", "mixed")}
-    print(f"\nlive per-unit decode: homogeneous {live['homogeneous']:.1f} us, mixed {live['mixed']:.1f} us")
+    print(f"\nlive per-unit decode, wall time: homogeneous {live['homogeneous']:.1f} us, mixed {live['mixed']:.1f} us")
+    worst_live = live_table(streams, min(args.units, 20_000), max(5, args.repeat))
+    if not args.no_scaling:
+        scaling_table(max(5, args.repeat))
 
     checks = [
         ("batch homogeneous >= 5 M entries/s", results[("homogeneous", "batch")][0] >= TARGET_HOMOGENEOUS_ENTRIES),
         ("batch mixed >= 0.35 M units/s", results[("mixed", "batch")][1] >= TARGET_MIXED_UNITS),
-        ("live per-unit <= 10 us", max(live.values()) <= TARGET_LIVE_US),
+        ("live per-unit <= 5 us (fast path, CPU median)", worst_live <= TARGET_LIVE_US),
     ]
     print()
     for label, ok in checks:
