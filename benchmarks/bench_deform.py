@@ -192,7 +192,9 @@ def bench_skin(V: int, J: int, repeat: int) -> None:
         from arfsec.animate import _numba_kernels
 
         j32n = np.ascontiguousarray(joints, dtype=np.int32)
-        for build in ("serial", "parallel"):
+        # The prange build runs last (`bench_parallel`): its OpenMP threads spin after each
+        # call and would slow every single-threaded kernel measured after it.
+        for build in ("serial",):
             kern = _numba_kernels.KERNELS[build]
             _numba_kernels.warm_up(kern)
             cases.append((f"arfsec numba {build} (fused, optional extra)",
@@ -220,8 +222,6 @@ def bench_skin(V: int, J: int, repeat: int) -> None:
             extra += f", {med['c'] / t:.2f}x the C loop"
         if key == "numpy":
             extra += ", target >= 30" + (" PASS" if V / t >= 30e6 else " MISS")
-        if key.startswith("numba") and key != "numba-serial" and "numba-serial" in med:
-            extra += f", {med['numba-serial'] / t:.2f}x serial"
         row(label, t, t_naive, floor, extra)
 
 
@@ -292,6 +292,34 @@ def bench_avatar_frame(vertices: int, repeat: int) -> None:
         label = f"sample avatar frame ({avatar.meshes[0].vertex_count} v, 52 shapes, {J} joints) {backend}"
         row(label, t, None, None, "decode+blend+pose+skin+landmarks, target <= 1.5 ms"
             + (" PASS" if t <= 1.5e-3 else " MISS"))
+
+
+def bench_parallel(V: int, J: int, repeat: int) -> None:
+    """numba's prange build against its serial one, interleaved, after every other row."""
+    if not numba_available():
+        return
+    from arfsec.animate import _numba_kernels
+
+    rng = np.random.default_rng(1)
+    pos = rng.normal(size=(V, 3)).astype(np.float32)
+    joints = rng.integers(0, J, size=(V, 4)).astype(np.int32)
+    w = rng.random((V, 4)).astype(np.float32)
+    w /= w.sum(axis=1, keepdims=True)
+    skin = rng.normal(size=(J, 12)).astype(np.float32)
+    out = np.empty_like(pos)
+    samples: dict[str, list[float]] = {"serial": [], "parallel": []}
+    for build in samples:
+        _numba_kernels.warm_up(_numba_kernels.KERNELS[build])
+    for _ in range(repeat):
+        for build, times in samples.items():
+            kern = _numba_kernels.KERNELS[build]
+            t0 = time.perf_counter()
+            kern(joints, w, skin, pos, out)
+            times.append(time.perf_counter() - t0)
+    ser, par = statistics.median(samples["serial"]), statistics.median(samples["parallel"])
+    print(f"-- numba builds V={V} J={J} k=4 (interleaved, measured last)")
+    row("arfsec numba serial", ser, None, None, f"{V / ser / 1e6:.1f} Mverts/s")
+    row("arfsec numba parallel (prange)", par, None, None, f"{V / par / 1e6:.1f} Mverts/s, {ser / par:.2f}x serial")
 
 
 def _median_wall(fn: Callable[[], object], repeat: int) -> float:
@@ -369,6 +397,8 @@ def main() -> None:
     bench_avatar_frame(max(1000, int(30_000 * s)), args.repeat)
     if args.cli:
         bench_cli(max(1000, int(30_000 * s)), args.cli_repeat)
+    for V in (50_000, 100_000):
+        bench_parallel(int(V * s), 100, args.repeat)
 
 
 if __name__ == "__main__":
