@@ -18,6 +18,9 @@ How:
    `bytes.join` of memoryview slices and viewed in one `np.frombuffer`.
 3. Columns are copied out to native arrays, and every check of the reference decoder runs
    vectorised: timestamps per (type, set), finiteness, avatar constraints.
+4. Linear in the number of units: the walk books unit offsets as machine integers
+   (`array("q")`, not lists of int objects), and the cyclic garbage collector is paused while
+   the decode (or `to_units`) makes objects that all stay alive.
 
 The result must equal the reference decoder's (`codec.decode_stream`), errors included: the first
 failing unit in stream order is reported, with the same message and offset (tested).
@@ -35,6 +38,10 @@ failing unit in stream order is reported, with the same message and offset (test
 
 from __future__ import annotations
 
+import gc
+from array import array
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,7 +75,7 @@ from arfsec.stream.units import (
     UnknownUnit,
 )
 
-__all__ = ["JointRun", "KindTrack", "LandmarkRun", "Run", "Track", "WeightRun", "decode_track"]
+__all__ = ["JointRun", "KindTrack", "LandmarkRun", "Run", "Track", "WeightRun", "decode_track", "frame_count"]
 
 _I64 = np.dtype(np.int64)
 _MAX_PERIOD = 4  # longest repeating pattern of sample shapes the walk looks for
@@ -189,6 +196,10 @@ class Track:
 
     def to_units(self, *, keep_unknown: bool = False) -> list[Unit]:
         """Per-unit objects in stream order, as `decode_stream` returns them."""
+        with _gc_paused():
+            return self._to_units(keep_unknown)
+
+    def _to_units(self, keep_unknown: bool) -> list[Unit]:
         placed: list[tuple[int, Unit]] = []
         placed.extend(zip(self.config_units, self.configs, strict=True))
         if keep_unknown:
@@ -198,6 +209,21 @@ class Track:
                 placed.extend(zip(kt.units[run.rows].tolist(), _run_units(run), strict=True))
         placed.sort(key=lambda pu: pu[0])
         return [u for _, u in placed]
+
+
+@contextmanager
+def _gc_paused() -> Iterator[None]:
+    """No cyclic collection while a decode makes objects that all stay alive: each collection
+    walks every unit made so far, so a million units cost more than ten times 100k (issue 15:
+    36% of `to_units` at 300k units went to the collector). Units hold no cycles; reference
+    counting still frees everything, and the collector runs again afterwards."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _run_units(run: Run) -> list[Unit]:
@@ -246,6 +272,13 @@ def decode_track(
     Raises:
         StreamError, LimitExceeded: exactly as `decode_stream` would on the same bytes.
     """
+    with _gc_paused():
+        return _decode_track(data, constraints, limits)
+
+
+def _decode_track(
+    data: bytes | bytearray | memoryview, constraints: StreamConstraints | None, limits: Limits
+) -> Track:
     buf = data if isinstance(data, bytes) else bytes(data)  # a private, immutable copy
     reader = _Reader(constraints, limits)
     walk = _Walk(buf, reader)
@@ -294,14 +327,17 @@ class _Group:
         self.count = count
         self.length = layout.SAMPLE_HEAD_SIZE + count * layout.entry_size(code, flags)
         self.size = layout.HEADER_SIZE + self.length
-        self.offsets: list[int] = []
-        self.units: list[int] = []
+        # Machine integers, not lists of int objects: a million units would otherwise leave two
+        # million objects for the allocator (and a list-to-array conversion) to walk, which made
+        # the decode grow faster than the stream (issue 15).
+        self.offsets = array("q")
+        self.units = array("q")
         # Probed blocks: (first offset, units, first unit number, unit step, byte stride).
         self.blocks: list[tuple[int, int, int, int, int]] = []
 
     def positions(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        offsets = np.array(self.offsets, dtype=_I64)
-        units = np.array(self.units, dtype=_I64)
+        offsets = np.frombuffer(self.offsets, dtype=_I64).copy() if self.offsets else np.empty(0, _I64)
+        units = np.frombuffer(self.units, dtype=_I64).copy() if self.units else np.empty(0, _I64)
         if self.blocks:
             offsets = np.concatenate(
                 [offsets] + [o + np.arange(m, dtype=_I64) * s for o, m, _, _, s in self.blocks]
@@ -711,3 +747,23 @@ def _make_run(
             confidences=f.get("confidence"),
         )
     return WeightRun(**common, weights=f["weight"], confidences=f.get("confidence"))
+
+
+def frame_count(data: bytes | bytearray | memoryview, at_most: int | None = None) -> int:
+    """Frames a player would make of `data` (a new frame at each change of sample timestamp),
+    from the unit headers alone, stopping at `at_most`: a cheap estimate of the work ahead
+    (the skinning backend's choice), not a check. Stops quietly at a malformed header; the
+    decoder reports it."""
+    buf = memoryview(data)
+    n, pos, frames = len(buf), 0, 0
+    last: int | None = None
+    head, size = layout.HEADER.unpack_from, layout.HEADER_SIZE
+    while n - pos >= size + 4 and (at_most is None or frames < at_most):
+        h, length = head(buf, pos)
+        if h >> layout.TYPE_SHIFT in layout.SAMPLE_TYPES:
+            ts = int.from_bytes(buf[pos + size : pos + size + 4], "big")
+            if ts != last:
+                frames += 1
+                last = ts
+        pos += size + length
+    return frames
