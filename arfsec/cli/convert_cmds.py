@@ -6,30 +6,30 @@ from pathlib import Path
 
 import typer
 
-from arfsec.cli._output import emit_json, errors_handled, human_size, out
+from arfsec.cli._output import emit_json, human_size, out
+from arfsec.cli._paths import input_file, output_file
 
 
 def convert(
-    package: Path = typer.Argument(..., help="Package to convert (.arf zip or .mp4 ISOBMFF; found by magic)."),
-    output: Path = typer.Option(..., "-o", "--output", help="File to write (replaced atomically)."),
+    package: Path = typer.Argument(..., callback=input_file,
+                                   help="Package to convert (.arf zip or .mp4 ISOBMFF; found by magic)."),
+    output: Path = typer.Option(..., "-o", "--output", callback=output_file,
+                                 help="File to write (replaced atomically)."),
     to: str = typer.Option("", "--to", help="Target container: isobmff or zip (default: the other one)."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output on stdout."),
 ) -> None:
     """Rewrite a package in the other container: the ARF document and every item byte for byte."""
     from arfsec import Package, UsageError, convert_package
 
-    with errors_handled(as_json):
-        if to not in ("", "isobmff", "zip"):
-            raise UsageError(f"--to must be isobmff or zip, not {to!r}")
-        if not package.is_file():
-            raise UsageError(f"{package} does not exist")
-        # The document must be ARF before it is copied: a converter is not a way around validation.
-        with Package.open(package):
-            pass
-        result = convert_package(package, output, to="isobmff" if to == "isobmff" else "zip" if to else None)
+    if to not in ("", "isobmff", "zip"):
+        raise UsageError(f"--to must be isobmff or zip, not {to!r}")
+    # The document must be ARF before it is copied: a converter is not a way around validation.
+    with Package.open(package):
+        pass
+    result = convert_package(package, output, to="isobmff" if to == "isobmff" else "zip" if to else None)
     if as_json:
         emit_json({"ok": True, "source": result.source, "target": result.target, "output": result.output,
-                   "items": result.items, "item_bytes": result.item_bytes, "size": result.size})
+                   "items": result.items, "itemBytes": result.item_bytes, "size": result.size})
     else:
         out.print(f"wrote {output} ({result.target}, {human_size(result.size)}): {result.items} items "
                   f"from the {result.source} package")

@@ -55,6 +55,7 @@ INPUTS: dict[str, list[str]] = {
     "grant export": ["{in}", "--key", "bob", "-o", "{out}"],
     "grant show": ["{in}"],
     "pack": ["{in}", "-o", "{out}"],  # its input is a directory
+    "convert": ["{in}", "-o", "{out}"],
 }
 # Commands whose only paths are outputs, or that take none.
 OUTPUTS_ONLY: dict[str, list[str]] = {"sample": ["-o", "{out}"]}
@@ -80,6 +81,7 @@ WRITERS: dict[str, list[str]] = {
     "tracks add": ["{pkg}", "smile", "{json}", "-o", "{out}"],
     "tracks extract": ["{pkg}", "smile", "-o", "{out}"],
     "grant export": ["{pkg}", "--key", "bob", "-o", "{out}"],
+    "convert": ["{pkg}", "-o", "{out}"],
 }
 
 
