@@ -153,6 +153,13 @@ class Limits:
     # TUF root versions walked in one refresh (python-tuf's default, SECURITY.md 1.5): a
     # registry rotating its root daily needs 256 only after most of a year offline.
     tuf_max_root_rotations: int = 256
+    # One TUF root file (python-tuf's root_max_length, 512,000 bytes), also the initial root
+    # given to `arf login --root`.
+    tuf_max_root_bytes: int = 512_000
+    # The sealed login record and the sealed token under ARFSEC_HOME: a few hundred bytes each;
+    # a planted larger file is refused before it is parsed.
+    registry_login_file: int = 16 * KiB
+    registry_token_file: int = 64 * KiB
 
     # ISOBMFF container (arfsec.container.isobmff; issue 17). Nesting: a real file nests
     # moov/trak/mdia/minf/stbl/stsd/entry/box = 8 deep, meta/iprp/ipco/prop = 4; 16 leaves

@@ -209,6 +209,8 @@ class Registry:
         return {"keyid": key.keyid, "user": principal.user, "name": label}
 
     def list_keys(self, user: str | None) -> list[dict[str, Any]]:
+        if user is not None:
+            check_part(user, "user")  # account names are names: nothing else (a NUL included) reaches SQL
         k, a = db.signing_keys, db.accounts
         q = sa.select(k, a.c.name.label("user")).join(a, a.c.id == k.c.account_id).order_by(k.c.created_at)
         if user is not None:
@@ -217,6 +219,8 @@ class Registry:
             return [_key_row(r) for r in conn.execute(q)]
 
     def get_key(self, keyid: str) -> dict[str, Any]:
+        if not _printable(keyid):  # no key id holds a control character; PostgreSQL refuses a NUL
+            raise RegistryError("NAME_UNKNOWN", "no such key", keyid=_shown_id(keyid))
         k, a = db.signing_keys, db.accounts
         with self.db.read() as conn:
             row = conn.execute(sa.select(k, a.c.name.label("user")).join(a, a.c.id == k.c.account_id)
@@ -453,6 +457,8 @@ class Registry:
         if len(query) > self.limits.registry_max_query:
             raise RegistryError("NAME_INVALID", f"a query is at most {self.limits.registry_max_query} characters",
                                 field="q", limit="registry_max_query")
+        if not _printable(query):
+            raise RegistryError("NAME_INVALID", "a query holds no control characters", field="q")
         p, v = db.packages, db.versions
         like = "%" + query.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
         full = p.c.owner + "/" + p.c.name
@@ -616,3 +622,12 @@ def _key_row(r: Any) -> dict[str, Any]:
 
 def _unauthorized(message: str) -> RegistryError:
     return RegistryError("UNAUTHORIZED", message, headers={"WWW-Authenticate": 'Bearer realm="arfsec"'})
+
+
+def _printable(value: str) -> bool:
+    """No C0/C1 control character (NUL included): such a string names nothing the registry holds."""
+    return not any(ord(c) < 0x20 or 0x7F <= ord(c) < 0xA0 for c in value)
+
+
+def _shown_id(value: str) -> str:
+    return value[:64].encode("unicode_escape").decode("ascii")

@@ -32,6 +32,7 @@ from urllib.parse import urlsplit
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
 from arfsec.errors import KeystoreError, NotLoggedIn, UsageError
+from arfsec.limits import DEFAULT_LIMITS
 from arfsec.security.contentkeys import ContentKey, KeyRing, read_grant, write_grant
 from arfsec.security.keystore import DEFAULT_SCRYPT_N, arfsec_home, read_record
 from arfsec.security.protect import decrypt_bytes, encrypt_bytes
@@ -40,8 +41,8 @@ __all__ = ["Login", "LoginStore", "registry_dir_name"]
 
 _LOGIN_TYPE = "arfsec/registry-login/v1"
 _TOKEN_CONTEXT = "arfsec/registry-token/v1"  # noqa: S105 (an AEAD context label, not a secret)
-_MAX_LOGIN = 16 * 1024
-_MAX_TOKEN_FILE = 64 * 1024
+_MAX_LOGIN = DEFAULT_LIMITS.registry_login_file
+_MAX_TOKEN_FILE = DEFAULT_LIMITS.registry_token_file
 _DIR = re.compile(r"[a-z0-9.-]{1,253}_[0-9]{1,5}")
 
 

@@ -33,7 +33,6 @@ from arfsec.limits import DEFAULT_LIMITS, Limits
 __all__ = ["REGISTRY_ENV", "Session", "login"]
 
 REGISTRY_ENV = "ARFSEC_REGISTRY"
-_MAX_ROOT = 512_000  # python-tuf's root_max_length
 
 
 def _tuf_urls(url: str, info: dict[str, Any]) -> tuple[str, str]:
@@ -65,12 +64,12 @@ def login(url: str, token: str, passphrase: bytes, *, root: bytes | None = None,
             if root is None:
                 assert root_sha256_hex is not None
                 with tuf_errors("1.root.json"):
-                    root = fetcher.download_bytes(meta + "1.root.json", _MAX_ROOT)
+                    root = fetcher.download_bytes(meta + "1.root.json", limits.tuf_max_root_bytes)
                 if not hmac.compare_digest(hashlib.sha256(root).hexdigest(), root_sha256_hex.lower()):
                     raise RepositoryRefused("the registry's 1.root.json does not have the sha256 given with "
                                             "--root-sha256", reason="RootHashMismatch")
-            if len(root) > _MAX_ROOT:
-                raise UsageError(f"the root file is larger than {_MAX_ROOT} bytes", field="root")
+            if len(root) > limits.tuf_max_root_bytes:
+                raise UsageError(f"the root file is larger than {limits.tuf_max_root_bytes} bytes", field="root")
             directory = store.path_for(api.url)
             TrustedIndex.bootstrap(directory / "tuf", root, meta, targets, limits=limits, fetcher=fetcher)
         finally:

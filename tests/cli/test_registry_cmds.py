@@ -164,7 +164,7 @@ def test_a_bad_token_is_refused_and_nothing_is_stored(registry: Server, home: Pa
     res = arf("login", registry.url, "--token-stdin", "--root", str(registry.root_path), "--json",
               stdin="arfreg_not-a-token")
     body = json.loads(res.stdout)
-    assert res.exit_code == 1 and body["error"] == "registry_error" and body["oci_code"] == "UNAUTHORIZED"
+    assert res.exit_code == 1 and body["error"] == "registry_error" and body["ociCode"] == "UNAUTHORIZED"
     assert not (home / "registries").exists() or not any((home / "registries").iterdir())
 
 
@@ -173,14 +173,14 @@ def test_a_wrong_passphrase_cannot_unseal_the_token(registry: Server, signed: Pa
     login(registry)
     monkeypatch.setenv("ARFSEC_PASSPHRASE", "not the passphrase")
     res = arf("publish", str(signed), "--json")
-    assert res.exit_code == 2 and json.loads(res.stdout)["error"] == "bad_passphrase"
+    assert res.exit_code == 6 and json.loads(res.stdout)["error"] == "bad_passphrase"
 
 
 def test_publishing_an_unregistered_signer_is_denied(registry: Server, signed: Path, home: Path) -> None:
     login(registry)  # alice's key is not registered
     res = arf("publish", str(signed), "--json")
     body = json.loads(res.stdout)
-    assert res.exit_code == 1 and body["oci_code"] == "DENIED" and body["status"] == 403
+    assert res.exit_code == 1 and body["ociCode"] == "DENIED" and body["status"] == 403
 
 
 class _TamperingMirror:
