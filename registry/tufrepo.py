@@ -274,9 +274,13 @@ class TufRepository:
         return {str(k): int(v) for k, v in data.items()}
 
     def check_marks(self, conn: Connection) -> None:
+        # The node file is read before the database: it is written after each commit, so a
+        # snapshot taken after reading it is at least as new (read after, a concurrent commit
+        # could put the file ahead of this transaction's older snapshot: a false rollback).
+        file_marks = self._file_marks()
         m, t = db.tuf_marks, db.tuf_metadata
         marks = {r.role: int(r.version) for r in conn.execute(sa.select(m.c.role, m.c.version))}
-        for role, v in self._file_marks().items():
+        for role, v in file_marks.items():
             marks[role] = max(v, marks.get(role, 0))
         newest = {r.role: int(r.v) for r in conn.execute(
             sa.select(t.c.role, sa.func.max(t.c.version).label("v")).group_by(t.c.role))}

@@ -245,6 +245,9 @@ def test_e4_fsync_replace_and_enospc_faults_are_clean_errors_with_nothing_left(e
                 big = data[: 3 << 20] if len(data) > 3 << 20 else data
                 r = c.patch(location, content=big, headers={"Content-Range": f"bytes 0-{len(big) - 1}/{len(data)}"})
             assert r.status_code in (500, 202), r.text
+        # A server that answers before reading a whole body closes that connection (h11), so the
+        # next requests go on a new one rather than racing the close.
+        with srv.client() as c:
             status = c.get(location).json()
             staged = data_dir / "uploads" / location.rsplit("/", 1)[1]
             if r.status_code == 500:
