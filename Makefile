@@ -9,6 +9,8 @@ DEMO   ?= demo-out
 # Project-local tools (not Python): the Khronos glTF validator, run by the exchange tests.
 TOOLS  ?= .tools
 GLTF_VALIDATOR ?= gltf-validator@2.0.0-dev.3.10
+# three.js for the registry's 3D preview (registry/web/vendor.py serves it from .tools; no CDN)
+THREE ?= three@0.187.0
 
 .PHONY: demo test test-fast lint bench clean tools
 
@@ -33,8 +35,11 @@ tools:
 	  test -f $(TOOLS)/node_modules/gltf-validator/package.json || \
 	  npm install --prefix $(TOOLS) --no-save --no-audit --no-fund --loglevel=error $(GLTF_VALIDATOR) || \
 	  echo "note: could not install $(GLTF_VALIDATOR); the glTF validator tests will skip"; \
+	  grep -qs '"version": "$(THREE:three@%=%)"' $(TOOLS)/node_modules/three/package.json || \
+	  npm install --prefix $(TOOLS) --no-save --no-audit --no-fund --loglevel=error $(THREE) $(GLTF_VALIDATOR) || \
+	  echo "note: could not install $(THREE); registry pages show PNG previews instead of the 3D view"; \
 	else \
-	  echo "note: node/npm not found; the glTF validator tests will skip"; \
+	  echo "note: node/npm not found; the glTF validator tests will skip and registry pages show PNG previews"; \
 	fi
 
 test: lint tools

@@ -30,6 +30,7 @@ from registry import api_models as m
 from registry.errors import RegistryError
 from registry.service import Principal, Registry, crash_point
 from registry.uploads import parse_content_range
+from registry.web import mount as mount_pages
 
 __all__ = ["create_app"]
 
@@ -250,6 +251,7 @@ def create_app(registry: Registry) -> FastAPI:
         sha, size = registry.blob_for_target(path)
         return _blob_response(registry, sha, size, request, redirect=False)
 
+    mount_pages(app, registry)  # the HTML pages (registry/web): after every API route, out of the schema
     return app
 
 
