@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter, FastAPI, Request
-from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Response
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -82,6 +82,10 @@ class Pages:
         return response
 
     def error(self, request: Request, e: RegistryError, viewer: Principal | None) -> Response:
+        """An error page for a browser; for a client that does not ask for HTML (the API's
+        clients, scripts), the API's OCI-shaped JSON body with the same status."""
+        if "text/html" not in request.headers.get("accept", ""):
+            return JSONResponse(e.body(), status_code=e.status, headers=e.headers)
         status = 404 if e.oci_code in ("NAME_UNKNOWN", "NAME_INVALID", "BLOB_UNKNOWN") else e.status
         title = "Not found" if status == 404 else "Refused" if status in (401, 403) else "Error"
         message = "There is no such page or avatar here." if status == 404 else e.message

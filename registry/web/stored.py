@@ -11,8 +11,10 @@ the owner *now*, so its cache key is the blob and that key set.
 
 Checks, in order, for `verification`:
 1. the blob is the version's (the service's `blob_for`: corrupt or missing blobs are refused);
-2. `arfsec.security.check_package` on the stored bytes with a trust policy of the owner's
-   registered, unrevoked keys: container, envelope, every signature, every entry's sha256;
+2. `arfsec.security.check_package` on the stored bytes, trusting the unrevoked keys registered to
+   the accounts that may publish under the owner (the owner's, and administrators', as
+   `Registry.require` rules for publish): container, envelope, every signature, every entry's
+   sha256;
 3. the registry's countersignature is looked up among the verified signatures by the
    registry's own key id.
 """
@@ -168,6 +170,7 @@ class SignerView:
     user: str | None
     role: str  # "publisher" or "registry"
     registered_to_owner: bool
+    admin: bool  # the key's account is an administrator (who may publish under any owner)
     status: str  # the verifier's word for this signature: "valid", "invalid", ...
     trusted: bool
 
@@ -185,34 +188,48 @@ _verifications: _Cache[tuple[str, frozenset[str]], Verification] = _Cache(256)
 
 
 def verification(registry: Registry, owner: str, name: str, version: str) -> Verification:
-    """Verify the stored bytes against the owner's registered keys (cached per blob and key set)."""
+    """Verify the stored bytes against the keys of who may publish under `owner` (cached per
+    blob and key set, so a key registered or revoked since is taken into account)."""
     sha, _size = registry.blob_for(owner, name, version)
-    owner_keys = {}
-    for row in registry.list_keys(owner):
-        if not row["revoked"]:
-            owner_keys[row["keyid"]] = load_public_key(row["publicKeyPem"].encode("ascii"), limits=registry.limits)
-    key = (sha, frozenset(owner_keys))
-    return _verifications.get_or(key, lambda: _verify(registry, sha, owner, owner_keys))
+    admins = _admins(registry)
+    rows = registry.list_keys(None)
+    known = {r["keyid"]: r["user"] for r in rows}
+    trusted = {}
+    for row in rows:
+        if not row["revoked"] and (row["user"] == owner or row["user"] in admins):
+            trusted[row["keyid"]] = load_public_key(row["publicKeyPem"].encode("ascii"), limits=registry.limits)
+    key = (sha, frozenset(trusted))
+    return _verifications.get_or(key, lambda: _verify(registry, sha, owner, trusted, known, admins))
 
 
-def _verify(registry: Registry, sha: str, owner: str, owner_keys: dict[str, Any]) -> Verification:
+def _admins(registry: Registry) -> set[str]:
+    import sqlalchemy as sa
+
+    from registry import db
+
+    with registry.db.read() as conn:
+        return {str(r.name) for r in conn.execute(sa.select(db.accounts.c.name).where(db.accounts.c.admin.is_(True)))}
+
+
+def _verify(registry: Registry, sha: str, owner: str, trusted: dict[str, Any], known: dict[str, str],
+            admins: set[str]) -> Verification:
     registry_keyid = registry.keys.countersign.keyid
-    known = {r["keyid"]: r["user"] for r in registry.list_keys(None)}
     f = registry.blobs.open(sha)
     try:
-        result = check_package(f, policy=TrustPolicy(owner_keys.values()), limits=registry.limits)
+        result = check_package(f, policy=TrustPolicy(trusted.values()), limits=registry.limits)
     finally:
         f.close()
     signers = []
     for s in result.signatures:
         role = "registry" if s.keyid == registry_keyid else "publisher"
-        signers.append(SignerView(s.keyid, known.get(s.keyid), role, s.keyid in owner_keys, s.status,
-                                  bool(s.trusted)))
+        user = known.get(s.keyid)
+        signers.append(SignerView(s.keyid, user, role, user == owner, user in admins, s.status, bool(s.trusted)))
     countersigned = any(s.role == "registry" and s.status == "valid" for s in signers)
     if result.valid and result.trusted:
         summary = "signature verified"
     elif result.valid:
-        summary = (f"signature not verified: the signatures are valid, but none is by a key registered to {owner}")
+        summary = (f"signature not verified: the signatures are valid, but none is by a key registered to {owner} "
+                   "(or to an administrator)")
     else:
         why = result.reasons[0].message if result.reasons else "the package did not verify"
         summary = f"signature not verified: {why}"

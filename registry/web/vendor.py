@@ -7,7 +7,8 @@ name `'three'`, which browsers resolve only through an import map (an inline scr
 the Content-Security-Policy forbids), so it is rewritten to this app's URL of
 `build/three.module.js` as the file is served.
 
-Where the copy is: `ARFSEC_THREE_DIR`, else `.tools/node_modules/three` in the source checkout
+Where the copy is: `ARFSEC_THREE_DIR` when set (a directory without three.js there means none),
+else `.tools/node_modules/three` in the source checkout
 (beside `registry/`), else the current directory's. Missing: the package page says so and shows
 the PNG previews instead.
 """
@@ -27,11 +28,11 @@ _PART = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 
 
 def three_dir() -> Path | None:
-    candidates = []
-    if os.environ.get("ARFSEC_THREE_DIR"):
-        candidates.append(Path(os.environ["ARFSEC_THREE_DIR"]))
-    candidates.append(Path(__file__).resolve().parents[2] / ".tools" / "node_modules" / "three")
-    candidates.append(Path.cwd() / ".tools" / "node_modules" / "three")
+    if os.environ.get("ARFSEC_THREE_DIR"):  # set: that copy or none
+        candidates = [Path(os.environ["ARFSEC_THREE_DIR"])]
+    else:
+        candidates = [Path(__file__).resolve().parents[2] / ".tools" / "node_modules" / "three",
+                      Path.cwd() / ".tools" / "node_modules" / "three"]
     for c in candidates:
         if (c / "build" / "three.module.js").is_file():
             return c
