@@ -12,7 +12,11 @@ GLTF_VALIDATOR ?= gltf-validator@2.0.0-dev.3.10
 # three.js for the registry's 3D preview (registry/web/vendor.py serves it from .tools; no CDN)
 THREE ?= three@0.187.0
 
-.PHONY: demo test test-fast lint bench clean tools
+# `make screenshots`: the browser tests' screenshots of the registry pages (home, package, request)
+# and timings.json, written to $(SHOTS)
+SHOTS  ?= screenshots
+
+.PHONY: demo test test-fast lint bench clean tools screenshots
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "arfsec needs Python >= 3.11")'
@@ -50,6 +54,11 @@ test: lint tools
 test-fast: $(STAMP) tools
 	HYPOTHESIS_PROFILE=fast $(BIN)/python -m pytest -q -m 'not slow' -n 2
 
+screenshots: $(STAMP) tools
+	mkdir -p $(SHOTS)
+	ARFSEC_SCREENSHOTS="$(abspath $(SHOTS))" $(BIN)/python -m pytest -q tests/registry/web/test_browser.py
+	@echo "screenshots and timings in $(SHOTS)/"
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_partial_read.py --size-mib 256
 	$(BIN)/python benchmarks/bench_stream_decode.py
@@ -57,4 +66,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_verified_load.py
 
 clean:
-	rm -rf $(VENV) $(DEMO) $(TOOLS) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO) $(TOOLS) $(SHOTS) .pytest_cache .mypy_cache .ruff_cache

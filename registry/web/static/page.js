@@ -18,3 +18,10 @@ for (const button of document.querySelectorAll("button.copy[data-copy]")) {
     setTimeout(() => { button.textContent = "Copy"; }, 1500);
   });
 }
+
+// The 3D viewer (three.js, about 1.5 MB of modules) loads after the page's first paint, so the
+// package page shows its facts at once and the preview follows.
+const viewer = document.getElementById("viewer");
+if (viewer && viewer.dataset.module) {
+  requestAnimationFrame(() => setTimeout(() => { import(viewer.dataset.module); }, 0));
+}

@@ -2,7 +2,8 @@
 // copy `make tools` installs), orbit controls, and a play button per stored sequence. The
 // sequence's glTF animation is the whole track; a sequence plays its [start, end] seconds once.
 // State for tests and people alike: #viewer[data-state] is loading | ready | playing | done |
-// failed, and #viewer[data-ready-ms] the time from navigation start to the first frame drawn.
+// failed, #viewer[data-ready-ms] the time from navigation start to the first frame drawn, and
+// #viewer[data-time] the playing sequence's position (seconds).
 import * as THREE from "/-/three/build/three.module.js";
 import { GLTFLoader } from "/-/three/examples/jsm/loaders/GLTFLoader.js";
 import { OrbitControls } from "/-/three/examples/jsm/controls/OrbitControls.js";
@@ -57,6 +58,7 @@ function start() {
     last = now;
     if (mixer && action) {
       mixer.update(dt);
+      box.dataset.time = action.time.toFixed(3);
       if (action.time >= end) {
         action.time = end;
         mixer.update(0);

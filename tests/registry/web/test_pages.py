@@ -253,7 +253,7 @@ def test_without_three_the_page_shows_png_previews_and_says_why(fresh, sample_pa
     srv.start()
     publish(helpers.Publisher.register(srv), sample_package, tmp_path, "admin/flat")
     page = _get(srv, "/admin/flat").text
-    assert "three.js is not installed on this server" in page and "viewer.js" not in page
+    assert "three.js is not installed on this server" in page and "viewer.js" not in page and 'id="viewer"' not in page
     pngs = re.findall(r'<img src="([^"]+\.png)"', page)
     assert len(pngs) == 2
     with srv.client(None) as c:
