@@ -25,7 +25,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+# DEMO_SERVE=1 make demo: keep the registry serving at the end (its page for the demo avatar is
+# printed) until interrupted
+demo: $(STAMP) tools
 	bash scripts/demo.sh $(DEMO)
 
 lint: $(STAMP)

@@ -172,6 +172,18 @@ $arf publish "$out/avatar.arf"
 echo "== arf search, arf info"
 $arf search sample
 $arf info alice/sample-avatar
+echo "== the registry's web page for it: signers checked on the stored bytes, the licence in words, a 3D preview"
+page="$url/alice/sample-avatar"
+.venv/bin/python - "$page" <<'PY'
+import re, sys, httpx
+r = httpx.get(sys.argv[1], headers={"Accept": "text/html"}, timeout=120)
+if r.status_code != 200 or "signature verified" not in r.text:
+    sys.exit(f"unexpected: the package page answered {r.status_code} without 'signature verified'")
+keyid = re.search(r'<tr class="signer publisher">.*?<code class="keyid">([0-9a-f]+)</code>', r.text, re.S).group(1)
+lines = re.findall(r'<span class="sentence">([^<]+)</span>', r.text)
+print(f"signature verified; signer key id {keyid}; licence: {' '.join(lines[:3])} ...")
+PY
+echo "package page: $page"
 echo "== arf pull: TUF metadata, then length and sha256, then the signatures (publisher + registry)"
 $arf pull alice/sample-avatar@1.0.0 -o "$out/pulled.arf"
 $arf verify "$out/pulled.arf" --trust "$out/alice.pub.pem"
@@ -214,6 +226,14 @@ $arf pull alice/sample-avatar@1.0.0 --registry "http://127.0.0.1:$mport" -o "$ou
 set -e
 if [ "$rc" -ne 4 ] || [ -e "$out/tampered-pull.arf" ]; then echo "unexpected: the tampered pull gave exit $rc"; exit 1; fi
 echo "(refused, exit $rc)"
+if [ "${DEMO_SERVE:-0}" = 1 ]; then
+  kill "$mirror_pid" 2>/dev/null || true
+  wait "$mirror_pid" 2>/dev/null || true
+  mirror_pid=""
+  echo "== DEMO_SERVE=1: serving the registry until interrupted (Ctrl-C); the demo avatar's page:"
+  echo "   $page"
+  wait "$registry_pid" || true
+fi
 stop_servers
 trap - EXIT
 echo "== registry stopped"
