@@ -239,13 +239,19 @@ def mount(app: FastAPI, registry: Registry) -> None:
         return Response(data, media_type="text/javascript; charset=utf-8",
                         headers={"Cache-Control": "public, max-age=86400"})
 
+    def _preview(request: Request, owner: str, name: str, version: str) -> None:
+        """A preview is of a version the viewer may see: the same lookup as the page's."""
+        Lookup(registry, pages.sessions.viewer(registry, request)).version(owner, name, version)
+
     @router.get("/-/preview/{owner}/{name}/{version}/{lod:int}.glb")
-    def preview_glb(owner: str, name: str, version: str, lod: int) -> Response:
+    def preview_glb(request: Request, owner: str, name: str, version: str, lod: int) -> Response:
+        _preview(request, owner, name, version)
         data = preview.glb(registry, owner, name, version, lod)
         return Response(data, media_type="model/gltf-binary", headers={"Cache-Control": "private, max-age=3600"})
 
     @router.get("/-/preview/{owner}/{name}/{version}/{lod:int}-{view}.png")
-    def preview_png(owner: str, name: str, version: str, lod: int, view: str) -> Response:
+    def preview_png(request: Request, owner: str, name: str, version: str, lod: int, view: str) -> Response:
+        _preview(request, owner, name, version)
         data = preview.png(registry, owner, name, version, lod, view)
         return Response(data, media_type="image/png", headers={"Cache-Control": "private, max-age=3600"})
 

@@ -8,6 +8,7 @@ import * as THREE from "/-/three/build/three.module.js";
 import { GLTFLoader } from "/-/three/examples/jsm/loaders/GLTFLoader.js";
 import { OrbitControls } from "/-/three/examples/jsm/controls/OrbitControls.js";
 
+performance.mark("arf-viewer-start");  // three.js is loaded and parsed
 const box = document.getElementById("viewer");
 const canvas = document.getElementById("viewer-canvas");
 const status = document.getElementById("viewer-status");
@@ -74,6 +75,7 @@ function start() {
   }
 
   new GLTFLoader().load(box.dataset.glb, (gltf) => {
+    performance.mark("arf-glb-loaded");
     const model = gltf.scene;
     scene.add(model);
     const bounds = new THREE.Box3().setFromObject(model);
@@ -112,6 +114,7 @@ function start() {
       });
     }
     draw();
+    performance.mark("arf-first-frame");
     box.dataset.readyMs = String(Math.round(performance.now()));
     box.dataset.state = "ready";
     status.textContent = "";

@@ -183,6 +183,8 @@ def test_the_3d_preview_draws_the_avatar_and_play_changes_the_frame(site, page, 
     page.wait_for_selector("#viewer[data-state=ready], #viewer[data-state=failed]", timeout=60_000)
     assert page.get_attribute("#viewer", "data-state") == "ready", page.locator("#viewer-status").text_content()
     ready_ms = float(page.get_attribute("#viewer", "data-ready-ms"))
+    marks = page.evaluate("""() => Object.fromEntries(performance.getEntriesByType('mark')
+        .filter((m) => m.name.startsWith('arf-')).map((m) => [m.name, Math.round(m.startTime)]))""")
     renderer = page.evaluate("""() => { const gl = document.createElement('canvas').getContext('webgl2');
         const ext = gl && gl.getExtension('WEBGL_debug_renderer_info');
         return ext ? gl.getParameter(ext.UNMASKED_RENDERER_WEBGL) : null; }""")
@@ -208,7 +210,7 @@ def test_the_3d_preview_draws_the_avatar_and_play_changes_the_frame(site, page, 
     moving = _canvas(page)
     changed = float((np.abs(moving - rest).sum(axis=2) > 40).mean())
     assert changed > 0.002, f"playing wave changed only {changed:.3%} of the pixels"
-    _timings(shots, previewInteractiveMs=ready_ms, webglRenderer=renderer, drawnFraction=drawn,
+    _timings(shots, previewInteractiveMs=ready_ms, previewMarksMs=marks, webglRenderer=renderer, drawnFraction=drawn,
              waveChangedFraction=changed)
     assert page.errors == []
 
