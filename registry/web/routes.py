@@ -43,7 +43,7 @@ STATIC = HERE / "static"
 RESERVED = frozenset({"api", "tuf", "search", "-"})
 _STATIC_TYPES = {".css": "text/css; charset=utf-8", ".js": "text/javascript; charset=utf-8",
                  ".svg": "image/svg+xml"}
-_MAX_FORM = 32 * 1024
+_FORM_FIELDS = 20  # our forms have at most four; more is not one of our forms
 
 
 def _environment() -> Environment:
@@ -103,14 +103,13 @@ class Pages:
         return await run_in_threadpool(run)
 
     async def form(self, request: Request) -> dict[str, str]:
-        """An url-encoded form body (bounded), with its CSRF token checked."""
+        """An url-encoded form body, with its CSRF token checked. The body is bounded while it
+        is read, by `registry_max_json_body` (`registry.app.BodyLimit`, every non-chunk body)."""
         if request.headers.get("content-type", "").split(";")[0].strip() != "application/x-www-form-urlencoded":
             raise RegistryError("UNSUPPORTED", "a form is sent as application/x-www-form-urlencoded", status=415)
         body = await request.body()
-        if len(body) > _MAX_FORM:
-            raise RegistryError("SIZE_INVALID", f"a form is at most {_MAX_FORM} bytes", maximum=_MAX_FORM)
         try:
-            fields = urllib.parse.parse_qs(body.decode("utf-8"), keep_blank_values=True, max_num_fields=20,
+            fields = urllib.parse.parse_qs(body.decode("utf-8"), keep_blank_values=True, max_num_fields=_FORM_FIELDS,
                                            strict_parsing=False)
         except (UnicodeDecodeError, ValueError):
             raise RegistryError("MANIFEST_INVALID", "the form cannot be read", field="body") from None

@@ -40,7 +40,9 @@ __all__ = ["CSRF_COOKIE", "SESSION_COOKIE", "SESSION_SECONDS", "Sessions"]
 SESSION_COOKIE = "arf_session"
 CSRF_COOKIE = "arf_csrf"
 SESSION_SECONDS = 12 * 3600
-_MAX_COOKIE = 2048
+# a sealed token: Registry.authenticate refuses tokens over 512 characters, so no cookie we
+# made is longer than this; a longer one is not ours and is not even decoded
+_SEALED_LENGTH = 1024
 _AAD = b"arfsec registry web session v1"
 
 
@@ -66,7 +68,7 @@ class Sessions:
         return base64.urlsafe_b64encode(nonce + self._aead.encrypt(nonce, body, _AAD)).decode("ascii").rstrip("=")
 
     def open(self, cookie: str | None) -> Session | None:
-        if not cookie or len(cookie) > _MAX_COOKIE:
+        if not cookie or len(cookie) > _SEALED_LENGTH:
             return None
         try:
             raw = base64.urlsafe_b64decode(cookie + "=" * (-len(cookie) % 4))
