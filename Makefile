@@ -66,6 +66,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_stream_decode.py
 	$(BIN)/python benchmarks/bench_sign_verify.py --size-mib 1024 --repeat 3
 	$(BIN)/python benchmarks/bench_verified_load.py
+	$(BIN)/python benchmarks/bench_web_pages.py
 
 clean:
 	rm -rf $(VENV) $(DEMO) $(TOOLS) $(SHOTS) .pytest_cache .mypy_cache .ruff_cache

@@ -19,9 +19,27 @@ for (const button of document.querySelectorAll("button.copy[data-copy]")) {
   });
 }
 
-// The 3D viewer (three.js, about 1.5 MB of modules) loads after the page's first paint, so the
-// package page shows its facts at once and the preview follows.
+// The 3D viewer (three.js, about 2 MB of modules, preloaded by the page's <link>s) starts after
+// the page's first contentful paint, so the package page shows its facts first and creating the
+// WebGL context never delays that paint.
 const viewer = document.getElementById("viewer");
 if (viewer && viewer.dataset.module) {
-  requestAnimationFrame(() => setTimeout(() => { import(viewer.dataset.module); }, 0));
+  let started = false;
+  const go = () => {
+    if (!started) {
+      started = true;
+      setTimeout(() => { import(viewer.dataset.module); }, 0);
+    }
+  };
+  if ((PerformanceObserver.supportedEntryTypes || []).includes("paint")) {
+    new PerformanceObserver((list, observer) => {
+      if (list.getEntriesByName("first-contentful-paint").length) {
+        observer.disconnect();
+        go();
+      }
+    }).observe({ type: "paint", buffered: true });
+    setTimeout(go, 1500);  // no paint entry (a hidden tab): start anyway
+  } else {
+    requestAnimationFrame(() => requestAnimationFrame(go));
+  }
 }

@@ -1,0 +1,105 @@
+"""The registry's package page and 3D preview in headless Chromium, against a baseline page of
+the same server measured in the same run.
+
+    .venv/bin/python benchmarks/bench_web_pages.py [--repeat 7]
+
+The demo's sample avatar (`arf sample --seed 7 --with-animation`: 30k vertices, two LODs, stored
+tracks) is published on `arf registry serve` (SQLite and files) on loopback; Debian's chromium
+(`/usr/bin/chromium`, SwiftShader WebGL) is driven by Playwright. Each repetition opens a fresh
+browser context (nothing cached) and measures, in ms from navigation start:
+
+- the package page's first contentful paint and its HTML's `responseEnd`, warm server (the
+  blob's verification and facts cached) and, once, cold (the server's first look at the blob);
+- the 3D preview's interactive time (the first frame of the model drawn, orbit controls and
+  play buttons live), with the viewer's stages (three.js parsed, GLB loaded);
+- the baseline: the login page's first contentful paint (1.5 KB of HTML, one stylesheet, no
+  viewer): what this browser on this machine needs to paint any page of the site.
+
+Targets (issue 16): package page first render under 300 ms on loopback, preview interactive
+under 2 s. Medians are printed with the ratio of the package page to the baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from bench_registry_support import Registry, upload  # type: ignore[import-not-found]
+
+ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-dev-shm-usage"]
+FCP = """() => new Promise((resolve) => {
+    const report = (fcp) => resolve([performance.getEntriesByType('navigation')[0].responseEnd,
+                                     fcp ? fcp.startTime : NaN]);
+    new PerformanceObserver((l) => { const f = l.getEntriesByName('first-contentful-paint')[0]; if (f) report(f); })
+        .observe({type: 'paint', buffered: true});
+    setTimeout(() => report(null), 10000);
+})"""
+MARKS = """() => Object.fromEntries(performance.getEntriesByType('mark').filter((m) => m.name.startsWith('arf-'))
+    .map((m) => [m.name, m.startTime]))"""
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--chromium", default="/usr/bin/chromium")
+    args = ap.parse_args()
+    from playwright.sync_api import sync_playwright
+
+    from arfsec import SampleOptions, generate_sample
+    from arfsec.security import PrivateKey, sign_package
+
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        sample = tmp / "avatar.arf"
+        generate_sample(sample, SampleOptions(seed=7, animation=True))
+        key = PrivateKey.generate("ed25519")
+        sign_package(sample, key, name="admin/sample-avatar", version="1.0.0")
+        reg = Registry(tmp).start()
+        try:
+            reg.register(key)
+            with reg.client() as c:
+                upload(c, sample, "admin/sample-avatar", "1.0.0")
+            page_url = reg.url + "/admin/sample-avatar"
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=args.chromium, args=ARGS)
+                try:
+                    rows = []
+                    for i in range(args.repeat + 1):
+                        context = browser.new_context(viewport={"width": 1280, "height": 900})
+                        page = context.new_page()
+                        page.goto(reg.url + "/-/login")
+                        _, base_fcp = page.evaluate(FCP)
+                        context.close()
+                        context = browser.new_context(viewport={"width": 1280, "height": 900})
+                        page = context.new_page()
+                        t = time.perf_counter()
+                        page.goto(page_url)
+                        response_end, fcp = page.evaluate(FCP)
+                        page.wait_for_selector("#viewer[data-state=ready]", timeout=120_000)
+                        ready = float(page.get_attribute("#viewer", "data-ready-ms"))
+                        marks = page.evaluate(MARKS)
+                        wall = (time.perf_counter() - t) * 1000
+                        context.close()
+                        rows.append((base_fcp, response_end, fcp, ready, marks, wall))
+                        label = "cold" if i == 0 else f"run {i}"
+                        print(f"{label}: baseline FCP {base_fcp:.0f} ms; package page responseEnd {response_end:.0f} "
+                              f"FCP {fcp:.0f}; preview three.js parsed {marks.get('arf-viewer-start', 0):.0f}, GLB "
+                              f"{marks.get('arf-glb-loaded', 0):.0f}, interactive {ready:.0f} ms")
+                finally:
+                    browser.close()
+        finally:
+            reg.stop()
+    warm = rows[1:]
+    med = {k: statistics.median(r[j] for r in warm) for j, k in enumerate(("base", "resp", "fcp", "ready"))}
+    print(f"median of {len(warm)} (fresh browser context each, warm server): baseline FCP {med['base']:.0f} ms, "
+          f"package page responseEnd {med['resp']:.0f} ms, FCP {med['fcp']:.0f} ms "
+          f"({med['fcp'] / med['base']:.2f}x the baseline page), preview interactive {med['ready']:.0f} ms; "
+          f"cold server: responseEnd {rows[0][1]:.0f} ms, FCP {rows[0][2]:.0f} ms")
+    print("targets: package page first render < 300 ms, preview interactive < 2000 ms")
+
+
+if __name__ == "__main__":
+    main()
