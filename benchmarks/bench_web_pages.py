@@ -46,6 +46,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     args = ap.parse_args()
+    if not Path(args.chromium).exists():
+        print(f"note: {args.chromium} is missing (apt-get install -y chromium); bench_web_pages skipped")
+        return
     from playwright.sync_api import sync_playwright
 
     from arfsec import SampleOptions, generate_sample
