@@ -88,6 +88,18 @@ function start() {
     camera.updateProjectionMatrix();
     controls.target.copy(centre);
     controls.update();
+    // a face-only sequence (morph weights, no joints) is shown on the head: the top of the model
+    const head = new THREE.Vector3(centre.x, bounds.max.y - size.y * 0.07, centre.z);
+    const faceView = () => {
+      controls.target.copy(head);
+      camera.position.set(head.x, head.y, head.z + size.y * 0.35);
+      controls.update();
+    };
+    const bodyView = () => {
+      controls.target.copy(centre);
+      camera.position.set(centre.x, centre.y, centre.z + radius * 1.9);
+      controls.update();
+    };
     mixer = new THREE.AnimationMixer(model);
     const clips = new Map(gltf.animations.map((c) => [c.name, c]));
     for (const b of buttons) {
@@ -97,7 +109,9 @@ function start() {
         continue;
       }
       b.disabled = false;
+      const faceOnly = clip.tracks.length > 0 && clip.tracks.every((t) => t.name.endsWith(".morphTargetInfluences"));
       b.addEventListener("click", () => {
+        if (faceOnly) faceView(); else bodyView();
         mixer.stopAllAction();
         action = mixer.clipAction(clip);
         action.reset();
