@@ -51,10 +51,17 @@ _EXPORTS: dict[str, str] = {
     "convert_package": "arfsec.container.isobmff.convert",
     "IsobmffReader": "arfsec.container.isobmff.reader",
     "write_isobmff": "arfsec.container.isobmff.writer",
+    "AnimateRequest": "arfsec.playback",
+    "PolicyCheck": "arfsec.playback",
+    "run_animation": "arfsec.playback",
+    "choose_skinning_backend": "arfsec.animate.skin:choose_backend",
+    "atomic_write": "arfsec._internal.atomic",
+    "parse_strict_json": "arfsec._internal.strictjson:loads",
 }
 
 __all__ = [
     "DEFAULT_LIMITS",
+    "AnimateRequest",
     "ArfError",
     "Avatar",
     "ConvertResult",
@@ -68,13 +75,16 @@ __all__ = [
     "MalformedError",
     "Package",
     "PartialResult",
+    "PolicyCheck",
     "Problem",
     "SampleOptions",
     "UsageError",
     "ValidationReport",
     "VerifiedPackage",
     "__version__",
+    "atomic_write",
     "build_package",
+    "choose_skinning_backend",
     "convert_package",
     "export_libarf",
     "extract_partial",
@@ -83,6 +93,8 @@ __all__ = [
     "open_verified",
     "pack_directory",
     "parse_document",
+    "parse_strict_json",
+    "run_animation",
     "serialize_document",
     "validate_package",
     "write_isobmff",
@@ -93,6 +105,9 @@ __getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)
 
 
 if TYPE_CHECKING:
+    from arfsec._internal.atomic import atomic_write
+    from arfsec._internal.strictjson import loads as parse_strict_json
+    from arfsec.animate.skin import choose_backend as choose_skinning_backend
     from arfsec.avatar import Avatar
     from arfsec.container.isobmff.convert import ConvertResult, convert_package
     from arfsec.container.isobmff.reader import IsobmffReader
@@ -103,6 +118,7 @@ if TYPE_CHECKING:
     from arfsec.limits import DEFAULT_LIMITS, Limits
     from arfsec.model import Document, DocumentIndex, parse_document, serialize_document
     from arfsec.package import Package, build_package, pack_directory
+    from arfsec.playback import AnimateRequest, PolicyCheck, run_animation
     from arfsec.sample.build import SampleOptions, generate_sample
     from arfsec.security.partial import PartialResult, extract_partial
     from arfsec.security.verified import VerifiedPackage, open_verified

@@ -87,3 +87,76 @@ def test_the_docs_hold_the_same_table() -> None:
         for name in re.findall(r"`([a-z_]+)`", names):
             documented[name] = int(level)
     assert documented == LEVELS
+
+
+# --- Public API (docs/architecture.md "Public API") -----------------------------------------
+# The modules a client of arfsec may import: the facade, the two leaf modules every error and
+# bound comes from, and the surface (`__init__`) of the documented public subpackages.
+PUBLIC_MODULES = frozenset({
+    "arfsec", "arfsec.errors", "arfsec.limits",
+    "arfsec.client", "arfsec.container", "arfsec.exchange", "arfsec.model", "arfsec.policy",
+    "arfsec.security", "arfsec.stream", "arfsec.tracks",
+})
+# consumer (files under ROOT) -> what it may import of arfsec besides PUBLIC_MODULES
+CLIENTS: dict[str, str] = {
+    "arfsec/cli": "arfsec.cli",  # its own helpers (`arfsec/cli/_*.py`) import each other
+    "registry": "",
+}
+
+
+def _arfsec_imports(path: Path) -> list[str]:
+    """Every arfsec module `path` imports (function bodies and TYPE_CHECKING included);
+    `from arfsec import X` names the subpackage X when X is one, else the facade."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module == "arfsec":
+                found += [f"arfsec.{a.name}" if (PACKAGE / a.name).is_dir() or (PACKAGE / f"{a.name}.py").exists()
+                          else "arfsec" for a in node.names]
+            else:
+                found.append(node.module)
+        elif isinstance(node, ast.Import):
+            found += [a.name for a in node.names]
+    return [m for m in found if m == "arfsec" or m.startswith("arfsec.")]
+
+
+def _private_imports(paths: list[Path], own: str) -> list[str]:
+    bad = []
+    for path in paths:
+        for module in _arfsec_imports(path):
+            if module in PUBLIC_MODULES or (own and (module == own or module.startswith(own + "."))):
+                continue
+            bad.append(f"{path.name}: imports {module}, which is not public API")
+    return bad
+
+
+def test_clients_import_the_public_api_only() -> None:
+    bad = [line for consumer, own in CLIENTS.items()
+           for line in _private_imports(sorted((ROOT / consumer).rglob("*.py")), own)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_public_api_check_catches_a_deep_import(tmp_path: Path) -> None:
+    """The check above can fail: a module importing `arfsec.security.keystore` is reported."""
+    probe = tmp_path / "probe_cmds.py"
+    probe.write_text("from arfsec.security.keystore import Keystore\nfrom arfsec import Package, security\n"
+                     "from arfsec.cli._output import out\nimport arfsec._internal.atomic\n")
+    assert _private_imports([probe], "arfsec.cli") == [
+        "probe_cmds.py: imports arfsec.security.keystore, which is not public API",
+        "probe_cmds.py: imports arfsec._internal.atomic, which is not public API"]
+
+
+def test_the_docs_list_the_same_public_modules() -> None:
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    line = next(x for x in text[text.index("## Public API"):].splitlines() if x.startswith("Public modules:"))
+    assert set(re.findall(r"`(arfsec[a-z_.]*)`", line)) == PUBLIC_MODULES
+
+
+def test_every_public_name_resolves() -> None:
+    """A re-export that points at a moved name fails here, not in a user's hands."""
+    import importlib
+
+    for module in sorted(PUBLIC_MODULES):
+        mod = importlib.import_module(module)
+        for name in getattr(mod, "__all__", []):
+            assert getattr(mod, name) is not None, f"{module}.{name}"

@@ -7,6 +7,9 @@ read; the value is then cached in the package's globals, and later reads cost no
 Example (in a package's `__init__.py`):
 
     __getattr__, __dir__ = lazy_exports(__name__, globals(), {"Avatar": "arfsec.avatar"})
+
+A target `"module:attr"` exports `module.attr` under another public name (for a name that
+would be too vague at the top level, e.g. `"parse_strict_json": "arfsec._internal.strictjson:loads"`).
 """
 
 from __future__ import annotations
@@ -23,10 +26,11 @@ def lazy_exports(package: str, namespace: dict[str, Any],
     """The module-level `__getattr__` and `__dir__` for `exports` (public name -> module)."""
 
     def getattr_(name: str) -> Any:
-        module = exports.get(name)
-        if module is None:
+        target = exports.get(name)
+        if target is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
-        value = getattr(importlib.import_module(module), name)
+        module, _, attr = target.partition(":")
+        value = getattr(importlib.import_module(module), attr or name)
         namespace[name] = value
         return value
 

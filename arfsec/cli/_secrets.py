@@ -43,7 +43,7 @@ def unlock(what: str, file: Path | None, attempt: Callable[[bytes], T], *,
     A wrong passphrase from a file or the environment fails at once; at a terminal the user
     gets `TRIES` tries before `BadPassphrase` is raised.
     """
-    from arfsec.security.keystore import passphrase_from_sources
+    from arfsec.security import passphrase_from_sources
 
     given = passphrase_from_sources(file)
     if given is not None:
@@ -69,7 +69,7 @@ def new_passphrase(what: str, file: Path | None, *, option: str = "--passphrase-
 
     `use_env=False` when `$ARFSEC_PASSPHRASE` already holds the old one (`keys passwd`).
     """
-    from arfsec.security.keystore import check_new_passphrase, passphrase_from_sources
+    from arfsec.security import check_new_passphrase, passphrase_from_sources
 
     value = passphrase_from_sources(file, None if use_env else {})
     if value is None:

@@ -61,7 +61,7 @@ def animate(
     With --claims, the policy must allow `animate` (and `get-key` when the LOD is protected)
     before anything is decrypted or deformed; a refusal exits 5 with the deciding rule.
     """
-    from arfsec.playback import AnimateRequest, run_animation
+    from arfsec import AnimateRequest, run_animation
 
     if output.suffix.lower() not in (".npz", ".glb"):
         raise UsageError(f"--output {output} must end in .npz or .glb")
@@ -95,7 +95,7 @@ def animate(
 
 def _skin_backend(name: str) -> Any:
     """Checked before the package is opened; `auto` is resolved against the work in playback."""
-    from arfsec.animate.skin import choose_backend
+    from arfsec import choose_skinning_backend as choose_backend
 
     return name if name == "auto" else choose_backend(name)
 
@@ -103,8 +103,7 @@ def _skin_backend(name: str) -> Any:
 def _deferred_ring(key: str, passphrase_file: Path | None) -> Any:
     """The key ring as a function of the document, so it is built from the verified one."""
     from arfsec.cli._secrets import unlock
-    from arfsec.security.contentkeys import KeyRing
-    from arfsec.security.keystore import Keystore
+    from arfsec.security import KeyRing, Keystore
 
     store = Keystore()
     info = store.info(key)  # KeyNotFound before asking for a passphrase
@@ -115,7 +114,7 @@ def _deferred_ring(key: str, passphrase_file: Path | None) -> Any:
 
 
 def _policy(claims: Path, access: str, owner: str | None, allow: list[str], policy: Path | None) -> Any:
-    from arfsec.playback import PolicyCheck
+    from arfsec import PolicyCheck
     from arfsec.policy import load_request
 
     return PolicyCheck(*load_request(claims, access, owner, allow, policy))

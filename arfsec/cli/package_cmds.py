@@ -179,7 +179,7 @@ def inspect(path: str = typer.Argument(..., callback=input_file_or_url,
                                        help="Package to inspect: a path or an http(s) URL."),
             as_json: bool = JSON_OPT) -> None:
     """Show assets, LODs, components, sizes, protection and warnings (reads only the index)."""
-    from arfsec.package import Package
+    from arfsec import Package
 
     with _source(path) as source, Package.open(source) as pkg:
         s = _summary(pkg)
@@ -198,7 +198,7 @@ def validate(
 
     Exit 0 when valid, 1 when invalid, 2 on a usage error.
     """
-    from arfsec.validate import validate_package
+    from arfsec import validate_package
 
     with progress("validating", not as_json):
         report = validate_package(path, mode="strict" if strict else "lenient")
@@ -232,7 +232,7 @@ def pack(
     A directory holding META-INF/arfsec/ (an unpacked signed package) is packed with every
     entry stored, so its signature still verifies.
     """
-    from arfsec.package import pack_directory
+    from arfsec import pack_directory
 
     signed = (directory / "META-INF" / "arfsec").is_dir()
     with progress("packing", not as_json, total=size_of(directory)):
@@ -265,7 +265,7 @@ def unpack(
 
     policy = _trust(trust, trust_files, trust_store)
     if policy is not None:
-        from arfsec.security.verified import VerifiedPackage
+        from arfsec.security import VerifiedPackage
 
         with VerifiedPackage.open(path, policy=policy) as vp, progress("extracting", not as_json):
             written = safe_extract(vp.reader, output)
@@ -296,7 +296,7 @@ def cat(
     with _source(path) as source:
         policy = _trust(trust, trust_files, trust_store)
         if policy is not None:
-            from arfsec.security.verified import VerifiedPackage
+            from arfsec.security import VerifiedPackage
 
             opened: Any = VerifiedPackage.open(source, policy=policy)
             reader = opened.reader

@@ -30,8 +30,8 @@ def check(
     as_json: bool = typer.Option(False, "--json", help="Machine-readable decision on stdout."),
 ) -> None:
     """Exit 0 when allowed, 5 when denied; the deciding rule and its reason are printed."""
+    from arfsec import Package
     from arfsec.errors import UsageError
-    from arfsec.package import Package
     from arfsec.policy import ACTIONS, decide, load_request
 
     if action not in ACTIONS:

@@ -27,8 +27,7 @@ from arfsec.errors import UsageError
 
 if TYPE_CHECKING:
     from arfsec.model import Document
-    from arfsec.security.contentkeys import KeyRing
-    from arfsec.security.keys import PublicKey
+    from arfsec.security import KeyRing, PublicKey
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
 PASSPHRASE_OPT = typer.Option(
@@ -51,7 +50,7 @@ def _warn(message: str) -> None:
 def _recipient(value: str) -> PublicKey:
     """A keystore name, or a PEM/JWK public key file given by a path holding a '/' (a bare
     name is never read as a file: `arfsec.security.keyref`); it must be X25519."""
-    from arfsec.security.keyref import public_key_ref
+    from arfsec.security import public_key_ref
 
     key = public_key_ref(value)[0]
     if key.type != "x25519":
@@ -64,9 +63,8 @@ def _keys_held(path: Path, key: str | None, grant: Path | None,
                passphrase_file: Path | None) -> tuple[KeyRing, Document]:
     """The content keys of `path` you hold (unwrapped with a keystore X25519 key, or from a
     grant), and the package's document."""
-    from arfsec.package import Package
-    from arfsec.security.contentkeys import KeyRing, read_grant
-    from arfsec.security.keystore import Keystore
+    from arfsec import Package
+    from arfsec.security import KeyRing, Keystore, read_grant
 
     if (key is None) == (grant is None):
         raise UsageError("give exactly one of --key NAME (your X25519 key) or --grant FILE")
@@ -108,8 +106,7 @@ def protect(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Encrypt data items in place of their bytes and wrap their keys to recipients."""
-    from arfsec.security.contentkeys import write_grant
-    from arfsec.security.package_protect import protect_package
+    from arfsec.security import protect_package, write_grant
 
     if not recipient and grant_out is None:
         raise UsageError("give at least one --recipient (X25519 key) or --grant-out FILE: the content keys "
@@ -161,7 +158,7 @@ def unprotect(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Decrypt protected items with the keys you hold and write a clear package."""
-    from arfsec.security.package_protect import unprotect_package
+    from arfsec.security import unprotect_package
 
     ring, _doc = _keys_held(path, key, grant, passphrase_file)
     try:
@@ -195,7 +192,7 @@ def grant_export(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Unwrap the package's content keys for your key into an encrypted grant file."""
-    from arfsec.security.contentkeys import NotLicensed, write_grant
+    from arfsec.security import NotLicensed, write_grant
 
     if output.exists() and not force:
         raise UsageError(f"{output} exists; pass --force to replace it")
@@ -224,7 +221,7 @@ def grant_show(
     as_json: bool = JSON_OPT,
 ) -> None:
     """List a grant's avatar and kids (no passphrase: the keys stay encrypted)."""
-    from arfsec.security.contentkeys import grant_info
+    from arfsec.security import grant_info
 
     info = grant_info(grant)
     if as_json:

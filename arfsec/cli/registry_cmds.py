@@ -22,7 +22,7 @@ from arfsec.cli._output import emit_json, err, errors_handled, human_size, out
 from arfsec.errors import UsageError
 
 if TYPE_CHECKING:
-    from arfsec.client.session import Session
+    from arfsec.client import Session
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
 REGISTRY_OPT = typer.Option(None, "--registry", help="Registry URL (default: $ARFSEC_REGISTRY, else the last login).")
@@ -37,7 +37,7 @@ def _say(message: str) -> None:
 
 def _passphrase_source(file: Path | None) -> Callable[[], bytes]:
     def get() -> bytes:
-        from arfsec.security.keystore import passphrase_from_sources
+        from arfsec.security import passphrase_from_sources
 
         value = passphrase_from_sources(file)
         if value is None:
@@ -51,7 +51,7 @@ def _passphrase_source(file: Path | None) -> Callable[[], bytes]:
 
 @contextmanager
 def _session(registry: str | None, passphrase_file: Path | None) -> Iterator[Session]:
-    from arfsec.client.session import Session
+    from arfsec.client import Session
 
     with Session.open(registry, _passphrase_source(passphrase_file)) as s:
         yield s
@@ -84,7 +84,7 @@ def login_cmd(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Log in: check the token and the TUF root against the registry, then store both (sealed)."""
-    from arfsec.client.session import login
+    from arfsec.client import login
 
     with errors_handled(as_json):
         if not token_stdin:
@@ -112,7 +112,7 @@ def logout_cmd(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Forget the stored token and trusted metadata of a registry."""
-    from arfsec.client.credentials import LoginStore
+    from arfsec.client import LoginStore
 
     with errors_handled(as_json):
         record = LoginStore().remove(registry)
@@ -140,7 +140,7 @@ def keys_register_cmd(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Register a keystore signing key's public half with your registry account."""
-    from arfsec.security.keystore import Keystore
+    from arfsec.security import Keystore
 
     with errors_handled(as_json):
         info = Keystore().info(name)
@@ -164,7 +164,7 @@ def publish_cmd(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Upload a signed package (resumable, chunked); the name and version are the signed ones."""
-    from arfsec.security.verify import check_package
+    from arfsec.security import check_package
 
     with errors_handled(as_json):
         if not package.is_file():
@@ -195,8 +195,7 @@ def pull_cmd(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Download through the TUF-signed index, check length and hash, verify the signatures."""
-    from arfsec.client.pull import pull_package
-    from arfsec.client.registry import parse_package_ref
+    from arfsec.client import parse_package_ref, pull_package
 
     with errors_handled(as_json):
         name, version = parse_package_ref(ref)
@@ -234,7 +233,7 @@ def search_cmd(query: str = typer.Argument(..., help="Text to look for."), regis
 def info_cmd(name: str = typer.Argument(..., help="OWNER/NAME"), registry: str | None = REGISTRY_OPT,
              passphrase_file: Path | None = PASSPHRASE_OPT, as_json: bool = JSON_OPT) -> None:
     """Versions (yanked ones marked), signers and their trust, licence summary, LODs and sizes."""
-    from arfsec.client.registry import validate_name
+    from arfsec.client import validate_name
 
     with errors_handled(as_json):
         validate_name(name)
@@ -287,7 +286,7 @@ def yank_cmd(ref: str = typer.Argument(..., help="OWNER/NAME@VERSION"),
              registry: str | None = REGISTRY_OPT, passphrase_file: Path | None = PASSPHRASE_OPT,
              as_json: bool = JSON_OPT) -> None:
     """Yank a version (PEP 592): still downloadable by exact version, skipped otherwise."""
-    from arfsec.client.registry import parse_package_ref
+    from arfsec.client import parse_package_ref
 
     with errors_handled(as_json):
         name, version = parse_package_ref(ref)

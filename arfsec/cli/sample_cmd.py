@@ -21,7 +21,7 @@ def sample(
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output on stdout."),
 ) -> None:
     """Write a sample humanoid: skinned body, 52 ARKit blendshapes, landmarks, textures, 2 LODs."""
-    from arfsec.sample.build import SampleOptions, generate_sample
+    from arfsec import SampleOptions, generate_sample
 
     opts = SampleOptions(vertices=vertices, joints=joints, blendshapes=blendshapes, seed=seed,
                          animation=with_animation)

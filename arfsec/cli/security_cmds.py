@@ -23,8 +23,7 @@ if TYPE_CHECKING:
     import numpy as np
     import numpy.typing as npt
 
-    from arfsec.security.keys import PrivateKey, PublicKey
-    from arfsec.security.trust import TrustPolicy
+    from arfsec.security import PrivateKey, PublicKey, TrustPolicy
 
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
 PASSPHRASE_OPT = typer.Option(
@@ -55,7 +54,7 @@ def _warn(message: str) -> None:
 
 def _private_key(name: str, passphrase_file: Path | None) -> PrivateKey:
     from arfsec.cli._secrets import unlock
-    from arfsec.security.keystore import Keystore
+    from arfsec.security import Keystore
 
     store = Keystore()
     store.info(name)  # KeyNotFound before asking for a passphrase
@@ -65,16 +64,14 @@ def _private_key(name: str, passphrase_file: Path | None) -> PrivateKey:
 def _public_key_arg(value: str) -> tuple[PublicKey, str | None]:
     """A key given as a URI (resolved and pinned), a path (it holds a `/`), or a keystore
     name: names are never looked up as files (`arfsec.security.keyref`)."""
-    from arfsec.security.keyref import public_key_ref
+    from arfsec.security import public_key_ref
 
     return public_key_ref(value)
 
 
 def _trust_policy(trust: list[str], trust_store: Path | None, threshold: int,
                   trust_files: list[Path] | None = None) -> TrustPolicy:
-    from arfsec.security.keyref import public_key_file
-    from arfsec.security.keystore import arfsec_home
-    from arfsec.security.trust import TrustPolicy
+    from arfsec.security import TrustPolicy, arfsec_home, public_key_file
 
     keys = [_public_key_arg(t)[0] for t in trust] + [public_key_file(p) for p in trust_files or []]
     try:
@@ -115,7 +112,7 @@ def keys_generate(
 ) -> None:
     """Create a key in the keystore ($ARFSEC_HOME/keys), encrypted under a passphrase (8+ characters)."""
     from arfsec.cli._secrets import new_passphrase
-    from arfsec.security.keystore import Keystore
+    from arfsec.security import Keystore
 
     if key_type not in ("ed25519", "p256", "x25519"):
         raise UsageError(f"--type must be ed25519, p256 or x25519, not {key_type!r}")
@@ -147,8 +144,7 @@ def keys_import(
     from arfsec.cli._secrets import new_passphrase
     from arfsec.errors import KeyFormatError, LimitExceeded
     from arfsec.limits import DEFAULT_LIMITS
-    from arfsec.security import Keystore, PrivateKey
-    from arfsec.security.keystore import passphrase_from_sources
+    from arfsec.security import Keystore, PrivateKey, passphrase_from_sources
 
     store = Keystore()
     if store.exists(name):
@@ -220,7 +216,7 @@ def keys_passwd(
 @keys_app.command("list")
 def keys_list(as_json: bool = JSON_OPT) -> None:
     """List the keys in the keystore (no passphrase needed: public parts only)."""
-    from arfsec.security.keystore import Keystore
+    from arfsec.security import Keystore
 
     store = Keystore()
     infos = store.list()
@@ -243,8 +239,7 @@ def keys_export(
     """Print a public key (PEM by default) on stdout. Private keys are never exported."""
     import json
 
-    from arfsec.security.keystore import Keystore
-    from arfsec.security.keyuri import did_key_from_public
+    from arfsec.security import Keystore, did_key_from_public
 
     key = Keystore().public_key(name)
     did_uri = did_key_from_public(key) if key.type != "p256" else None
@@ -282,7 +277,7 @@ def sign(
 ) -> None:
     """Sign every entry of a package; signing a signed package adds a countersignature."""
     from arfsec.errors import VerificationError
-    from arfsec.security.sign import sign_package
+    from arfsec.security import sign_package
 
     private = _private_key(key, passphrase_file)
     try:
@@ -326,7 +321,7 @@ def verify(
     Trust comes from --trust, --trust-file, --trust-store, or $ARFSEC_HOME/trust (`arf trust add`).
     """
     from arfsec.errors import MalformedError
-    from arfsec.security.verify import check_package, verify_entry
+    from arfsec.security import check_package, verify_entry
 
     policy = _trust_policy(trust, trust_store, threshold, trust_files)
     if entry is not None:
@@ -365,7 +360,7 @@ def _claims_signature(path: Path) -> bool:
 
     Read directly, not through the container reader: the container may be the broken part.
     """
-    from arfsec.security.dsse import ENVELOPE_PATH
+    from arfsec.security import ENVELOPE_PATH
 
     try:
         with path.open("rb") as f:
@@ -378,7 +373,7 @@ def _claims_signature(path: Path) -> bool:
 
 
 def _trust_sources(trust: list[str], trust_store: Path | None) -> list[str]:
-    from arfsec.security.keystore import arfsec_home
+    from arfsec.security import arfsec_home
 
     sources = [f"--trust {t}" for t in trust]
     if trust_store is not None:
@@ -430,8 +425,7 @@ def auth_set(
 ) -> None:
     """Seal face/voice templates to the verifier's key with HPKE. Removes an existing
     signature (arf.json changes): sign the package afterwards."""
-    from arfsec.security.authfeatures import set_auth_features
-    from arfsec.security.keyuri import did_key_from_public
+    from arfsec.security import did_key_from_public, set_auth_features
 
     vectors: list[Any] = []
     if face is None and voice is None:
@@ -482,7 +476,7 @@ def auth_check(
 
     Exit 0 match, 3 no match, 4 decryption or signature failure, 1 malformed, 2 usage.
     """
-    from arfsec.security.authfeatures import check_user_association
+    from arfsec.security import check_user_association
 
     vectors: list[Any] = []
     if face is None and voice is None:

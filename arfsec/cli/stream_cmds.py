@@ -43,14 +43,13 @@ def encode(
     "timestamp": 0, "set": 0, "entries": [{"index": 43, "weight": 0.5}]}]. Every type and member:
     docs/formats.md.
     """
-    from arfsec._internal import strictjson
-    from arfsec._internal.atomic import atomic_write
+    from arfsec import atomic_write, parse_strict_json
     from arfsec.errors import MalformedError
     from arfsec.stream import decode_stream, encode_stream, units_from_json
 
     raw = sys.stdin.buffer.read() if str(source) == "-" else _read_file(source)
     try:
-        units = units_from_json(strictjson.loads(raw))
+        units = units_from_json(parse_strict_json(raw))
     except ValueError as e:
         raise MalformedError(f"{source}: {e}") from None
     data = encode_stream(units)
@@ -71,7 +70,7 @@ def dump(
     as_json: bool = typer.Option(False, "--json", help="A JSON array, one object per AAU (vectors.json shape)."),
 ) -> None:
     """Show every unit of a stream: a table, or with --json the input `arf stream encode` takes."""
-    from arfsec.stream import decode_stream, units_to_json
+    from arfsec.stream import decode_stream, unit_offsets, units_to_json
 
     data = _read_file(source)
     result = decode_stream(data, keep_unknown=True)
@@ -82,7 +81,7 @@ def dump(
     from rich.table import Table
 
     table = Table("#", "offset", "type", "timestamp", "time s", "set", "n", "entries", title=str(source))
-    for k, (offset, unit) in enumerate(zip(_unit_offsets(data), result.units, strict=True)):
+    for k, (offset, unit) in enumerate(zip(unit_offsets(data), result.units, strict=True)):
         if k >= limit:
             break
         table.add_row(*_row(k, offset, unit, timescale))
@@ -196,7 +195,7 @@ def import_(
     Bones move in world space as in the animation, whatever the two rest poses are; bones the
     avatar lacks, expressions and look-at are reported, not converted.
     """
-    from arfsec.exchange.vrma import import_vrma
+    from arfsec.exchange import import_vrma
 
     if not (rate >= 0 and rate < float("inf")):
         from arfsec.errors import UsageError
@@ -221,7 +220,7 @@ def extract(
     as_json: bool = JSON_OPT,
 ) -> None:
     """Write one track's stored bytes, reading nothing else of the package but arf.json."""
-    from arfsec._internal.atomic import atomic_write
+    from arfsec import atomic_write
     from arfsec.tracks import extract_track
 
     data = extract_track(package, name)
@@ -241,17 +240,6 @@ def _read_file(path: Path) -> bytes:
         return path.read_bytes()
     except OSError as e:
         raise UsageError(f"cannot read {path}: {e.strerror}") from None
-
-
-def _unit_offsets(data: bytes) -> list[int]:
-    """Where each unit starts; only called on a stream that decoded, so every header is whole."""
-    from arfsec.stream.layout import HEADER, HEADER_SIZE
-
-    offsets, pos = [], 0
-    while pos < len(data):
-        offsets.append(pos)
-        pos += HEADER_SIZE + HEADER.unpack_from(data, pos)[1]
-    return offsets
 
 
 def _row(k: int, offset: int, unit: Any, timescale: float | None) -> list[str]:

@@ -17,6 +17,7 @@ _EXPORTS: dict[str, str] = {
     "HttpRangeFile": "arfsec.client.range_file",
     "RegistryClient": "arfsec.client.registry",
     "parse_package_ref": "arfsec.client.registry",
+    "validate_name": "arfsec.client.registry",
     "TrustedIndex": "arfsec.client.trusted_index",
     "HttpxFetcher": "arfsec.client.tuf_fetcher",
     "Login": "arfsec.client.credentials",
@@ -39,6 +40,7 @@ __all__ = [
     "login",
     "parse_package_ref",
     "pull_package",
+    "validate_name",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)
@@ -47,7 +49,7 @@ if TYPE_CHECKING:
     from arfsec.client.credentials import Login, LoginStore
     from arfsec.client.pull import PullResult, pull_package
     from arfsec.client.range_file import HttpRangeFile
-    from arfsec.client.registry import RegistryClient, parse_package_ref
+    from arfsec.client.registry import RegistryClient, parse_package_ref, validate_name
     from arfsec.client.session import Session, login
     from arfsec.client.trusted_index import TrustedIndex
     from arfsec.client.tuf_fetcher import HttpxFetcher

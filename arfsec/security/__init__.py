@@ -64,6 +64,16 @@ _EXPORTS: dict[str, str] = {
     "extract_partial": "arfsec.security.partial",
 }
 
+# Names the CLI needs (it imports only public API; docs/architecture.md "Public API").
+_EXPORTS.update({
+    "NotLicensed": "arfsec.security.contentkeys",
+    "grant_info": "arfsec.security.contentkeys",
+    "public_key_file": "arfsec.security.keyref",
+    "public_key_ref": "arfsec.security.keyref",
+    "check_new_passphrase": "arfsec.security.keystore",
+    "passphrase_from_sources": "arfsec.security.keystore",
+})
+
 __all__ = [
     "ENVELOPE_PATH",
     "KEY_TYPES",
@@ -75,6 +85,8 @@ __all__ = [
     "KeyRing",
     "Keystore",
     "Manifest",
+    # the CLI's (see the _EXPORTS.update above)
+    "NotLicensed",
     "PartialResult",
     "PrivateKey",
     "ProtectResult",
@@ -88,15 +100,20 @@ __all__ = [
     "VerifiedEntry",
     "VerifiedPackage",
     "arfsec_home",
+    "check_new_passphrase",
     "check_package",
     "check_user_association",
     "did_key_from_public",
     "extract_partial",
+    "grant_info",
     "load_public_key",
     "open_protected_item",
     "open_verified",
+    "passphrase_from_sources",
     "protect_package",
     "public_from_did_key",
+    "public_key_file",
+    "public_key_ref",
     "read_grant",
     "select_items",
     "set_auth_features",
@@ -118,10 +135,11 @@ if TYPE_CHECKING:
         check_user_association,
         set_auth_features,
     )
-    from arfsec.security.contentkeys import ContentKey, KeyRing, read_grant, write_grant
+    from arfsec.security.contentkeys import ContentKey, KeyRing, NotLicensed, grant_info, read_grant, write_grant
     from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE
+    from arfsec.security.keyref import public_key_file, public_key_ref
     from arfsec.security.keys import KEY_TYPES, PrivateKey, PublicKey, load_public_key
-    from arfsec.security.keystore import Keystore, arfsec_home
+    from arfsec.security.keystore import Keystore, arfsec_home, check_new_passphrase, passphrase_from_sources
     from arfsec.security.keyuri import KeyResolver, ResolvedKey, did_key_from_public, public_from_did_key
     from arfsec.security.manifest import Manifest
     from arfsec.security.package_protect import (

@@ -30,7 +30,7 @@ from arfsec.stream.batch import (
     WeightRun,
     decode_track,
 )
-from arfsec.stream.codec import DecodeResult, decode_stream, decode_unit, encode_stream, encode_unit
+from arfsec.stream.codec import DecodeResult, decode_stream, decode_unit, encode_stream, encode_unit, unit_offsets
 from arfsec.stream.jsonform import unit_from_json, unit_to_json, units_from_json, units_to_json
 from arfsec.stream.live import LiveParser
 from arfsec.stream.units import (
@@ -71,6 +71,7 @@ __all__ = [
     "encode_stream",
     "encode_unit",
     "unit_from_json",
+    "unit_offsets",
     "unit_to_json",
     "units_from_json",
     "units_to_json",

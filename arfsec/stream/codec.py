@@ -68,7 +68,7 @@ from arfsec.stream.units import (
     UnknownUnit,
 )
 
-__all__ = ["DecodeResult", "decode_stream", "decode_unit", "encode_stream", "encode_unit"]
+__all__ = ["DecodeResult", "decode_stream", "decode_unit", "encode_stream", "encode_unit", "unit_offsets"]
 
 _SAMPLE_CLASSES: dict[int, Any] = {
     layout.BLENDSHAPE: BlendshapeUnit,
@@ -558,3 +558,16 @@ class _Reader:
                 )
         self.last[key] = ts
         return shape.build(ts, sid, indices, values)
+
+
+def unit_offsets(data: bytes) -> list[int]:
+    """Where each unit of `data` starts (for listings such as `arf stream dump`).
+
+    Only headers are read, so call it on a stream that decoded: a truncated last header
+    ends the list rather than raising.
+    """
+    offsets, pos = [], 0
+    while pos + layout.HEADER_SIZE <= len(data):
+        offsets.append(pos)
+        pos += layout.HEADER_SIZE + layout.HEADER.unpack_from(data, pos)[1]
+    return offsets

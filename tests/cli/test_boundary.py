@@ -226,12 +226,12 @@ def test_os_error_while_writing_maps_through_the_boundary(small_sample: Path, tm
 
 def test_a_bug_is_one_line_and_debug_shows_the_traceback(small_sample: Path,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
-    import arfsec.validate
+    import arfsec
 
     def broken(*_a: object, **_k: object) -> None:
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(arfsec.validate, "validate_package", broken)
+    monkeypatch.setattr(arfsec, "validate_package", broken)  # the CLI calls the public name
     code, out, err = _run("validate", [str(small_sample)])
     _no_traceback(out, err)
     assert code == 1 and "internal error (RuntimeError: boom)" in err and "ARFSEC_DEBUG=1" in err
@@ -242,12 +242,12 @@ def test_a_bug_is_one_line_and_debug_shows_the_traceback(small_sample: Path,
 
 
 def test_ctrl_c_says_nothing_was_changed(small_sample: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import arfsec.validate
+    import arfsec
 
     def interrupted(*_a: object, **_k: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(arfsec.validate, "validate_package", interrupted)
+    monkeypatch.setattr(arfsec, "validate_package", interrupted)
     code, out, err = _run("validate", [str(small_sample)])
     assert code == 130 and err.strip() == "interrupted: nothing was changed"
     code, out, _ = _run("validate", [str(small_sample), "--json"])

@@ -41,6 +41,7 @@ def test_exported_members_are_pinned() -> None:
         "encode_stream",
         "encode_unit",
         "unit_from_json",
+        "unit_offsets",
         "unit_to_json",
         "units_from_json",
         "units_to_json",
@@ -83,3 +84,13 @@ def test_docstring_examples_run() -> None:
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.failed == 0, name
     assert doctest.testmod(arfsec.stream).failed == 0
+
+
+def test_unit_offsets_are_where_each_unit_starts() -> None:
+    from arfsec.stream import BlendshapeUnit, ConfigUnit, encode_stream, encode_unit, unit_offsets
+
+    units = [ConfigUnit(0, "urn:arfsec:framework:arkit:blendshapes:52", 30.0),
+             BlendshapeUnit(0, 0, [1, 2], [0.5, 0.25]), BlendshapeUnit(1, 0, [3], [1.0])]
+    sizes = [len(encode_unit(u)) for u in units]
+    assert unit_offsets(encode_stream(units)) == [0, sizes[0], sizes[0] + sizes[1]]
+    assert unit_offsets(b"") == []
