@@ -18,7 +18,8 @@ Exit codes (the one table; README "Exit codes" repeats it). Every class carries 
 | 4    | integrity failure of a signed package (any byte change,   | VerificationError,                |
 |      | CRC included), or a decryption failure                    | DecryptionError                   |
 | 5    | denied by policy; no licence                              | PolicyDenied, NotLicensed         |
-| 6    | credentials: no or wrong passphrase, unknown key          | CredentialsError (KeystoreError)  |
+| 6    | credentials: no or wrong passphrase, unknown key, a token | CredentialsError (KeystoreError,  |
+|      | the registry refuses                                      | BadToken)                         |
 | 7    | busy or interrupted: another writer, a journal to recover | PackageBusy, InterruptedWrite     |
 | 130  | interrupted by Ctrl-C; nothing was changed                | (KeyboardInterrupt, in the CLI)   |
 
@@ -86,6 +87,7 @@ ArfError                         root; .diagnostics() gives advice for humans
 │   ├── ResponseTooLarge           body over the size cap (.limit)
 │   └── RegistryError              a registry answered an OCI error (.oci_code, .status, .detail)
 ├── CredentialsError             no usable credentials (exit 6)
+│   ├── BadToken                   a registry refused the token (401; also a RegistryError)
 │   ├── PassphraseRequired         no passphrase source and no terminal to ask at
 │   ├── WeakPassphrase             a new passphrase shorter than the minimum
 │   └── KeystoreError              the local keystore cannot do what was asked
@@ -152,6 +154,7 @@ __all__ = [
     "ArfError",
     "AvatarMismatch",
     "BadPassphrase",
+    "BadToken",
     "BoxOutOfBounds",
     "ContainerError",
     "ContainerNotCanonical",
@@ -781,6 +784,19 @@ class CredentialsError(ArfError):
 
     code = "credentials"
     exit_code = 6
+
+
+class BadToken(RegistryError, CredentialsError):
+    """The registry refused the token (401 UNAUTHORIZED): wrong, expired or revoked. A
+    credentials failure (exit 6) like a wrong passphrase, and still a `RegistryError` (with its
+    `oci_code` and `status`) for callers that handle registry answers."""
+
+    code = "bad_token"
+    exit_code = 6
+
+    def diagnostics(self) -> str:
+        return (f"{self.message}. The token is wrong, expired or revoked: get a new one from the registry and "
+                "log in again with `arf login URL --token-stdin --root ROOT.json`.")
 
 
 class PassphraseRequired(CredentialsError):

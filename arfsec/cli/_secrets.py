@@ -21,7 +21,7 @@ import typer
 
 from arfsec.errors import BadPassphrase, PassphraseRequired
 
-__all__ = ["TRIES", "new_passphrase", "unlock"]
+__all__ = ["TRIES", "new_passphrase", "passphrase", "unlock"]
 
 T = TypeVar("T")
 TRIES = 3
@@ -62,6 +62,22 @@ def unlock(what: str, file: Path | None, attempt: Callable[[bytes], T], *,
                 raise
             typer.echo(f"wrong passphrase; {remaining} {'tries' if remaining > 1 else 'try'} left", err=True)
     raise AssertionError("unreachable")
+
+
+def passphrase(what: str, file: Path | None, *, prompt: str | None = None,
+               option: str = "--passphrase-file") -> bytes:
+    """The passphrase of `what` from 1 or 2, else one prompt at a terminal, else
+    `PassphraseRequired` at once: for a secret that cannot be checked when it is typed (the one
+    sealing a registry token is checked by unsealing, later)."""
+    from arfsec.security import passphrase_from_sources
+
+    given = passphrase_from_sources(file)
+    if given is not None:
+        return given
+    if not _interactive():
+        raise _required(what, option)
+    typed: str = typer.prompt(prompt or f"Passphrase for {what}", hide_input=True, err=True)
+    return typed.encode("utf-8")
 
 
 def new_passphrase(what: str, file: Path | None, *, option: str = "--passphrase-file", use_env: bool = True) -> bytes:

@@ -2,10 +2,13 @@
 
 The registry is `--registry URL`, else `$ARFSEC_REGISTRY`, else the one logged into last.
 Tokens are read from stdin (`--token-stdin`), never from an argument, and stored sealed under
-the keystore passphrase (`$ARFSEC_PASSPHRASE`, `--passphrase-file` or a prompt). Reads
-(`pull`, `search`, `info`) go without the token unless the registry asks for it. Exit codes
-are the library's: 0 ok, 1 bad input or transport, 2 usage (not logged in), 3 untrusted
-signer, 4 refused by TUF or by signature verification.
+the keystore passphrase (`--passphrase-file`, `$ARFSEC_PASSPHRASE`, or a prompt at a terminal;
+without any of them the command fails at once, exit 6). Reads (`pull`, `search`, `info`) go
+without the token unless the registry asks for it. Paths (the package, `--root`,
+`--passphrase-file`, `pull -o`) are checked while the command line is parsed, before anything
+is sent. Exit codes are the library's: 0 ok, 1 bad input or transport, 2 usage (not logged
+in, a path that cannot be used), 3 untrusted signer, 4 refused by TUF or by signature
+verification, 6 credentials (no or wrong passphrase, unknown key, a token the registry refuses).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from arfsec.cli._output import emit_json, err, errors_handled, human_size, out
+from arfsec.cli._paths import input_file, output_file
 from arfsec.errors import UsageError
 
 if TYPE_CHECKING:
@@ -27,7 +31,8 @@ if TYPE_CHECKING:
 JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
 REGISTRY_OPT = typer.Option(None, "--registry", help="Registry URL (default: $ARFSEC_REGISTRY, else the last login).")
 PASSPHRASE_OPT = typer.Option(
-    None, "--passphrase-file", help="Read the passphrase sealing the token from this file (else $ARFSEC_PASSPHRASE, "
+    None, "--passphrase-file", callback=input_file,
+    help="Read the passphrase sealing the token from this file (else $ARFSEC_PASSPHRASE, "
     "else a prompt).")
 
 
@@ -36,14 +41,14 @@ def _say(message: str) -> None:
 
 
 def _passphrase_source(file: Path | None) -> Callable[[], bytes]:
-    def get() -> bytes:
-        from arfsec.security import passphrase_from_sources
+    """The passphrase sealing the token, asked for only when the token is needed."""
 
-        value = passphrase_from_sources(file)
-        if value is None:
-            value = typer.prompt("Passphrase (seals the registry token)", hide_input=True, err=True).encode("utf-8")
-            if not value:
-                raise UsageError("empty passphrase: tokens are always encrypted at rest")
+    def get() -> bytes:
+        from arfsec.cli._secrets import passphrase
+
+        value = passphrase("the registry token", file, prompt="Passphrase (seals the registry token)")
+        if not value:
+            raise UsageError("empty passphrase: tokens are always encrypted at rest")
         return value
 
     return get
@@ -78,7 +83,8 @@ def login_cmd(
     url: str = typer.Argument(..., help="Registry URL, e.g. http://127.0.0.1:8080"),
     token_stdin: bool = typer.Option(False, "--token-stdin", help="Read the token from stdin (required: never an "
                                      "argument, which ps and shell history would show)."),
-    root: Path | None = typer.Option(None, "--root", help="The registry's TUF root (from `arf registry init`)."),
+    root: Path | None = typer.Option(None, "--root", callback=input_file,
+                                     help="The registry's TUF root (from `arf registry init`)."),
     root_sha256: str | None = typer.Option(None, "--root-sha256", help="Or the sha256 of its 1.root.json."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -158,7 +164,8 @@ def keys_register_cmd(
 
 
 def publish_cmd(
-    package: Path = typer.Argument(..., help="A signed package (`arf sign --name OWNER/NAME --version V`)."),
+    package: Path = typer.Argument(..., callback=input_file,
+                                   help="A signed package (`arf sign --name OWNER/NAME --version V`)."),
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -167,8 +174,6 @@ def publish_cmd(
     from arfsec.security import check_package
 
     with errors_handled(as_json):
-        if not package.is_file():
-            raise UsageError(f"{package} does not exist")
         result = check_package(package)  # refuse locally what the server would refuse
         if result.error is not None:
             raise result.error
@@ -187,7 +192,8 @@ def publish_cmd(
 
 def pull_cmd(
     ref: str = typer.Argument(..., help="OWNER/NAME[@VERSION] (default: the newest version not yanked)."),
-    output: Path | None = typer.Option(None, "-o", "--output", help="Where to write the package."),
+    output: Path | None = typer.Option(None, "-o", "--output", callback=output_file,
+                                       help="Where to write the package."),
     lod: str | None = typer.Option(None, "--lod", help="Fetch only this LOD (a partial package)."),
     asset: str | None = typer.Option(None, "--asset", help="The asset of --lod (when several have that LOD)."),
     registry: str | None = REGISTRY_OPT,

@@ -45,7 +45,7 @@ from urllib.parse import quote, urljoin, urlsplit
 import httpx
 
 from arfsec._internal import strictjson
-from arfsec.errors import ArfError, FetchTimeout, RegistryError, ResponseTooLarge, TransportError, UsageError
+from arfsec.errors import ArfError, BadToken, FetchTimeout, RegistryError, ResponseTooLarge, TransportError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
 __all__ = ["Progress", "RegistryClient", "parse_package_ref", "validate_name", "validate_version"]
@@ -348,8 +348,9 @@ class RegistryClient:
         retry = resp.headers.get("retry-after")
         if status == 429 and retry is not None:
             message += f" (Retry-After {retry[:32]})"
-        return RegistryError(f"{method} {_safe(url)}: {status} {code}: {message[:500]}", oci_code=code[:64],
-                             status=status, detail=detail)
+        kind = BadToken if status == 401 else RegistryError  # a refused token is a credentials failure (6)
+        return kind(f"{method} {_safe(url)}: {status} {code}: {message[:500]}", oci_code=code[:64],
+                    status=status, detail=detail)
 
 
 class _RunningHash:

@@ -56,16 +56,24 @@ INPUTS: dict[str, list[str]] = {
     "grant show": ["{in}"],
     "pack": ["{in}", "-o", "{out}"],  # its input is a directory
     "convert": ["{in}", "-o", "{out}"],
+    # the registry client: every path is checked before anything is sent (no server needed)
+    "login": ["http://127.0.0.1:9", "--token-stdin", "--root", "{in}"],
+    "whoami": ["--passphrase-file", "{in}"],
+    "keys register": ["alice", "--passphrase-file", "{in}"],
+    "publish": ["{in}"],
+    "pull": ["alice/avatar@1.0.0", "--passphrase-file", "{in}"],
+    "search": ["avatar", "--passphrase-file", "{in}"],
+    "info": ["alice/avatar", "--passphrase-file", "{in}"],
+    "yank": ["alice/avatar@1.0.0", "--reason", "broken", "--passphrase-file", "{in}"],
 }
 # Commands whose only paths are outputs, or that take none.
 OUTPUTS_ONLY: dict[str, list[str]] = {"sample": ["-o", "{out}"]}
-NO_PATHS = {"schema", "keys list", "keys export", "keys delete", "policy show-default"}
+NO_PATHS = {"schema", "keys list", "keys export", "keys delete", "policy show-default", "logout"}
 # Commands added by entry-point plugins (registry/): their own paths; the boundary still catches
 # their failures by family (test_a_plugin_command_fails_through_the_boundary).
 PLUGINS = {"registry init", "registry serve", "registry gc"}
-# The registry client commands (merged last): caught by family like every command; their rows
-# of everyday mistakes are still to be added to the tables above.
-REGISTRY_CLIENT = {"info", "keys register", "login", "logout", "publish", "pull", "search", "whoami", "yank"}
+# The registry client's other mistakes (no passphrase, not logged in, unknown key, a bad token)
+# are driven in tests/cli/test_boundary_registry.py, against a real `arf registry serve`.
 DIRECTORY_INPUTS = {"pack", "trust list", "trust remove"}
 # Every command that writes a file: {pkg} is a real package, {out} the output under test.
 WRITERS: dict[str, list[str]] = {
@@ -82,6 +90,7 @@ WRITERS: dict[str, list[str]] = {
     "tracks extract": ["{pkg}", "smile", "-o", "{out}"],
     "grant export": ["{pkg}", "--key", "bob", "-o", "{out}"],
     "convert": ["{pkg}", "-o", "{out}"],
+    "pull": ["alice/avatar@1.0.0", "-o", "{out}"],  # refused before the registry is asked
 }
 
 
@@ -108,7 +117,7 @@ def _no_traceback(*texts: str) -> None:
 
 def test_the_table_lists_every_command() -> None:
     leaves = _leaves(get_command(app))
-    listed = set(INPUTS) | set(OUTPUTS_ONLY) | NO_PATHS | (PLUGINS & leaves) | (REGISTRY_CLIENT & leaves)
+    listed = set(INPUTS) | set(OUTPUTS_ONLY) | NO_PATHS | (PLUGINS & leaves)
     assert leaves == listed, f"add these commands to the tables: {sorted(leaves - listed)}"
 
 
@@ -185,12 +194,15 @@ def test_output_that_is_a_directory(cmd: str, inputs: dict[str, Path], tmp_path:
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root may write into a read-only (0555) folder")
-def test_read_only_output_folder(small_sample: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("cmd", sorted(WRITERS))
+def test_read_only_output_folder(cmd: str, inputs: dict[str, Path], tmp_path: Path) -> None:
     folder = tmp_path / "ro"
     folder.mkdir(mode=0o555)
-    code, out, err = _run("sample", ["-o", str(folder / "a.arf"), "--json"])
+    args = _fill(WRITERS[cmd], **inputs, out=folder / "out.arf")
+    code, out, err = _run(cmd, [*args, "--json"], env={"ARFSEC_PASSPHRASE": "unused-passphrase"})
     _no_traceback(out, err)
-    assert code == 2 and json.loads(out)["error"] == "path_not_permitted"
+    report = json.loads(out)
+    assert code == 2 and report["error"] == "path_not_permitted" and report["path"] == str(folder), report
     assert list(folder.iterdir()) == []
 
 

@@ -164,7 +164,7 @@ def test_a_bad_token_is_refused_and_nothing_is_stored(registry: Server, home: Pa
     res = arf("login", registry.url, "--token-stdin", "--root", str(registry.root_path), "--json",
               stdin="arfreg_not-a-token")
     body = json.loads(res.stdout)
-    assert res.exit_code == 1 and body["error"] == "registry_error" and body["ociCode"] == "UNAUTHORIZED"
+    assert res.exit_code == 6 and body["error"] == "bad_token" and body["ociCode"] == "UNAUTHORIZED"
     assert not (home / "registries").exists() or not any((home / "registries").iterdir())
 
 
