@@ -25,11 +25,11 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-import typer
-from typer._click import exceptions as click_exceptions
-from typer._click.core import Context
-from typer.core import TyperGroup
+from click import Abort, Context
+from click import exceptions as click_exceptions
+from click.exceptions import Exit
 
+from arfsec.cli._typed import _LazyGroup
 from arfsec.errors import (
     ArfError,
     DocumentInvalid,
@@ -85,6 +85,11 @@ def report(e: ArfError, as_json: bool) -> int:
 
     if as_json:
         emit_json({"ok": False, **e.to_dict(), "exitCode": e.exit_code})
+    elif err.plain():  # not a terminal: the same words, without importing rich for one line
+        lines = [f"error: {e.diagnostics()}"]
+        if isinstance(e, DocumentInvalid):
+            lines += [f"  - {p}" for p in e.problems[1:]]
+        sys.stderr.write("\n".join(lines) + "\n")
     else:
         err.print(f"[bold red]error:[/] {e.diagnostics()}", markup=True, emoji=False)
         if isinstance(e, DocumentInvalid):
@@ -97,16 +102,16 @@ def _wants_json(args: list[str]) -> bool:
     return "--json" in args[: args.index("--")] if "--" in args else "--json" in args
 
 
-class ArfGroup(TyperGroup):
+class ArfGroup(_LazyGroup):
     """The root `arf` group: runs every command inside the boundary."""
 
     def invoke(self, ctx: Context) -> Any:
-        as_json = _wants_json([*ctx._protected_args, *ctx.args])
+        as_json = bool(ctx.params.get("as_json")) or _wants_json([*ctx._protected_args, *ctx.args])
         try:
             return super().invoke(ctx)
-        except typer.Exit:
+        except Exit:
             raise
-        except typer.Abort:  # a prompt interrupted by Ctrl-C or Ctrl-D
+        except Abort:  # a prompt interrupted by Ctrl-C or Ctrl-D
             return self._interrupted(as_json)
         except click_exceptions.ClickException as e:
             if not as_json or isinstance(e, click_exceptions.NoArgsIsHelpError):
@@ -114,15 +119,15 @@ class ArfGroup(TyperGroup):
             from arfsec.cli._output import emit_json
 
             emit_json({"ok": False, "error": "usage", "message": e.format_message(), "exitCode": e.exit_code})
-            raise typer.Exit(e.exit_code) from None
+            raise Exit(e.exit_code) from None
         except ArfError as e:
             self._trace()
-            raise typer.Exit(report(e, as_json)) from None
+            raise Exit(report(e, as_json)) from None
         except OSError as e:
             if e.errno == errno.EPIPE:  # `arf cat ... | head`: the reader left; not an error of ours
                 raise
             self._trace()
-            raise typer.Exit(report(from_os_error(e), as_json)) from None
+            raise Exit(report(from_os_error(e), as_json)) from None
         except KeyboardInterrupt:
             return self._interrupted(as_json)
         except Exception as e:
@@ -135,7 +140,7 @@ class ArfGroup(TyperGroup):
                 emit_json({"ok": False, "error": "internal", "message": message, "exitCode": 1})
             else:
                 err.print(f"[bold red]error:[/] {message}", markup=True, emoji=False)
-            raise typer.Exit(1) from None
+            raise Exit(1) from None
 
     def _trace(self) -> None:
         if _debug():
@@ -149,4 +154,4 @@ class ArfGroup(TyperGroup):
             emit_json({"ok": False, "error": "interrupted", "message": message, "exitCode": 130})
         else:
             sys.stderr.write(f"\n{message}\n")
-        raise typer.Exit(ExitCode.INTERRUPTED)
+        raise Exit(ExitCode.INTERRUPTED)

@@ -6,6 +6,7 @@ Kept free of numpy and the library's heavy modules so `arf --help` starts fast.
 from __future__ import annotations
 
 import json
+import os
 import re
 import sys
 from collections.abc import Iterator
@@ -34,6 +35,39 @@ class _LazyConsole:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.console, name)
+
+    @property
+    def is_terminal(self) -> bool:
+        """Whether output goes to a terminal, without importing rich when it cannot tell more."""
+        if self._console is not None or any(os.environ.get(v) for v in _RICH_TERMINAL_ENV):
+            return bool(self.console.is_terminal)
+        stream = sys.stderr if self._options.get("stderr") else sys.stdout
+        try:
+            return stream.isatty()
+        except (AttributeError, ValueError):
+            return False
+
+    def plain(self) -> bool:
+        """True when rich would print text as it is: not a terminal, no wrapping, no console yet."""
+        return self._console is None and bool(self._options.get("soft_wrap")) and not self.is_terminal
+
+    def print(self, *objects: Any, **options: Any) -> None:
+        """rich's `print`; plain strings without markup, emoji codes or control characters are
+        written directly when `plain()`, so a one-line answer does not import rich."""
+        if self.plain() and set(options) <= {"emoji", "markup", "highlight"} \
+                and all(type(o) is str for o in objects):
+            text = " ".join(objects)
+            if not _RICH_SYNTAX.search(text):
+                stream = sys.stderr if self._options.get("stderr") else sys.stdout
+                stream.write(text + "\n")
+                return
+        self.console.print(*objects, **options)
+
+
+# Variables that make rich treat a stream as a terminal (or not) whatever isatty says.
+_RICH_TERMINAL_ENV = ("FORCE_COLOR", "FORCE_TERMINAL", "TTY_COMPATIBLE", "TTY_INTERACTIVE", "JUPYTER_COLUMNS")
+# What rich would change in a plain string: markup, :emoji: codes, tabs and control characters.
+_RICH_SYNTAX = re.compile(r"\[|:[a-z0-9_+-]+:|[\x00-\x09\x0b-\x1f\x7f]")
 
 
 # Piped output is for reading later: do not crop it to 80 columns.

@@ -2,10 +2,10 @@
 
 A missing input, a directory given as a package, an output folder that does not exist or
 cannot be written: each is refused with a `PathError` naming the path and what to do, before
-a sample is generated or a key is unlocked. Used as typer parameter callbacks:
+a sample is generated or a key is unlocked. Used as parameter callbacks (`arfsec.cli._typed`):
 
-    path: Path = typer.Argument(..., callback=input_file)
-    output: Path = typer.Option(..., "-o", callback=output_file)
+    path: Path = cli.Argument(..., callback=input_file)
+    output: Path = cli.Option(..., "-o", callback=output_file)
 
 The checks are advisory (a race can still change the file system); whatever escapes them
 is turned into the same errors by the boundary (`_boundary.from_os_error`).

@@ -17,8 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.errors import BadPassphrase, PassphraseRequired
 
 __all__ = ["TRIES", "new_passphrase", "passphrase", "unlock"]
@@ -51,7 +50,7 @@ def unlock(what: str, file: Path | None, attempt: Callable[[bytes], T], *,
     if not _interactive():
         raise _required(what, option)
     for remaining in range(TRIES - 1, -1, -1):
-        value = typer.prompt(f"Passphrase for {what}", hide_input=True, err=True, default="",
+        value = cli.prompt(f"Passphrase for {what}", hide_input=True, err=True, default="",
                              show_default=False).encode("utf-8")
         try:
             if not value:
@@ -60,7 +59,7 @@ def unlock(what: str, file: Path | None, attempt: Callable[[bytes], T], *,
         except BadPassphrase:
             if not remaining:
                 raise
-            typer.echo(f"wrong passphrase; {remaining} {'tries' if remaining > 1 else 'try'} left", err=True)
+            cli.echo(f"wrong passphrase; {remaining} {'tries' if remaining > 1 else 'try'} left", err=True)
     raise AssertionError("unreachable")
 
 
@@ -76,7 +75,7 @@ def passphrase(what: str, file: Path | None, *, prompt: str | None = None,
         return given
     if not _interactive():
         raise _required(what, option)
-    typed: str = typer.prompt(prompt or f"Passphrase for {what}", hide_input=True, err=True)
+    typed: str = cli.prompt(prompt or f"Passphrase for {what}", hide_input=True, err=True)
     return typed.encode("utf-8")
 
 
@@ -91,7 +90,7 @@ def new_passphrase(what: str, file: Path | None, *, option: str = "--passphrase-
     if value is None:
         if not _interactive():
             raise _required(what, option)
-        value = typer.prompt(f"New passphrase for {what}", hide_input=True, confirmation_prompt=True,
+        value = cli.prompt(f"New passphrase for {what}", hide_input=True, confirmation_prompt=True,
                              err=True).encode("utf-8")
     check_new_passphrase(value)
     return value

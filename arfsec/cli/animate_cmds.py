@@ -6,51 +6,50 @@ import time
 from pathlib import Path
 from typing import Any
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, out, progress, size_of
 from arfsec.cli._paths import input_dir, input_file, output_dir, output_file
 from arfsec.errors import UsageError
 
 
 def animate(
-    package: Path = typer.Argument(..., callback=input_file, help="Avatar package."),
-    stream: str = typer.Argument(..., help="The name of a track stored in the package, or an .aau file given by a "
+    package: Path = cli.Argument(..., callback=input_file, help="Avatar package."),
+    stream: str = cli.Argument(..., help="The name of a track stored in the package, or an .aau file given by a "
                                  "path holding a '/' (./smile.aau): a bare name is never read as a file."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file,
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file,
                                 help="Frames to write: .npz (positions) or .glb."),
-    asset: str | None = typer.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
-    lod: str | None = typer.Option(None, "--lod", help="LOD name or position (default: the first)."),
-    mesh: str | None = typer.Option(None, "--mesh", help="Mesh name (default: the first skinned mesh)."),
-    sequence: str | None = typer.Option(None, "--sequence", help="Play only this named sequence of the track."),
-    preview: Path | None = typer.Option(None, "--preview", callback=output_dir,
+    asset: str | None = cli.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
+    lod: str | None = cli.Option(None, "--lod", help="LOD name or position (default: the first)."),
+    mesh: str | None = cli.Option(None, "--mesh", help="Mesh name (default: the first skinned mesh)."),
+    sequence: str | None = cli.Option(None, "--sequence", help="Play only this named sequence of the track."),
+    preview: Path | None = cli.Option(None, "--preview", callback=output_dir,
                                         help="Directory for PNG renders of chosen frames."),
-    preview_frames: int = typer.Option(4, "--preview-frames", min=1, max=64, help="How many frames to render."),
-    view: list[str] = typer.Option(["front"], "--view", help="Preview camera: front, side or three-quarter "
+    preview_frames: int = cli.Option(4, "--preview-frames", min=1, max=64, help="How many frames to render."),
+    view: list[str] = cli.Option(["front"], "--view", help="Preview camera: front, side or three-quarter "
                                    "(repeat for several; framed to the mesh bounds)."),
-    lenient: bool = typer.Option(False, "--lenient", help="Warn about out-of-range indices instead of refusing."),
-    key: str | None = typer.Option(None, "--key", help="Your keystore X25519 key, to open protected items."),
-    grant: Path | None = typer.Option(None, "--grant", callback=input_file, help="A grant file holding content keys."),
-    passphrase_file: Path | None = typer.Option(None, "--passphrase-file", callback=input_file,
+    lenient: bool = cli.Option(False, "--lenient", help="Warn about out-of-range indices instead of refusing."),
+    key: str | None = cli.Option(None, "--key", help="Your keystore X25519 key, to open protected items."),
+    grant: Path | None = cli.Option(None, "--grant", callback=input_file, help="A grant file holding content keys."),
+    passphrase_file: Path | None = cli.Option(None, "--passphrase-file", callback=input_file,
                                                 help="Passphrase of --key or --grant "
                                                 "(else $ARFSEC_PASSPHRASE, else a prompt)."),
-    claims: Path | None = typer.Option(None, "--claims", callback=input_file,
+    claims: Path | None = cli.Option(None, "--claims", callback=input_file,
                                        help="Requester claims (JSON: subject, roles, verified_age, licenses, "
                                             "intended_use; docs/formats.md): the policy decides first."),
-    access: str = typer.Option("private", "--access", help="With --claims: public, private or gated."),
-    owner: str | None = typer.Option(None, "--owner", help="With --claims: the subject owning the avatar."),
-    allow: list[str] = typer.Option([], "--allow", help="With --claims: a subject on the allow list."),
-    policy: Path | None = typer.Option(None, "--policy", callback=input_file,
+    access: str = cli.Option("private", "--access", help="With --claims: public, private or gated."),
+    owner: str | None = cli.Option(None, "--owner", help="With --claims: the subject owning the avatar."),
+    allow: list[str] = cli.Option([], "--allow", help="With --claims: a subject on the allow list."),
+    policy: Path | None = cli.Option(None, "--policy", callback=input_file,
                                        help="With --claims: a policy file (default: arfsec's)."),
-    trust: list[str] = typer.Option([], "--trust", help="Animate only a package signed by this key (keystore name, "
+    trust: list[str] = cli.Option([], "--trust", help="Animate only a package signed by this key (keystore name, "
                                     "a path holding a '/', or a key URI); every entry read is checked against the "
                                     "signed manifest. Repeatable."),
-    trust_files: list[Path] = typer.Option([], "--trust-file", help="As --trust, a public key file. Repeatable."),
-    trust_store: Path | None = typer.Option(None, "--trust-store", callback=input_dir,
+    trust_files: list[Path] = cli.Option([], "--trust-file", help="As --trust, a public key file. Repeatable."),
+    trust_store: Path | None = cli.Option(None, "--trust-store", callback=input_dir,
                                             help="As --trust, every key in this directory."),
-    backend: str = typer.Option("auto", "--backend", help="Skinning kernel: numpy, numba, or auto ($ARFSEC_BACKEND "
+    backend: str = cli.Option("auto", "--backend", help="Skinning kernel: numpy, numba, or auto ($ARFSEC_BACKEND "
                                 "if set, else numba when frames x vertices pay for loading it)."),
-    as_json: bool = typer.Option(False, "--json", help="Machine-readable summary on stdout."),
+    as_json: bool = cli.Option(False, "--json", help="Machine-readable summary on stdout."),
 ) -> None:
     """Decode the stream, deform the mesh frame by frame, write the frames and a summary.
 
@@ -120,5 +119,5 @@ def _policy(claims: Path, access: str, owner: str | None, allow: list[str], poli
     return PolicyCheck(*load_request(claims, access, owner, allow, policy))
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     app.command()(animate)

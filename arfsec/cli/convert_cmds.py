@@ -4,19 +4,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, human_size, out
 from arfsec.cli._paths import input_file, output_file
 
 
 def convert(
-    package: Path = typer.Argument(..., callback=input_file,
+    package: Path = cli.Argument(..., callback=input_file,
                                    help="Package to convert (.arf zip or .mp4 ISOBMFF; found by magic)."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file,
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file,
                                  help="File to write (replaced atomically)."),
-    to: str = typer.Option("", "--to", help="Target container: isobmff or zip (default: the other one)."),
-    as_json: bool = typer.Option(False, "--json", help="Machine-readable output on stdout."),
+    to: str = cli.Option("", "--to", help="Target container: isobmff or zip (default: the other one)."),
+    as_json: bool = cli.Option(False, "--json", help="Machine-readable output on stdout."),
 ) -> None:
     """Rewrite a package in the other container: the ARF document and every item byte for byte."""
     from arfsec import Package, UsageError, convert_package
@@ -35,5 +34,5 @@ def convert(
                   f"from the {result.source} package")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     app.command()(convert)

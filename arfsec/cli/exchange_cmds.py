@@ -4,22 +4,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, err, human_size, out, progress, size_of
 from arfsec.cli._paths import input_file, output_file
 from arfsec.errors import UsageError
 
-JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
+JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
 
 
 def import_(
-    model: Path = typer.Argument(..., callback=input_file, help="glTF 2.0 model: .gltf, .glb or .vrm."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
-    name: str | None = typer.Option(None, "--name", help="Avatar name (default: VRM meta, else the file name)."),
-    age: float = typer.Option(-1, "--age", help="metadata.age; -1 means unknown (reported as a warning)."),
-    gender: str = typer.Option("unspecified", "--gender", help="metadata.gender."),
-    rate: float = typer.Option(30.0, "--rate", help="Sample animations at this many frames per second and "
+    model: Path = cli.Argument(..., callback=input_file, help="glTF 2.0 model: .gltf, .glb or .vrm."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
+    name: str | None = cli.Option(None, "--name", help="Avatar name (default: VRM meta, else the file name)."),
+    age: float = cli.Option(-1, "--age", help="metadata.age; -1 means unknown (reported as a warning)."),
+    gender: str = cli.Option("unspecified", "--gender", help="metadata.gender."),
+    rate: float = cli.Option(30.0, "--rate", help="Sample animations at this many frames per second and "
                                "at every key time; 0 samples at the key times only."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -55,18 +54,18 @@ def import_(
 
 
 def export(
-    package: Path = typer.Argument(..., callback=input_file, help="ARF package to export."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="glTF binary to write (.glb), or "
+    package: Path = cli.Argument(..., callback=input_file, help="ARF package to export."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="glTF binary to write (.glb), or "
                                 "with --profile libarf a package (.arfz)."),
-    asset: str | None = typer.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
-    lod: str | None = typer.Option(None, "--lod", help="LOD name or position (default: the first)."),
-    profile: str = typer.Option("gltf", "--profile", help="gltf (a .glb), or libarf: a package libarf reads "
+    asset: str | None = cli.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
+    lod: str | None = cli.Option(None, "--lod", help="LOD name or position (default: the first)."),
+    profile: str = cli.Option("gltf", "--profile", help="gltf (a .glb), or libarf: a package libarf reads "
                                 "(ARF.md section 9): one asset, one LOD, lengths in centimetres, mesh and "
                                 "weight tensors, every joint in every frame. It DROPS protection (the output "
                                 "is in the clear), the other assets and LODs, signatures (a signed package "
                                 "becomes a new, unsigned one), texture sets, UVs/normals/materials, mappings "
                                 "(face weights written mapped) and every track but one."),
-    track: str | None = typer.Option(None, "--track", help="With --profile libarf: the stored track to write "
+    track: str | None = cli.Option(None, "--track", help="With --profile libarf: the stored track to write "
                                      "as the streams (default: the first with joint samples)."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -116,6 +115,6 @@ def _export_libarf(package: Path, output: Path, asset: str | int | None, lod: st
               + (f" of track {result.track!r}" if result.track else " (rest pose)"))
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     app.command("import")(import_)
     app.command("export")(export)

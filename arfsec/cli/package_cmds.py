@@ -8,17 +8,16 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, err, human_size, out, progress, size_of
 from arfsec.cli._paths import input_dir, input_file, input_file_or_url, output_dir, output_file
 
-JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
-TRUST_OPT = typer.Option([], "--trust", help="Use the package only through verification against this key "
+JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
+TRUST_OPT = cli.Option([], "--trust", help="Use the package only through verification against this key "
                          "(keystore name, a path holding a '/', or a key URI); every entry read is checked "
                          "against the signed manifest. Repeatable.")
-TRUST_FILE_OPT = typer.Option([], "--trust-file", help="As --trust, a public key file (PEM/JWK). Repeatable.")
-TRUST_STORE_OPT = typer.Option(None, "--trust-store", help="As --trust, every key in this directory.")
+TRUST_FILE_OPT = cli.Option([], "--trust-file", help="As --trust, a public key file (PEM/JWK). Repeatable.")
+TRUST_STORE_OPT = cli.Option(None, "--trust-store", help="As --trust, every key in this directory.")
 
 
 def _trust(trust: list[str], trust_files: list[Path], trust_store: Path | None) -> Any:
@@ -175,7 +174,7 @@ def _source(arg: str) -> Iterator[Any]:
         yield Path(arg)
 
 
-def inspect(path: str = typer.Argument(..., callback=input_file_or_url,
+def inspect(path: str = cli.Argument(..., callback=input_file_or_url,
                                        help="Package to inspect: a path or an http(s) URL."),
             as_json: bool = JSON_OPT) -> None:
     """Show assets, LODs, components, sizes, protection and warnings (reads only the index)."""
@@ -190,8 +189,8 @@ def inspect(path: str = typer.Argument(..., callback=input_file_or_url,
 
 
 def validate(
-    path: Path = typer.Argument(..., callback=input_file, help="Package to validate."),
-    strict: bool = typer.Option(False, "--strict", help="Refuse every deviation from the canonical form."),
+    path: Path = cli.Argument(..., callback=input_file, help="Package to validate."),
+    strict: bool = cli.Option(False, "--strict", help="Refuse every deviation from the canonical form."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Check container, document, every data item and every LOD; list every problem.
@@ -214,16 +213,16 @@ def validate(
                 if report.items_protected else "")
         out.print(f"{path}: {status} ({report.mode}; {report.entries} entries, {report.items_checked} items, "
                   f"{report.lods_checked} LODs checked{prot}, {len(report.warnings)} warnings)")
-    raise typer.Exit(0 if report.ok else 1)
+    raise cli.Exit(0 if report.ok else 1)
 
 
 def pack(
-    directory: Path = typer.Argument(..., callback=input_dir, help="Directory holding arf.json and its files."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
-    strict: bool = typer.Option(False, "--strict", help="Validate the document strictly."),
-    store: bool = typer.Option(False, "--store", help="Store every entry uncompressed, arf.json included: the "
+    directory: Path = cli.Argument(..., callback=input_dir, help="Directory holding arf.json and its files."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
+    strict: bool = cli.Option(False, "--strict", help="Validate the document strictly."),
+    store: bool = cli.Option(False, "--store", help="Store every entry uncompressed, arf.json included: the "
                                "form a signed package has, so `arf sign` adds its signature in place."),
-    deflate: bool = typer.Option(False, "--deflate", help="Compress arf.json (the default for an unsigned "
+    deflate: bool = cli.Option(False, "--deflate", help="Compress arf.json (the default for an unsigned "
                                  "directory); refused when the directory holds META-INF/arfsec/ (a signature)."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -250,8 +249,8 @@ def pack(
 
 
 def unpack(
-    path: Path = typer.Argument(..., callback=input_file, help="Package to extract."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_dir, help="Directory to extract into."),
+    path: Path = cli.Argument(..., callback=input_file, help="Package to extract."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_dir, help="Directory to extract into."),
     trust: list[str] = TRUST_OPT,
     trust_files: list[Path] = TRUST_FILE_OPT,
     trust_store: Path | None = TRUST_STORE_OPT,
@@ -279,12 +278,12 @@ def unpack(
 
 
 def cat(
-    path: str = typer.Argument(..., callback=input_file_or_url, help="Package: a path or an http(s) URL."),
-    entry: str = typer.Argument(..., help="Entry name, e.g. arf.json or meshes/body.glb."),
+    path: str = cli.Argument(..., callback=input_file_or_url, help="Package: a path or an http(s) URL."),
+    entry: str = cli.Argument(..., help="Entry name, e.g. arf.json or meshes/body.glb."),
     trust: list[str] = TRUST_OPT,
     trust_files: list[Path] = TRUST_FILE_OPT,
     trust_store: Path | None = TRUST_STORE_OPT,
-    as_json: bool = typer.Option(False, "--json", help="One JSON object: size, sha256 and the bytes (as text "
+    as_json: bool = cli.Option(False, "--json", help="One JSON object: size, sha256 and the bytes (as text "
                                  "when they are UTF-8, else base64)."),
 ) -> None:
     """Write one entry's bytes to stdout, reading nothing else of the package.
@@ -326,7 +325,7 @@ def _emit_entry(path: str, entry: str, data: bytes) -> None:
 
 
 def recover(
-    path: Path = typer.Argument(..., callback=input_file,
+    path: Path = cli.Argument(..., callback=input_file,
                                 help="Package whose in-place write (signing) was interrupted."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -345,7 +344,7 @@ def recover(
         out.print(f"{path}: nothing to recover")
 
 
-def schema(as_json: bool = typer.Option(False, "--json", help="Wrap the schema: {\"ok\": true, \"schema\": ...}.")
+def schema(as_json: bool = cli.Option(False, "--json", help="Wrap the schema: {\"ok\": true, \"schema\": ...}.")
            ) -> None:
     """Print the JSON Schema of the canonical ARF document (it is JSON already; --json wraps it)."""
     from arfsec.model import document_json_schema
@@ -353,6 +352,6 @@ def schema(as_json: bool = typer.Option(False, "--json", help="Wrap the schema: 
     emit_json({"ok": True, "schema": document_json_schema()} if as_json else document_json_schema(), camel=as_json)
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     for fn in (inspect, validate, pack, unpack, cat, recover, schema):
         app.command()(fn)

@@ -18,8 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, err, out, progress, size_of
 from arfsec.cli._paths import input_file, output_file
 from arfsec.cli._secrets import new_passphrase, unlock
@@ -29,14 +28,14 @@ if TYPE_CHECKING:
     from arfsec.model import Document
     from arfsec.security import KeyRing, PublicKey
 
-JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
-PASSPHRASE_OPT = typer.Option(
+JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
+PASSPHRASE_OPT = cli.Option(
     None, "--passphrase-file", callback=input_file,
     help="Read the passphrase (of --key, or of the grant file) from this file "
          "(else $ARFSEC_PASSPHRASE, else a prompt).",
 )
 
-grant_app = typer.Typer(help="Grant files: the content keys you hold, encrypted at rest.", no_args_is_help=True)
+grant_app = cli.App(help="Grant files: the content keys you hold, encrypted at rest.", no_args_is_help=True)
 
 
 def _say(message: str) -> None:
@@ -85,21 +84,21 @@ def _keys_held(path: Path, key: str | None, grant: Path | None,
 
 
 def protect(
-    path: Path = typer.Argument(..., callback=input_file, help="Package to protect."),
-    items: str = typer.Option(..., "--items", help="What to encrypt: data ids (12), uri globs (meshes/*.glb), "
+    path: Path = cli.Argument(..., callback=input_file, help="Package to protect."),
+    items: str = cli.Option(..., "--items", help="What to encrypt: data ids (12), uri globs (meshes/*.glb), "
                               "components (mesh:0, skin:0, skeleton:0, blendshapeSet:0, landmarkSet:0, "
                               "textureSet:0) or a LOD (lod:high_quality = its items no other LOD uses); "
                               "comma-separated terms are a union."),
-    recipient: list[str] = typer.Option([], "--recipient", help="X25519 public key to wrap the content keys to: "
+    recipient: list[str] = cli.Option([], "--recipient", help="X25519 public key to wrap the content keys to: "
                                         "keystore name, or a PEM/JWK file by a path holding a '/'. Repeatable."),
-    key_uri: str | None = typer.Option(None, "--key-uri", help="https:// licence endpoint that releases the keys "
+    key_uri: str | None = cli.Option(None, "--key-uri", help="https:// licence endpoint that releases the keys "
                                        "online (recorded as keyUri)."),
-    group: bool = typer.Option(False, "--group", help="One content key for all selected items (default: one each)."),
-    seg_size: int = typer.Option(65536, "--segment-size", help="Plaintext bytes per encrypted record "
+    group: bool = cli.Option(False, "--group", help="One content key for all selected items (default: one each)."),
+    seg_size: int = cli.Option(65536, "--segment-size", help="Plaintext bytes per encrypted record "
                                  "(4096 .. 16777216)."),
-    output: Path | None = typer.Option(None, "-o", "--output", callback=output_file,
+    output: Path | None = cli.Option(None, "-o", "--output", callback=output_file,
                                        help="Write here (default: re-write PKG in place)."),
-    grant_out: Path | None = typer.Option(None, "--grant-out", callback=output_file,
+    grant_out: Path | None = cli.Option(None, "--grant-out", callback=output_file,
                                           help="Also keep the content keys in this encrypted "
                                           "grant file (to deposit with the key service later)."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
@@ -147,12 +146,12 @@ def protect(
 
 
 def unprotect(
-    path: Path = typer.Argument(..., callback=input_file, help="Protected package."),
-    key: str | None = typer.Option(None, "--key", help="Your keystore X25519 key (unwraps wrappedKeys)."),
-    grant: Path | None = typer.Option(None, "--grant", callback=input_file,
+    path: Path = cli.Argument(..., callback=input_file, help="Protected package."),
+    key: str | None = cli.Option(None, "--key", help="Your keystore X25519 key (unwraps wrappedKeys)."),
+    grant: Path | None = cli.Option(None, "--grant", callback=input_file,
                                       help="A grant file holding the content keys."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Clear package to write."),
-    partial: bool = typer.Option(False, "--partial", help="Leave items whose key you do not hold protected "
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Clear package to write."),
+    partial: bool = cli.Option(False, "--partial", help="Leave items whose key you do not hold protected "
                                  "(default: refuse)."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -181,13 +180,13 @@ def unprotect(
 
 @grant_app.command("export")
 def grant_export(
-    path: Path = typer.Argument(..., callback=input_file, help="Protected package whose wrapped keys name your key."),
-    key: str = typer.Option(..., "--key", help="Your keystore X25519 key."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Grant file to write (mode 0600)."),
-    grant_passphrase_file: Path | None = typer.Option(
+    path: Path = cli.Argument(..., callback=input_file, help="Protected package whose wrapped keys name your key."),
+    key: str = cli.Option(..., "--key", help="Your keystore X25519 key."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Grant file to write (mode 0600)."),
+    grant_passphrase_file: Path | None = cli.Option(
         None, "--grant-passphrase-file", callback=input_file,
         help="Passphrase for the new grant (else $ARFSEC_PASSPHRASE, else a prompt)."),
-    force: bool = typer.Option(False, "--force", help="Replace an existing grant file."),
+    force: bool = cli.Option(False, "--force", help="Replace an existing grant file."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -217,7 +216,7 @@ def grant_export(
 
 @grant_app.command("show")
 def grant_show(
-    grant: Path = typer.Argument(..., callback=input_file, help="Grant file."),
+    grant: Path = cli.Argument(..., callback=input_file, help="Grant file."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """List a grant's avatar and kids (no passphrase: the keys stay encrypted)."""
@@ -232,7 +231,7 @@ def grant_show(
         _say(f"  kid {kid}")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     app.command()(protect)
     app.command()(unprotect)
     app.add_typer(grant_app, name="grant")

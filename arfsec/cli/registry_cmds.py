@@ -19,8 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, err, errors_handled, human_size, out
 from arfsec.cli._paths import input_file, output_file
 from arfsec.errors import UsageError
@@ -28,9 +27,9 @@ from arfsec.errors import UsageError
 if TYPE_CHECKING:
     from arfsec.client import Session
 
-JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
-REGISTRY_OPT = typer.Option(None, "--registry", help="Registry URL (default: $ARFSEC_REGISTRY, else the last login).")
-PASSPHRASE_OPT = typer.Option(
+JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
+REGISTRY_OPT = cli.Option(None, "--registry", help="Registry URL (default: $ARFSEC_REGISTRY, else the last login).")
+PASSPHRASE_OPT = cli.Option(
     None, "--passphrase-file", callback=input_file,
     help="Read the passphrase sealing the token from this file (else $ARFSEC_PASSPHRASE, "
     "else a prompt).")
@@ -80,12 +79,12 @@ def _transfer(label: str, enabled: bool) -> Iterator[Callable[[int, int], None] 
 
 
 def login_cmd(
-    url: str = typer.Argument(..., help="Registry URL, e.g. http://127.0.0.1:8080"),
-    token_stdin: bool = typer.Option(False, "--token-stdin", help="Read the token from stdin (required: never an "
+    url: str = cli.Argument(..., help="Registry URL, e.g. http://127.0.0.1:8080"),
+    token_stdin: bool = cli.Option(False, "--token-stdin", help="Read the token from stdin (required: never an "
                                      "argument, which ps and shell history would show)."),
-    root: Path | None = typer.Option(None, "--root", callback=input_file,
+    root: Path | None = cli.Option(None, "--root", callback=input_file,
                                      help="The registry's TUF root (from `arf registry init`)."),
-    root_sha256: str | None = typer.Option(None, "--root-sha256", help="Or the sha256 of its 1.root.json."),
+    root_sha256: str | None = cli.Option(None, "--root-sha256", help="Or the sha256 of its 1.root.json."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -114,7 +113,7 @@ def login_cmd(
 
 
 def logout_cmd(
-    registry: str | None = typer.Argument(None, help="Registry URL (default: the last login)."),
+    registry: str | None = cli.Argument(None, help="Registry URL (default: the last login)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Forget the stored token and trusted metadata of a registry."""
@@ -140,7 +139,7 @@ def whoami_cmd(registry: str | None = REGISTRY_OPT, passphrase_file: Path | None
 
 
 def keys_register_cmd(
-    name: str = typer.Argument(..., help="Keystore signing key to register with the logged-in account."),
+    name: str = cli.Argument(..., help="Keystore signing key to register with the logged-in account."),
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -164,7 +163,7 @@ def keys_register_cmd(
 
 
 def publish_cmd(
-    package: Path = typer.Argument(..., callback=input_file,
+    package: Path = cli.Argument(..., callback=input_file,
                                    help="A signed package (`arf sign --name OWNER/NAME --version V`)."),
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
@@ -191,11 +190,11 @@ def publish_cmd(
 
 
 def pull_cmd(
-    ref: str = typer.Argument(..., help="OWNER/NAME[@VERSION] (default: the newest version not yanked)."),
-    output: Path | None = typer.Option(None, "-o", "--output", callback=output_file,
+    ref: str = cli.Argument(..., help="OWNER/NAME[@VERSION] (default: the newest version not yanked)."),
+    output: Path | None = cli.Option(None, "-o", "--output", callback=output_file,
                                        help="Where to write the package."),
-    lod: str | None = typer.Option(None, "--lod", help="Fetch only this LOD (a partial package)."),
-    asset: str | None = typer.Option(None, "--asset", help="The asset of --lod (when several have that LOD)."),
+    lod: str | None = cli.Option(None, "--lod", help="Fetch only this LOD (a partial package)."),
+    asset: str | None = cli.Option(None, "--asset", help="The asset of --lod (when several have that LOD)."),
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -221,7 +220,7 @@ def pull_cmd(
 # --- search / info / yank ----------------------------------------------------------------------
 
 
-def search_cmd(query: str = typer.Argument(..., help="Text to look for."), registry: str | None = REGISTRY_OPT,
+def search_cmd(query: str = cli.Argument(..., help="Text to look for."), registry: str | None = REGISTRY_OPT,
                passphrase_file: Path | None = PASSPHRASE_OPT, as_json: bool = JSON_OPT) -> None:
     """Search package names and descriptions."""
     with errors_handled(as_json), _session(registry, passphrase_file) as s:
@@ -236,7 +235,7 @@ def search_cmd(query: str = typer.Argument(..., help="Text to look for."), regis
         _say(f"{r.get('name'):<40} {r.get('latest') or '-':<12} {str(r.get('description') or '')[:80]}")
 
 
-def info_cmd(name: str = typer.Argument(..., help="OWNER/NAME"), registry: str | None = REGISTRY_OPT,
+def info_cmd(name: str = cli.Argument(..., help="OWNER/NAME"), registry: str | None = REGISTRY_OPT,
              passphrase_file: Path | None = PASSPHRASE_OPT, as_json: bool = JSON_OPT) -> None:
     """Versions (yanked ones marked), signers and their trust, licence summary, LODs and sizes."""
     from arfsec.client import validate_name
@@ -287,8 +286,8 @@ def _licence_summary(lic: dict[str, Any]) -> str:
     return "; ".join(shown)[:300] or "(no licence fields)"
 
 
-def yank_cmd(ref: str = typer.Argument(..., help="OWNER/NAME@VERSION"),
-             reason: str = typer.Option(..., "--reason", help="Why (shown to everyone who looks)."),
+def yank_cmd(ref: str = cli.Argument(..., help="OWNER/NAME@VERSION"),
+             reason: str = cli.Option(..., "--reason", help="Why (shown to everyone who looks)."),
              registry: str | None = REGISTRY_OPT, passphrase_file: Path | None = PASSPHRASE_OPT,
              as_json: bool = JSON_OPT) -> None:
     """Yank a version (PEP 592): still downloadable by exact version, skipped otherwise."""
@@ -308,7 +307,7 @@ def yank_cmd(ref: str = typer.Argument(..., help="OWNER/NAME@VERSION"),
         _say(f"yanked {name}@{version}: {reason}")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     from arfsec.cli.security_cmds import keys_app
 
     app.command("login")(login_cmd)

@@ -4,21 +4,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, human_size, out, progress
 from arfsec.cli._paths import output_file
 
 
 def sample(
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
-    vertices: int = typer.Option(30_000, "--vertices", min=200, max=5_000_000, help="Body vertices (about)."),
-    joints: int = typer.Option(65, "--joints", min=2, max=1000, help="Skeleton joints."),
-    blendshapes: int = typer.Option(52, "--blendshapes", min=1, max=52, help="ARKit blendshapes (first K)."),
-    seed: int = typer.Option(0, "--seed", help="Random seed; the same options give the same bytes."),
-    with_animation: bool = typer.Option(False, "--with-animation",
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Package to write (.arf)."),
+    vertices: int = cli.Option(30_000, "--vertices", min=200, max=5_000_000, help="Body vertices (about)."),
+    joints: int = cli.Option(65, "--joints", min=2, max=1000, help="Skeleton joints."),
+    blendshapes: int = cli.Option(52, "--blendshapes", min=1, max=52, help="ARKit blendshapes (first K)."),
+    seed: int = cli.Option(0, "--seed", help="Random seed; the same options give the same bytes."),
+    with_animation: bool = cli.Option(False, "--with-animation",
                                         help="Store a smile (face) and a wave and a dance (body) track."),
-    as_json: bool = typer.Option(False, "--json", help="Machine-readable output on stdout."),
+    as_json: bool = cli.Option(False, "--json", help="Machine-readable output on stdout."),
 ) -> None:
     """Write a sample humanoid: skinned body, 52 ARKit blendshapes, landmarks, textures, 2 LODs."""
     from arfsec import SampleOptions, generate_sample
@@ -39,5 +38,5 @@ def sample(
                   f"{info['blendshapes']} blendshapes, {info['data_items']} data items")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     app.command()(sample)

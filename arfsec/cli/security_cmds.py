@@ -12,8 +12,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, err, out, progress, size_of
 from arfsec.cli._paths import input_dir, input_file, output_file
 from arfsec.errors import KeyExists, TamperedPackage, UsageError
@@ -25,19 +24,19 @@ if TYPE_CHECKING:
 
     from arfsec.security import PrivateKey, PublicKey, TrustPolicy
 
-JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
-PASSPHRASE_OPT = typer.Option(
+JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
+PASSPHRASE_OPT = cli.Option(
     None, "--passphrase-file", callback=input_file,
     help="Read the key passphrase from this file (else $ARFSEC_PASSPHRASE, else a prompt)."
 )
 _MAX_NPY = DEFAULT_LIMITS.max_feature_file
-TRUST_OPT = typer.Option([], "--trust", help="Trusted public key: a keystore name, a path holding a '/' "
+TRUST_OPT = cli.Option([], "--trust", help="Trusted public key: a keystore name, a path holding a '/' "
                          "(./alice.pem), or a did:key:/file:/https: URI (pinned). A bare name is never read as a "
                          "file. Repeatable.")
-TRUST_FILE_OPT = typer.Option([], "--trust-file", help="Trusted public key file (PEM/JWK). Repeatable.")
+TRUST_FILE_OPT = cli.Option([], "--trust-file", help="Trusted public key file (PEM/JWK). Repeatable.")
 
-keys_app = typer.Typer(help="Manage signing (ed25519, p256) and encryption (x25519) keys.", no_args_is_help=True)
-auth_app = typer.Typer(help="Encrypted face/voice features and the user association check.", no_args_is_help=True)
+keys_app = cli.App(help="Manage signing (ed25519, p256) and encryption (x25519) keys.", no_args_is_help=True)
+auth_app = cli.App(help="Encrypted face/voice features and the user association check.", no_args_is_help=True)
 
 
 # --- helpers -------------------------------------------------------------------------------
@@ -104,8 +103,8 @@ def _load_vector(path: Path, what: str) -> npt.NDArray[np.float32]:
 
 @keys_app.command("generate")
 def keys_generate(
-    name: str = typer.Argument(..., help="Name of the new key."),
-    key_type: str = typer.Option("ed25519", "--type", help="ed25519 (signing, default), p256 (signing) or x25519 "
+    name: str = cli.Argument(..., help="Name of the new key."),
+    key_type: str = cli.Option("ed25519", "--type", help="ed25519 (signing, default), p256 (signing) or x25519 "
                                  "(receiving encrypted features)."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -133,9 +132,9 @@ def keys_generate(
 
 @keys_app.command("import")
 def keys_import(
-    name: str = typer.Argument(..., help="Name for the key in the keystore."),
-    key_file: Path = typer.Argument(..., callback=input_file, help="Private key: PKCS#8 PEM (ed25519, p256, x25519)."),
-    pem_passphrase_file: Path | None = typer.Option(None, "--pem-passphrase-file", callback=input_file,
+    name: str = cli.Argument(..., help="Name for the key in the keystore."),
+    key_file: Path = cli.Argument(..., callback=input_file, help="Private key: PKCS#8 PEM (ed25519, p256, x25519)."),
+    pem_passphrase_file: Path | None = cli.Option(None, "--pem-passphrase-file", callback=input_file,
                                                     help="Passphrase of an encrypted PEM (else none)."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -168,8 +167,8 @@ def keys_import(
 
 @keys_app.command("delete")
 def keys_delete(
-    name: str = typer.Argument(..., help="Key to delete."),
-    yes: bool = typer.Option(False, "--yes", help="Do not ask for confirmation (needed without a terminal)."),
+    name: str = cli.Argument(..., help="Key to delete."),
+    yes: bool = cli.Option(False, "--yes", help="Do not ask for confirmation (needed without a terminal)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Delete a key from the keystore. Export its public key first if it signed packages."""
@@ -180,7 +179,7 @@ def keys_delete(
     if not yes:
         if not sys.stdin.isatty():
             raise UsageError(f"deleting key {name!r} cannot be undone: pass --yes to confirm")
-        typer.confirm(f"delete {info.type} key {name!r} ({info.keyid})? This cannot be undone", abort=True,
+        cli.confirm(f"delete {info.type} key {name!r} ({info.keyid})? This cannot be undone", abort=True,
                       err=True)
     store.delete(name)
     if as_json:
@@ -191,9 +190,9 @@ def keys_delete(
 
 @keys_app.command("passwd")
 def keys_passwd(
-    name: str = typer.Argument(..., help="Key whose passphrase changes."),
+    name: str = cli.Argument(..., help="Key whose passphrase changes."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
-    new_passphrase_file: Path | None = typer.Option(None, "--new-passphrase-file", callback=input_file,
+    new_passphrase_file: Path | None = cli.Option(None, "--new-passphrase-file", callback=input_file,
                                                     help="The new passphrase (else a prompt at a terminal)."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -231,9 +230,9 @@ def keys_list(as_json: bool = JSON_OPT) -> None:
 
 @keys_app.command("export")
 def keys_export(
-    name: str = typer.Argument(..., help="Key to export."),
-    jwk: bool = typer.Option(False, "--jwk", help="Print a JWK instead of PEM."),
-    did: bool = typer.Option(False, "--did", help="Print the did:key URI (Ed25519 and X25519)."),
+    name: str = cli.Argument(..., help="Key to export."),
+    jwk: bool = cli.Option(False, "--jwk", help="Print a JWK instead of PEM."),
+    did: bool = cli.Option(False, "--did", help="Print the did:key URI (Ed25519 and X25519)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Print a public key (PEM by default) on stdout. Private keys are never exported."""
@@ -260,17 +259,17 @@ def keys_export(
 
 
 def sign(
-    path: Path = typer.Argument(..., callback=input_file,
+    path: Path = cli.Argument(..., callback=input_file,
                                 help="Package to sign: the signature is written in place when the package is "
                                 "stored and canonical (as `arf pack --store` and signing make it), else the "
                                 "package is re-written atomically."),
-    key: str = typer.Option(..., "--key", help="Keystore key to sign with (ed25519 or p256)."),
-    name: str | None = typer.Option(None, "--name", help="Package name owner/avatar (first signature)."),
-    version: str | None = typer.Option(None, "--version", help="Package version, SemVer (first signature)."),
-    output: Path | None = typer.Option(None, "-o", "--output", callback=output_file,
+    key: str = cli.Option(..., "--key", help="Keystore key to sign with (ed25519 or p256)."),
+    name: str | None = cli.Option(None, "--name", help="Package name owner/avatar (first signature)."),
+    version: str | None = cli.Option(None, "--version", help="Package version, SemVer (first signature)."),
+    output: Path | None = cli.Option(None, "-o", "--output", callback=output_file,
                                        help="Write the signed package here instead."),
-    replace: bool = typer.Option(False, "--replace", help="Drop existing signatures and sign afresh."),
-    rewrite: bool = typer.Option(False, "--rewrite", help="Copy the whole package to a new file and rename it "
+    replace: bool = cli.Option(False, "--replace", help="Drop existing signatures and sign afresh."),
+    rewrite: bool = cli.Option(False, "--rewrite", help="Copy the whole package to a new file and rename it "
                                  "over the old one even when the signature could be written in place."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -300,15 +299,15 @@ def sign(
 
 
 def verify(
-    path: Path = typer.Argument(..., callback=input_file, help="Package to verify."),
+    path: Path = cli.Argument(..., callback=input_file, help="Package to verify."),
     trust: list[str] = TRUST_OPT,
     trust_files: list[Path] = TRUST_FILE_OPT,
-    trust_store: Path | None = typer.Option(None, "--trust-store", callback=input_dir,
+    trust_store: Path | None = cli.Option(None, "--trust-store", callback=input_dir,
                                             help="Directory of trusted public keys "
                                             "(default $ARFSEC_HOME/trust when no --trust is given)."),
-    threshold: int = typer.Option(1, "--threshold", min=1, help="At least N distinct trusted keys must have signed."),
-    entry: str | None = typer.Option(None, "--entry", help="Verify only this entry (partial access)."),
-    complete: bool = typer.Option(False, "--complete", help="Refuse a partial package (one holding only some of "
+    threshold: int = cli.Option(1, "--threshold", min=1, help="At least N distinct trusted keys must have signed."),
+    entry: str | None = cli.Option(None, "--entry", help="Verify only this entry (partial access)."),
+    complete: bool = cli.Option(False, "--complete", help="Refuse a partial package (one holding only some of "
                                   "the signed entries, as `arf pull --lod` writes)."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -352,7 +351,7 @@ def verify(
                    **({"trustSources": _trust_sources(named, trust_store)} if code == 3 else {})})
     else:
         _render_verify(path, result, status, named, trust_store)
-    raise typer.Exit(code)
+    raise cli.Exit(code)
 
 
 def _claims_signature(path: Path) -> bool:
@@ -416,10 +415,10 @@ def _render_verify(path: Path, result: Any, status: str, trust: list[str], trust
 
 @auth_app.command("set")
 def auth_set(
-    path: Path = typer.Argument(..., callback=input_file, help="Package to update (re-written atomically)."),
-    face: Path | None = typer.Option(None, "--face", callback=input_file, help="Face feature vector (.npy, 1-D)."),
-    voice: Path | None = typer.Option(None, "--voice", callback=input_file, help="Voice feature vector (.npy, 1-D)."),
-    recipient: str = typer.Option(..., "--recipient", help="Verifier's X25519 key: keystore name, a path holding a "
+    path: Path = cli.Argument(..., callback=input_file, help="Package to update (re-written atomically)."),
+    face: Path | None = cli.Option(None, "--face", callback=input_file, help="Face feature vector (.npy, 1-D)."),
+    voice: Path | None = cli.Option(None, "--voice", callback=input_file, help="Voice feature vector (.npy, 1-D)."),
+    recipient: str = cli.Option(..., "--recipient", help="Verifier's X25519 key: keystore name, a path holding a "
                                   "'/' (PEM/JWK), or did:key:/file:/https: URI (recorded as publicKeyUri)."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -458,16 +457,16 @@ def auth_set(
 
 @auth_app.command("check")
 def auth_check(
-    path: Path = typer.Argument(..., callback=input_file, help="Package holding the sealed templates."),
-    face: Path | None = typer.Option(None, "--face", callback=input_file, help="Live face feature vector (.npy)."),
-    voice: Path | None = typer.Option(None, "--voice", callback=input_file,
+    path: Path = cli.Argument(..., callback=input_file, help="Package holding the sealed templates."),
+    face: Path | None = cli.Option(None, "--face", callback=input_file, help="Live face feature vector (.npy)."),
+    voice: Path | None = cli.Option(None, "--voice", callback=input_file,
                                       help="Live voice feature vector (.npy)."),
-    key: str = typer.Option(..., "--key", help="Keystore X25519 key the templates are sealed to."),
-    face_threshold: float = typer.Option(0.80, "--face-threshold", help="Cosine similarity needed (face)."),
-    voice_threshold: float = typer.Option(0.75, "--voice-threshold", help="Cosine similarity needed (voice)."),
+    key: str = cli.Option(..., "--key", help="Keystore X25519 key the templates are sealed to."),
+    face_threshold: float = cli.Option(0.80, "--face-threshold", help="Cosine similarity needed (face)."),
+    voice_threshold: float = cli.Option(0.75, "--voice-threshold", help="Cosine similarity needed (voice)."),
     trust: list[str] = TRUST_OPT,
     trust_files: list[Path] = TRUST_FILE_OPT,
-    trust_store: Path | None = typer.Option(None, "--trust-store", callback=input_dir,
+    trust_store: Path | None = cli.Option(None, "--trust-store", callback=input_dir,
                                             help="Verify against this trust store first."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
@@ -502,10 +501,10 @@ def auth_check(
                       f"{'match' if result.matches[m] else 'no match'}")
         if policy is None:
             _warn("note: the package signature was not checked; pass --trust KEY to check it first")
-    raise typer.Exit(0 if result.match else 3)
+    raise cli.Exit(0 if result.match else 3)
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     app.add_typer(keys_app, name="keys")
     app.command()(sign)
     app.command()(verify)

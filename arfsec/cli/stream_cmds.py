@@ -13,27 +13,26 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, err, human_size, out, progress, size_of
 from arfsec.cli._paths import input_file, output_file
 
-JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
-STREAM_IN = typer.Argument(..., callback=input_file, help="AAU stream file (.aau, or libarf's .bin).")
-PACKAGE_IN = typer.Argument(..., callback=input_file, help="Avatar package (.arf).")
+JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
+STREAM_IN = cli.Argument(..., callback=input_file, help="AAU stream file (.aau, or libarf's .bin).")
+PACKAGE_IN = cli.Argument(..., callback=input_file, help="Avatar package (.arf).")
 
-stream_app = typer.Typer(name="stream", help="Encode, dump and validate AAU animation streams.",
+stream_app = cli.App(name="stream", help="Encode, dump and validate AAU animation streams.",
                          no_args_is_help=True)
-tracks_app = typer.Typer(name="tracks", help="List, add and extract the animation tracks stored in a package.",
+tracks_app = cli.App(name="tracks", help="List, add and extract the animation tracks stored in a package.",
                          no_args_is_help=True)
 
 
 # --- stream -----------------------------------------------------------------------------------
 @stream_app.command("encode")
 def encode(
-    source: Path = typer.Argument(..., callback=input_file,
+    source: Path = cli.Argument(..., callback=input_file,
                                   help="JSON array of units, as `arf stream dump --json` prints; - for stdin."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Stream to write (.aau)."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Stream to write (.aau)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Encode JSON units into an AAU stream; refuses what the decoder would refuse (CONFIG first, ...).
@@ -66,8 +65,8 @@ def encode(
 @stream_app.command("dump")
 def dump(
     source: Path = STREAM_IN,
-    limit: int = typer.Option(200, "--limit", min=1, help="Rows shown in the table (--json prints every unit)."),
-    as_json: bool = typer.Option(False, "--json", help="A JSON array, one object per AAU (vectors.json shape)."),
+    limit: int = cli.Option(200, "--limit", min=1, help="Rows shown in the table (--json prints every unit)."),
+    as_json: bool = cli.Option(False, "--json", help="A JSON array, one object per AAU (vectors.json shape)."),
 ) -> None:
     """Show every unit of a stream: a table, or with --json the input `arf stream encode` takes."""
     from arfsec.stream import decode_stream, unit_offsets, units_to_json
@@ -95,9 +94,9 @@ def dump(
 @stream_app.command("validate")
 def validate(
     source: Path = STREAM_IN,
-    avatar: Path | None = typer.Option(None, "--avatar", callback=input_file,
+    avatar: Path | None = cli.Option(None, "--avatar", callback=input_file,
                                        help="Package whose sets the stream must address (all assets and LODs)."),
-    lenient: bool = typer.Option(False, "--lenient", help="Report unknown sets and out-of-range indices as "
+    lenient: bool = cli.Option(False, "--lenient", help="Report unknown sets and out-of-range indices as "
                                  "warnings (libarf drops them) instead of errors."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -116,7 +115,7 @@ def validate(
         emit_json(report)
     else:
         _render_check(source, check)
-    raise typer.Exit(0 if check.ok else 1)
+    raise cli.Exit(0 if check.ok else 1)
 
 
 # --- tracks -----------------------------------------------------------------------------------
@@ -145,14 +144,14 @@ def list_cmd(package: Path = PACKAGE_IN, as_json: bool = JSON_OPT) -> None:
 @tracks_app.command("add")
 def add(
     package: Path = PACKAGE_IN,
-    name: str = typer.Argument(..., help="Track name: stored as animations/NAME.aau."),
+    name: str = cli.Argument(..., help="Track name: stored as animations/NAME.aau."),
     stream: Path = STREAM_IN,
-    sequence: list[str] = typer.Option([], "--sequence", "-s", help="Named range NAME:START:END in ticks "
+    sequence: list[str] = cli.Option([], "--sequence", "-s", help="Named range NAME:START:END in ticks "
                                        "(inclusive); repeat for several."),
-    output: Path | None = typer.Option(None, "-o", "--output", callback=output_file,
+    output: Path | None = cli.Option(None, "-o", "--output", callback=output_file,
                                        help="Write here instead of rewriting PACKAGE."),
-    replace: bool = typer.Option(False, "--replace", help="Overwrite an existing track of that name."),
-    declare_profile: bool = typer.Option(True, "--declare-profile/--no-declare-profile",
+    replace: bool = cli.Option(False, "--replace", help="Overwrite an existing track of that name."),
+    declare_profile: bool = cli.Option(True, "--declare-profile/--no-declare-profile",
                                          help="List the stream's profile URN in preamble.supportedAnimations."),
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -181,13 +180,13 @@ def add(
 
 @tracks_app.command("import")
 def import_(
-    animation: Path = typer.Argument(..., callback=input_file, help="VRM Animation file (.vrma)."),
-    avatar: Path = typer.Option(..., "--avatar", callback=input_file,
+    animation: Path = cli.Argument(..., callback=input_file, help="VRM Animation file (.vrma)."),
+    avatar: Path = cli.Option(..., "--avatar", callback=input_file,
                                 help="VRM-based avatar package (.arf) to add the track to."),
-    name: str | None = typer.Option(None, "--name", help="Track name (default: the file's stem)."),
-    rate: float = typer.Option(30.0, "--rate", help="Sample at this many frames per second and at every key; "
+    name: str | None = cli.Option(None, "--name", help="Track name (default: the file's stem)."),
+    rate: float = cli.Option(30.0, "--rate", help="Sample at this many frames per second and at every key; "
                                "0: at the key times only."),
-    replace: bool = typer.Option(False, "--replace", help="Overwrite an existing track of that name."),
+    replace: bool = cli.Option(False, "--replace", help="Overwrite an existing track of that name."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Retarget a VRM Animation onto the avatar through its humanoid map and store it as a track.
@@ -215,8 +214,8 @@ def import_(
 @tracks_app.command("extract")
 def extract(
     package: Path = PACKAGE_IN,
-    name: str = typer.Argument(..., help="Track name (as `arf tracks list` shows), item name or entry."),
-    output: Path = typer.Option(..., "-o", "--output", callback=output_file, help="Stream file to write (.aau)."),
+    name: str = cli.Argument(..., help="Track name (as `arf tracks list` shows), item name or entry."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Stream file to write (.aau)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Write one track's stored bytes, reading nothing else of the package but arf.json."""
@@ -282,6 +281,6 @@ def _render_check(source: Path, check: Any) -> None:
     out.print(f"{source}: [green]valid[/] ({check.units} units: {kinds}{duration}; {config})")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     app.add_typer(stream_app, name="stream")
     app.add_typer(tracks_app, name="tracks")

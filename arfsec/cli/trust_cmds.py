@@ -9,23 +9,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, out
 from arfsec.cli._paths import input_dir
 
-JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
-STORE_OPT = typer.Option(None, "--trust-store", callback=input_dir,
+JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
+STORE_OPT = cli.Option(None, "--trust-store", callback=input_dir,
                          help="Trust store directory (default $ARFSEC_HOME/trust).")
 
-trust_app = typer.Typer(help="The public keys `arf verify` trusts (the trust store).", no_args_is_help=True)
+trust_app = cli.App(help="The public keys `arf verify` trusts (the trust store).", no_args_is_help=True)
 
 
 @trust_app.command("add")
 def add(
-    key: str = typer.Argument(..., help="Public key: a path holding a / (PEM/JWK), a keystore name, or a "
+    key: str = cli.Argument(..., help="Public key: a path holding a / (PEM/JWK), a keystore name, or a "
                               "did:key:/file:/https: URI."),
-    name: str | None = typer.Option(None, "--name", help="Name in the trust store (default: type and key id)."),
+    name: str | None = cli.Option(None, "--name", help="Name in the trust store (default: type and key id)."),
     trust_store: Path | None = STORE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -59,7 +58,7 @@ def list_cmd(trust_store: Path | None = STORE_OPT, as_json: bool = JSON_OPT) -> 
 
 @trust_app.command("remove")
 def remove(
-    name: str = typer.Argument(..., help="Trust name (as `arf trust list` shows) or key id."),
+    name: str = cli.Argument(..., help="Trust name (as `arf trust list` shows) or key id."),
     trust_store: Path | None = STORE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
@@ -73,5 +72,5 @@ def remove(
         out.print(f"no longer trusted: {entry.name} ({entry.key.keyid})", emoji=False)
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     app.add_typer(trust_app, name="trust")

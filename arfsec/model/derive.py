@@ -83,7 +83,9 @@ def _lod_meshes(obj: dict[str, Any]) -> list[tuple[int, dict[str, Any]]]:
     if not (isinstance(structure, dict) and isinstance(data, list)):
         return []
     meshes = components.get("meshes") if isinstance(components, dict) else None
-    known = {m.get("id") for m in meshes if isinstance(m, dict)} if isinstance(meshes, list) else set()
+    # ids as written (hostile input may give a list or an object: unhashable, and no mesh id anyway)
+    known = ({m.get("id") for m in meshes if isinstance(m, dict) and isinstance(m.get("id"), int | float | str)}
+             if isinstance(meshes, list) else set())
     items = {d["id"]: d for d in reversed(data) if isinstance(d, dict) and type(d.get("id")) is int}
     out: dict[int, dict[str, Any]] = {}
     for a in structure.get("assets") or []:

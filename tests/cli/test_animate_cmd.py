@@ -1,7 +1,7 @@
 import json
 
 import numpy as np
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.cli import app
 from arfsec.codec.gltf import load_gltf

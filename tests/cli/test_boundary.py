@@ -12,9 +12,9 @@ import json
 import os
 from pathlib import Path
 
+import click
 import pytest
-from typer.main import get_command
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.cli import app
 from arfsec.cli._boundary import from_os_error
@@ -71,7 +71,7 @@ OUTPUTS_ONLY: dict[str, list[str]] = {"sample": ["-o", "{out}"]}
 NO_PATHS = {"schema", "keys list", "keys export", "keys delete", "policy show-default", "logout"}
 # Commands added by entry-point plugins (registry/): their own paths; the boundary still catches
 # their failures by family (test_a_plugin_command_fails_through_the_boundary).
-PLUGINS = {"registry init", "registry serve", "registry gc"}
+PLUGINS = {"registry"}  # a typer group, run by typer itself (its sub-commands are its own)
 # The registry client's other mistakes (no passphrase, not logged in, unknown key, a bad token)
 # are driven in tests/cli/test_boundary_registry.py, against a real `arf registry serve`.
 DIRECTORY_INPUTS = {"pack", "trust list", "trust remove"}
@@ -94,11 +94,12 @@ WRITERS: dict[str, list[str]] = {
 }
 
 
-def _leaves(command: object, prefix: tuple[str, ...] = ()) -> set[str]:
-    sub = getattr(command, "commands", None)
-    if not sub:
+def _leaves(command: click.Command, prefix: tuple[str, ...] = ()) -> set[str]:
+    if not isinstance(command, click.Group):
         return {" ".join(prefix)}
-    return set().union(*(_leaves(c, (*prefix, n)) for n, c in sub.items()))
+    ctx = click.Context(command)
+    return set().union(*(_leaves(c, (*prefix, n)) for n in command.list_commands(ctx)
+                         if (c := command.get_command(ctx, n)) is not None))
 
 
 def _fill(template: list[str], **values: Path) -> list[str]:
@@ -116,7 +117,7 @@ def _no_traceback(*texts: str) -> None:
 
 
 def test_the_table_lists_every_command() -> None:
-    leaves = _leaves(get_command(app))
+    leaves = _leaves(app)
     listed = set(INPUTS) | set(OUTPUTS_ONLY) | NO_PATHS | (PLUGINS & leaves)
     assert leaves == listed, f"add these commands to the tables: {sorted(leaves - listed)}"
 
@@ -282,7 +283,7 @@ def test_short_help_and_version_json() -> None:
 
 
 def test_a_plugin_command_fails_through_the_boundary(tmp_path: Path) -> None:
-    if "registry gc" not in _leaves(get_command(app)):
+    if "registry" not in _leaves(app):
         import pytest as _pytest
 
         _pytest.skip("the registry plugin is not installed")

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.cli import app
 from tests.registry import conftest as registry_fixtures

@@ -3,7 +3,7 @@ import subprocess
 import sys
 
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.cli import app
 from arfsec.container import ZipReader, write_package

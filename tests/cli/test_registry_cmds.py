@@ -19,7 +19,7 @@ from typing import Any
 
 import httpx
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.cli import app
 from tests.client.registry_sim import snapshot_dir

@@ -107,7 +107,7 @@ def test_only_http_urls():
 def test_cli_inspect_and_cat_read_a_url(site):
     import json
 
-    from typer.testing import CliRunner
+    from click.testing import CliRunner
 
     from arfsec.cli import app
 
@@ -165,7 +165,7 @@ def test_a_changed_entity_tag_is_refused_even_when_if_range_is_ignored(hostile):
 
 
 def test_cli_cat_with_trust_over_http_checks_the_entry(tmp_path):  # type: ignore[no-untyped-def]
-    from typer.testing import CliRunner
+    from click.testing import CliRunner
 
     from arfsec.cli import app
     from arfsec.sample.build import SampleOptions, generate_sample

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec import Avatar, export_libarf, validate_package
 from arfsec.animator import Animator

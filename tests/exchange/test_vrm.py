@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.animate.frameworks import ARKIT_BLENDSHAPES, ARKIT_URN
 from arfsec.animator import Animator

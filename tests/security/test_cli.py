@@ -1,4 +1,4 @@
-"""The security commands through typer's CliRunner: output, --json and exit codes."""
+"""The security commands through click's CliRunner: output, --json and exit codes."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.cli import app
 from tests.security.helpers import ALICE, rewrite

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.cli import app
 from arfsec.security import sign_package

@@ -21,6 +21,9 @@ def test_security_all_is_pinned() -> None:
         "select_items", "unprotect_package", "write_grant",
         # verified use (issue 10)
         "VerifiedPackage", "open_verified", "PartialResult", "extract_partial",
+        # what the CLI uses (it imports the public API only; docs/architecture.md)
+        "NotLicensed", "grant_info", "public_key_file", "public_key_ref", "check_new_passphrase",
+        "passphrase_from_sources",
     ])
     for name in security.__all__:
         assert hasattr(security, name), name

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec import Avatar, extract_partial, open_verified
 from arfsec.cli import app

@@ -13,7 +13,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec.cli import app
 from arfsec.container import ZipReader, recover

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from arfsec import Avatar, IsobmffReader, Package, UsageError, convert_package
 from arfsec.cli import app
