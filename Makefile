@@ -10,14 +10,22 @@ DEMO   ?= demo-out
 TOOLS  ?= .tools
 GLTF_VALIDATOR ?= gltf-validator@2.0.0-dev.3.10
 
-.PHONY: demo test test-fast lint bench clean tools
+.PHONY: demo test test-fast lint bench clean tools bytecode
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "arfsec needs Python >= 3.11")'
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(MAKE) bytecode
 	touch $(STAMP)
+
+# Bytecode for the project's own modules, written once here: machines that set
+# PYTHONDONTWRITEBYTECODE (ours do) would otherwise compile arfsec on every `arf` run, about
+# 0.1 s (issue 15). pip already compiles what it installs into site-packages; an editable
+# install leaves the sources here, so they are compiled here. Run again after editing.
+bytecode:
+	$(BIN)/python -m compileall -q -j 0 arfsec registry
 
 demo: $(STAMP)
 	bash scripts/demo.sh $(DEMO)
@@ -43,9 +51,10 @@ test: lint tools
 # The inner loop: tests over ~2 s are marked slow and skipped, properties run a sixth of their
 # examples (tests/_hypothesis.py), two workers (pytest-xdist). `make test` still runs everything.
 test-fast: $(STAMP) tools
-	HYPOTHESIS_PROFILE=fast $(BIN)/python -m pytest -q -m 'not slow' -n 2
+	HYPOTHESIS_PROFILE=fast $(BIN)/python -m pytest -q -m 'not slow' -n 2 $(PYTEST_ARGS)
 
-bench: $(STAMP)
+bench: $(STAMP) bytecode
+	$(BIN)/python benchmarks/bench_startup.py
 	$(BIN)/python benchmarks/bench_partial_read.py --size-mib 256
 	$(BIN)/python benchmarks/bench_stream_decode.py
 	$(BIN)/python benchmarks/bench_sign_verify.py --size-mib 1024 --repeat 3

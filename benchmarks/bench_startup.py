@@ -58,6 +58,8 @@ def _time(argv: list[str], env: dict[str, str]) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=15)
+    ap.add_argument("--before", type=Path, help="Another `arf` (e.g. main's .venv/bin/arf, on typer) measured "
+                    "in the same rounds, for before/after figures.")
     ap.add_argument("--bytecode", action="store_true", help="Let Python write and use bytecode (no "
                     "PYTHONDONTWRITEBYTECODE).")
     args = ap.parse_args()
@@ -88,6 +90,11 @@ def main() -> None:
         if shutil.which("typer", path=str(BIN)) or (BIN.parent / "lib").exists():
             rows.append(("python -c 'import typer'", [py, "-c", "import typer"]))
         rows += _commands(pkg)
+        if args.before is not None:
+            other = [(f"before: {name}", [str(args.before), *argv[1:]]) for name, argv in _commands(pkg)
+                     if name in ("arf --help", "arf --version", "arf verify --help", "arf keys list",
+                                 "arf policy show-default")]
+            rows += other
         times: dict[str, list[float]] = {name: [] for name, _ in rows}
         for _name, argv in rows:  # warm the page cache once
             _time(argv, env)

@@ -30,6 +30,7 @@ from arfsec.errors import ArfError
 from arfsec.limits import Limits, MiB
 from arfsec.model import parse_document
 from arfsec.stream import LiveParser, decode_stream, decode_track
+from tests._hypothesis import examples
 from tests.codec.gltf_factory import glb, triangle
 from tests.model.factory import document
 from tests.stream.helpers import CONFIG, blend, joint, landmark, texture
@@ -124,7 +125,8 @@ def _stream_seed() -> bytes:
 
 
 # ARF_FUZZ_EXAMPLES=5000 for a longer hunt (1,500 per decoder found nothing after the fixes of issue 10).
-SETTINGS = settings(max_examples=int(os.environ.get("ARF_FUZZ_EXAMPLES", "150")), deadline=None,
+# The fast profile (make test-fast) runs a sixth of the 150, like every property (tests/_hypothesis.py).
+SETTINGS = settings(max_examples=int(os.environ.get("ARF_FUZZ_EXAMPLES", examples(150))), deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 

@@ -22,6 +22,7 @@ from arfsec.client import HttpRangeFile
 from arfsec.container import ZipReader, ZipWriter, canonical_order
 from arfsec.errors import HashMismatch
 from arfsec.security import TrustPolicy, VerifiedPackage, verified
+from tests._hypothesis import examples
 from tests.security.helpers import ALICE, minimal_entries
 from tests.security.hostile import Site, forge_crc, serve
 from tests.security.test_properties import _signed_bytes
@@ -73,7 +74,7 @@ def _read_all_ways(vp: VerifiedPackage, name: str, signed: bytes, replaced: str,
         assert got == want, name
 
 
-@settings(max_examples=25, deadline=None,
+@settings(max_examples=examples(25), deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(extra=st.dictionaries(_names, st.binary(min_size=8, max_size=400), max_size=4),
        how=st.sampled_from(["rewrite", "rename", "server"]), complete=st.booleans(), spool=st.booleans(),
