@@ -81,8 +81,16 @@ _SLOW = {line.strip() for line in (Path(__file__).parent / "slow_tests.txt").rea
          if line.strip() and not line.startswith("#")}
 
 
+# Fixtures of tests/registry/conftest.py that start `arf registry serve` processes: the session
+# server costs 10-25 s of start-up per xdist worker and engine pair (measured under load), so a
+# test that uses one is slow whatever its own duration. In-process registry tests stay fast.
+_SERVER_FIXTURES = frozenset({"server", "publisher", "fresh"})
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark the tests listed in tests/slow_tests.txt slow (by node id, parameters aside)."""
+    """Mark slow the tests listed in tests/slow_tests.txt (by node id, parameters aside) and the
+    tests that start a registry server."""
     for item in items:
-        if item.nodeid.split("[")[0] in _SLOW:
+        uses_server = "tests/registry/" in item.nodeid and _SERVER_FIXTURES & set(getattr(item, "fixturenames", ()))
+        if item.nodeid.split("[")[0] in _SLOW or uses_server:
             item.add_marker(pytest.mark.slow)

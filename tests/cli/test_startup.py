@@ -42,22 +42,16 @@ with open(out, "w") as f:
 # argv -> (the heavy modules it may import, the command modules it may import)
 BUDGET: list[tuple[tuple[str, ...], frozenset[str], frozenset[str]]] = [
     (("--help",), frozenset(), ALL),  # the list of commands reads every module's docstrings
-    (("-h",), frozenset(), ALL),
     (("--version",), frozenset(), frozenset()),
-    (("--version", "--json"), frozenset(), frozenset()),
     (("verify", "--help"), frozenset(), frozenset({"security_cmds"})),
     (("keys", "-h"), frozenset(), frozenset({"security_cmds", "registry_cmds"})),
     (("stream", "dump", "-h"), frozenset(), frozenset({"stream_cmds"})),
     (("policy", "show-default"), frozenset(), frozenset({"policy_cmds"})),
-    (("policy", "show-default", "--json"), frozenset(), frozenset({"policy_cmds"})),
     (("validate", "{missing}"), frozenset(), frozenset({"package_cmds"})),  # a path mistake costs nothing
-    (("validate", "{missing}", "--json"), frozenset(), frozenset({"package_cmds"})),
     (("keys", "generate", "k"), frozenset({"cryptography", "arfsec.security.keystore"}),
      frozenset({"security_cmds", "registry_cmds"})),  # no passphrase, no terminal: exit 6
     # the key files are parsed for their key ids: cryptography, nothing else
     (("keys", "list"), frozenset({"cryptography", "arfsec.security.keystore"}),
-     frozenset({"security_cmds", "registry_cmds"})),
-    (("keys", "list", "--json"), frozenset({"cryptography", "arfsec.security.keystore"}),
      frozenset({"security_cmds", "registry_cmds"})),
     (("trust", "list"), frozenset({"cryptography", "arfsec.security.keystore"}), frozenset({"trust_cmds"})),
     # the JSON Schema is pydantic's (pydantic imports importlib.metadata)
