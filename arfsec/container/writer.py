@@ -15,8 +15,11 @@ signature over container facts stays meaningful. The layout:
 CRC-32 and sizes go in the local header, so each entry is measured before it is written: bytes
 directly; files and streams by one pass that spools the DEFLATE output (or, for STORED
 entries, re-reads the source and checks it did not change), in bounded memory. The output
-needs only `write`, never `seek`. DEFLATE output is identical for one zlib build; STORED entries
-are identical everywhere.
+needs only `write`, never `seek`, except for `add_streamed`: content that exists only as it
+is made (records being decrypted or encrypted) is written once, its CRC-32 computed as it
+passes and patched into the local header afterwards, which needs a seekable output (the
+temporary file of `atomic_write` is one). Its bytes are the ones `add` would write.
+DEFLATE output is identical for one zlib build; STORED entries are identical everywhere.
 
 Example:
 
@@ -29,7 +32,7 @@ import os
 import shutil
 import tempfile
 import zlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import IO, BinaryIO
 
@@ -44,6 +47,7 @@ from arfsec.limits import DEFAULT_LIMITS, Limits
 __all__ = [
     "SECURITY_PREFIX",
     "EntrySource",
+    "Producer",
     "ZipWriter",
     "canonical_order",
     "check_canonical_layout",
@@ -51,6 +55,8 @@ __all__ = [
 ]
 
 EntrySource = bytes | bytearray | memoryview | os.PathLike[str] | BinaryIO
+#: `produce(write)` of `ZipWriter.add_streamed`: calls `write(chunk)` with the entry's bytes, in order.
+Producer = Callable[[Callable[[bytes | bytearray | memoryview], None]], object]
 
 DOCUMENT_NAME = "arf.json"
 SECURITY_PREFIX = "META-INF/arfsec/"  # arfsec's own entries (ARF.md section 4)
@@ -67,6 +73,7 @@ _LEVEL = 6
 # ZIP64 code without writing 4 GiB.
 _ZIP64_LIMIT = fmt.U32_MAX
 _ZIP64_COUNT_LIMIT = fmt.U16_MAX
+_CRC_AT = 14  # offset of the CRC-32 in a local file header (APPNOTE 4.3.7)
 
 
 def canonical_order(names: Iterable[str]) -> list[str]:
@@ -215,6 +222,58 @@ class ZipWriter:
                          info.size, None, _ChunkReader(chunks))  # type: ignore[arg-type]
         rec = self._last
         return EntryInfo(name, offset, rec.csize, rec.size, rec.crc, rec.method, rec.flags, is_dir)
+
+    def add_streamed(self, name: str, size: int, produce: Producer) -> EntryInfo:
+        """Append a STORED entry of exactly `size` bytes that `produce(write)` makes as it goes.
+
+        For bytes that exist only while they are made, such as records being decrypted into
+        a reused buffer: each `write(chunk)` goes straight to the output (the chunk may be
+        reused once `write` returns), the CRC-32 is computed on the way and patched into the
+        local header at the end, so the entry is written once and never spooled. The output
+        must be seekable. Raises as `add`; `UsageError` (and a broken writer) if `produce`
+        writes more or fewer than `size` bytes; whatever `produce` raises breaks the writer.
+        """
+        if self._closed or self._broken:
+            raise ValueError("ZipWriter is closed or broken")
+        if not _seekable(self._out):
+            raise ValueError("add_streamed needs a seekable output (the CRC-32 is patched in afterwards)")
+        is_dir, key, raw_name = self._admit(name)
+        if is_dir:
+            raise UnsafePath("a streamed entry holds data; a name ending in '/' is a directory", entry=name)
+        cd_size = self._cd_size + fmt.CENTRAL.size + len(raw_name) + 28
+        if cd_size > self._limits.max_central_directory:
+            raise LimitExceeded("max_central_directory", cd_size, self._limits.max_central_directory)
+        self._check_size(name, size)
+        offset = self._offset
+        out = self._out
+        header = self._local_header(raw_name, fmt.STORED, 0, size, size)
+        state = [0, 0]  # CRC-32, bytes written
+
+        def write(chunk: bytes | bytearray | memoryview) -> None:
+            n = len(chunk)
+            if state[1] + n > size:
+                raise UsageError(f"entry {name!r} is longer than the {size} bytes it declared")
+            state[0] = crc32(chunk, state[0])
+            state[1] += n
+            out.write(chunk)
+
+        try:
+            start = out.tell()
+            out.write(header)
+            produce(write)
+            if state[1] != size:
+                raise UsageError(f"entry {name!r} holds {state[1]} bytes, not the {size} it declared")
+            end = out.tell()
+            out.seek(start + _CRC_AT)
+            out.write(state[0].to_bytes(4, "little"))
+            out.seek(end)
+        except BaseException:
+            self._broken = True
+            raise
+        self._offset += len(header) + size
+        self._total += size
+        self._register(_Central(raw_name, fmt.FLAG_UTF8, fmt.STORED, state[0], size, size, offset, False), key, name)
+        return EntryInfo(name, offset, size, size, state[0], fmt.STORED, fmt.FLAG_UTF8, False)
 
     @classmethod
     def continuing(cls, fileobj: BinaryIO, reader: ZipReader, keep: int, *,
@@ -379,32 +438,11 @@ class ZipWriter:
         """Write header and data; after the first byte any failure breaks the writer."""
         offset = self._offset
         flags = fmt.FLAG_UTF8
-        local_zip64 = size >= _ZIP64_LIMIT or csize >= _ZIP64_LIMIT
-        entry_zip64 = local_zip64 or offset >= _ZIP64_LIMIT
-        version = _VERSION_ZIP64 if entry_zip64 else _VERSION
-        extra = b""
-        lsize, lcsize = size, csize
-        if local_zip64:
-            extra = (fmt.EXTRA_ZIP64).to_bytes(2, "little") + (16).to_bytes(2, "little")
-            extra += size.to_bytes(8, "little") + csize.to_bytes(8, "little")
-            lsize = lcsize = fmt.U32_MAX
-        header = fmt.LOCAL.pack(
-            fmt.SIG_LOCAL,
-            version,
-            flags,
-            method,
-            _DOS_TIME,
-            _DOS_DATE,
-            crc,
-            lcsize,
-            lsize,
-            len(raw_name),
-            len(extra),
-        )
+        header = self._local_header(raw_name, method, crc, csize, size)
         written = 0
         try:
-            self._out.write(header + raw_name + extra)
-            written = len(header) + len(raw_name) + len(extra)
+            self._out.write(header)
+            written = len(header)
             if payload is not None:
                 self._out.write(payload)
                 written += len(payload)
@@ -426,6 +464,10 @@ class ZipWriter:
         self._offset += written
         self._total += size
         self._register(_Central(raw_name, flags, method, crc, csize, size, offset, is_dir), key, name)
+
+    def _local_header(self, raw_name: bytes, method: int, crc: int, csize: int, size: int) -> bytes:
+        """The local header, name and ZIP64 extra of the next entry (at `self._offset`)."""
+        return _canonical_local_header(raw_name, method, crc, csize, size, self._offset)
 
     def _register(self, rec: _Central, key: tuple[int, bytes], name: str) -> None:
         self._last_key = key

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
@@ -363,3 +364,82 @@ def test_write_package_compress_overrides(tmp_path):
     target = tmp_path / "p.arf"
     write_package(target, {"arf.json": b"{}", "a.bin": b"a" * 100}, compress={"a.bin": True})
     assert ZipReader(target).info("a.bin").method == 8
+
+
+# ---------------------------------------------------------------- add_streamed: written once, CRC patched
+
+
+def _streamed(entries: dict[str, bytes], chunk: int = 777, **kwargs) -> bytes:
+    buf = io.BytesIO()
+    w = ZipWriter(buf, **kwargs)
+    for name in canonical_order(entries):
+        data = entries[name]
+        if name.endswith(".json"):
+            w.add(name, data)
+            continue
+
+        def produce(write, data=data):
+            scratch = bytearray(chunk)  # one reused buffer, as the decrypt path hands it over
+            for at in range(0, len(data), chunk):
+                part = data[at : at + chunk]
+                scratch[: len(part)] = part
+                write(memoryview(scratch)[: len(part)])
+
+        w.add_streamed(name, len(data), produce)
+    w.close()
+    return buf.getvalue()
+
+
+def test_streamed_entries_are_the_bytes_add_writes():
+    binaries = {n: d for n, d in ENTRIES.items()} | {"data/empty.bin": b""}
+    assert _streamed(binaries) == _write(binaries)
+    with ZipReader(io.BytesIO(_streamed(binaries))) as r:
+        r.verify_layout()
+        for name, data in binaries.items():
+            assert r.read(name) == data  # CRC-32 checked by the reader
+
+
+def test_streamed_entries_with_zip64_headers(monkeypatch):
+    monkeypatch.setattr(writer_module, "_ZIP64_LIMIT", 1000)
+    entries = {"arf.json": b"{}", "a.bin": os.urandom(3000), "b.bin": os.urandom(500)}
+    assert _streamed(entries) == _write(entries)
+
+
+@pytest.mark.parametrize("made", [99, 101])
+def test_streamed_entry_of_the_wrong_length_breaks_the_writer(made):
+    w = ZipWriter(io.BytesIO())
+    with pytest.raises(UsageError, match="declared"):
+        w.add_streamed("a.bin", 100, lambda write: write(b"x" * made))
+    with pytest.raises(ValueError, match="broken"):
+        w.add("b.bin", b"")
+
+
+def test_streamed_entry_failure_breaks_the_writer():
+    w = ZipWriter(io.BytesIO())
+
+    def produce(write):
+        write(b"half")
+        raise OSError("no space left")
+
+    with pytest.raises(OSError, match="no space"):
+        w.add_streamed("a.bin", 8, produce)
+    with pytest.raises(ValueError, match="broken"):
+        w.close()
+
+
+def test_streamed_entry_needs_a_seekable_output_and_a_file_name():
+    class WriteOnly(io.RawIOBase):
+        def writable(self):
+            return True
+
+        def write(self, b):
+            return len(b)
+
+    with pytest.raises(ValueError, match="seekable"):
+        ZipWriter(WriteOnly()).add_streamed("a.bin", 1, lambda write: write(b"x"))
+    w = ZipWriter(io.BytesIO())
+    with pytest.raises(UnsafePath):
+        w.add_streamed("dir/", 0, lambda write: None)
+    with pytest.raises(LimitExceeded):
+        ZipWriter(io.BytesIO(), limits=dataclasses.replace(DEFAULT_LIMITS, max_entry_size=10)
+                  ).add_streamed("a.bin", 11, lambda write: write(b"x" * 11))
