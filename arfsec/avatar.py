@@ -21,7 +21,9 @@ the only way to load: `Avatar.load(VerifiedPackage.open(src, policy=policy), lod
 Protected items (ARF.md section 5) are decrypted on the fly when `keys` holds their kid
 (a `arfsec.security.contentkeys.KeyRing`, from a grant file or the wrapped keys); without it
 the load stops with `NotLicensed`, naming the item and the kid. The loader only calls
-`keys.open_item(package, item)`, so the crypto layer is imported only for protected items.
+`keys.open_item(package, item)` (`arfsec.security.itemkeys.ItemKeys`), so the crypto layer
+is imported only for protected items; each is decrypted straight into one buffer that the
+decoded arrays then view (no copy).
 
 ```python
 ring = KeyRing.from_document(Package.open("paid.arf").document, my_x25519_key)
@@ -32,7 +34,7 @@ avatar = Avatar.load("paid.arf", lod="high_quality", keys=ring)
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -45,21 +47,12 @@ from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DataItem, DataType, DocumentIndex, LodSelection, Mapping, Mesh, Metadata, Node
 from arfsec.model import Skeleton as SkeletonModel
 from arfsec.package import Package, Source
+from arfsec.security.itemkeys import ItemKeys  # the protocol only: no crypto imported
 
 __all__ = ["Avatar", "BlendshapeData", "ItemKeys", "LandmarkData", "MeshData", "SkeletonData", "TextureData"]
 
 F32 = npt.NDArray[np.float32]
 MatrixOrder = Literal["row", "column"]
-
-
-class ItemKeys(Protocol):
-    """What the loader needs from a key ring: the plaintext of one protected item.
-
-    `arfsec.security.contentkeys.KeyRing` implements it; raising `NotLicensed` when no key
-    for the item's kid is held, and `DecryptionError` when a record does not authenticate.
-    """
-
-    def open_item(self, pkg: Package, item: DataItem) -> bytes: ...
 
 
 @dataclass
@@ -238,7 +231,7 @@ class _Loader:
     def warn(self, path: str, message: str) -> None:
         self.warnings.append(Problem(path, message, "warning", "load"))
 
-    def bytes_of(self, item: DataItem) -> bytes:
+    def bytes_of(self, item: DataItem) -> bytes | bytearray:
         if item.uri not in self.read:
             self.read.append(item.uri)
         if item.uri in self.pkg.reader:
@@ -572,7 +565,10 @@ class _Loader:
         for t in ts.targets:
             item = self.ix.data.get(t.texture)
             assert item is not None
-            images.append((item.type, self.bytes_of(item)))
+            data = self.bytes_of(item)
+            images.append((item.type, bytes(data)))  # encoded images stay immutable bytes
+            if isinstance(data, bytearray):  # a decrypted item: the copy above is the one kept
+                data[:] = bytes(len(data))
         return TextureData(tid, ts.name, [t.name for t in ts.targets], images, ts.material, ts.materialPath)
 
     def _check_units(self, meshes: list[MeshData]) -> None:

@@ -44,10 +44,10 @@ _EXPORTS: dict[str, str] = {
     "public_from_did_key": "arfsec.security.keyuri",
     "Manifest": "arfsec.security.manifest",
     "ProtectResult": "arfsec.security.package_protect",
-    "open_protected_item": "arfsec.security.package_protect",
+    "open_protected_item": "arfsec.security.protected_read",
     "protect_package": "arfsec.security.package_protect",
-    "select_items": "arfsec.security.package_protect",
-    "unprotect_package": "arfsec.security.package_protect",
+    "select_items": "arfsec.security.protect_select",
+    "unprotect_package": "arfsec.security.package_unprotect",
     "SCHEME": "arfsec.security.protect",
     "SignResult": "arfsec.security.sign",
     "sign_package": "arfsec.security.sign",
@@ -124,15 +124,12 @@ if TYPE_CHECKING:
     from arfsec.security.keystore import Keystore, arfsec_home
     from arfsec.security.keyuri import KeyResolver, ResolvedKey, did_key_from_public, public_from_did_key
     from arfsec.security.manifest import Manifest
-    from arfsec.security.package_protect import (
-        ProtectResult,
-        open_protected_item,
-        protect_package,
-        select_items,
-        unprotect_package,
-    )
+    from arfsec.security.package_protect import ProtectResult, protect_package
+    from arfsec.security.package_unprotect import unprotect_package
     from arfsec.security.partial import PartialResult, extract_partial
     from arfsec.security.protect import SCHEME
+    from arfsec.security.protect_select import select_items
+    from arfsec.security.protected_read import open_protected_item
     from arfsec.security.sign import SignResult, sign_package
     from arfsec.security.trust import TrustPolicy
     from arfsec.security.truststore import TrustStore

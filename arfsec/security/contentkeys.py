@@ -278,11 +278,16 @@ class KeyRing:
                               kid=kid, item=item, uri=uri)
         return key
 
-    def open_item(self, pkg: Package, item: DataItem) -> bytes:
-        """The decrypted bytes of a protected item (the hook `Avatar.load(keys=...)` calls)."""
-        from arfsec.security.package_protect import open_protected_item
+    def open_item(self, pkg: Package, item: DataItem) -> bytearray:
+        """The decrypted bytes of a protected item, in a new buffer the caller owns (the
+        `itemkeys.ItemKeys` hook `Avatar.load(keys=...)` calls)."""
+        # Deferred: the decrypt path needs the document model, which key handling does not.
+        # `protected_read` never imports this module (itemkeys is the seam), so no cycle.
+        from arfsec.security.protected_read import open_protected_item
 
-        return open_protected_item(pkg, item, self)
+        buf = open_protected_item(pkg, item, self)
+        assert isinstance(buf, bytearray)  # no `out` given: a new buffer
+        return buf
 
     def kids(self) -> list[str]:
         return sorted(k.kid for k in self._keys)

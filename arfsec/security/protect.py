@@ -53,10 +53,12 @@ __all__ = [
     "decrypt_bytes",
     "decrypt_range",
     "decrypt_stream",
+    "decrypt_to",
     "encrypt_bytes",
     "encrypt_stream",
     "parse_header",
     "protected_size",
+    "wipe",
 ]
 
 SCHEME = "arfsec-aes256gcm-stream-v1"
@@ -215,11 +217,77 @@ def encrypt_bytes(data: bytes, key: bytes, *, avatar_id: str, uri: str, kid: byt
 
 
 # --- decryption --------------------------------------------------------------------------------
+#
+# One record loop (`_Records.decrypt`) serves every consumer: `decrypt_stream` (the whole item
+# into a caller-owned buffer: `ProtectedItemReader.read_all`, `open_protected_item`, `KeyRing`,
+# `Avatar.load`), `decrypt_to` (batches into one reused buffer handed to a writer: `unprotect`,
+# streaming into the new container entry) and `decrypt_range` (random access).
 
 
 def _fail(i: int) -> DecryptionError:
     return DecryptionError(f"segment {i} fails authentication (wrong key, wrong item or avatar, reordered, "
                            "swapped or tampered)", segment=i)
+
+
+def wipe(buf: bytearray | memoryview) -> None:
+    """Overwrite a plaintext buffer in place, a chunk at a time (no buffer of its size is made).
+
+    Best effort: copies made elsewhere (by callers, or inside OpenSSL) are out of reach.
+    """
+    view = memoryview(buf).cast("B")
+    zeros = bytes(min(len(view), _WIPE_CHUNK))
+    for at in range(0, len(view), _WIPE_CHUNK):
+        n = min(_WIPE_CHUNK, len(view) - at)
+        view[at : at + n] = zeros if n == len(zeros) else zeros[:n]
+
+
+_WIPE_CHUNK = 1 << 20
+
+
+class _Records:
+    """The parsed header and AEAD context of one item: decrypts runs of records with one read."""
+
+    __slots__ = ("aad0", "aead", "h", "read_at")
+
+    def __init__(self, read_at: ReadAt, total_size: int, key: bytes, avatar_id: str, uri: str, kid: bytes) -> None:
+        _check_context(key, avatar_id, uri, kid)
+        self.read_at = read_at
+        self.h = parse_header(read_at(0, HEADER_SIZE), total_size)
+        self.aead = AESGCM(key)
+        self.aad0 = _aad_prefix(self.h.raw, avatar_id, uri, kid)
+
+    def plain_span(self, first: int, last: int) -> int:
+        """Plaintext bytes of records [first, last)."""
+        h = self.h
+        return min(h.length, last * h.seg_size) - first * h.seg_size
+
+    def per_read(self, batch: int) -> int:
+        return max(1, batch // (self.h.seg_size + TAG_SIZE))
+
+    def decrypt(self, first: int, last: int, dest: memoryview) -> None:
+        """Records [first, last) into `dest` (exactly their plaintext), fetched in one read.
+
+        Per record: one `decrypt_into` straight into `dest` and two short byte joins, which
+        keeps the loop near raw AES-GCM speed. Raises `DecryptionError` naming the record.
+        """
+        h, aead, aad0 = self.h, self.aead, self.aad0
+        n, seg, prefix = h.records, h.seg_size, h.prefix
+        off = HEADER_SIZE + first * (seg + TAG_SIZE)
+        want = self.plain_span(first, last) + (last - first) * TAG_SIZE
+        blob = memoryview(self.read_at(off, want))
+        if len(blob) != want:
+            raise ProtectedItemMalformed(f"records {first}..{last - 1} at byte offset {off} are short "
+                                         f"({len(blob)} of {want} bytes)")
+        pos = at = 0
+        for i in range(first, last):
+            plain = min(seg, h.length - i * seg)
+            try:
+                aead.decrypt_into(prefix + _INDEX.pack(i), blob[pos : pos + plain + TAG_SIZE],
+                                  aad0 + _INDEX_FINAL.pack(i, i == n - 1), dest[at : at + plain])
+            except InvalidTag:
+                raise _fail(i) from None
+            pos += plain + TAG_SIZE
+            at += plain
 
 
 def decrypt_stream(
@@ -233,46 +301,62 @@ def decrypt_stream(
     out: bytearray | memoryview | None = None,
     batch: int = 1 << 20,
 ) -> memoryview:
-    """Decrypt the whole item into `out` (reused across calls when given) in record-sized reads.
+    """Decrypt the whole item into `out` (caller-owned, reused across calls when given).
 
-    Nothing is returned unless every record authenticates; on failure `out` is zeroed.
+    Nothing is returned unless every record authenticates; on failure `out` is wiped.
     Records are fetched `batch` bytes at a time (whole records, at least one), so a file
-    behind `read_at` sees few large reads; the per-record work is one `decrypt_into` into
-    `out` plus two short byte joins, which keeps the loop near raw AES-GCM speed.
+    behind `read_at` sees few large reads, and each is decrypted straight into its place in
+    `out`: no other buffer of the item's size is made.
     """
-    _check_context(key, avatar_id, uri, kid)
-    h = parse_header(read_at(0, HEADER_SIZE), total_size)
+    rec = _Records(read_at, total_size, key, avatar_id, uri, kid)
+    h = rec.h
     buf = memoryview(bytearray(h.length) if out is None else out).cast("B")
     if len(buf) < h.length:
         raise ValueError(f"output buffer holds {len(buf)} bytes; the item needs {h.length}")
-    aead = AESGCM(key)
-    n, seg, prefix = h.records, h.seg_size, h.prefix
-    aad0 = _aad_prefix(h.raw, avatar_id, uri, kid)
-    stride = seg + TAG_SIZE
-    per_read = max(1, batch // stride)
+    n, seg, per_read = h.records, h.seg_size, rec.per_read(batch)
     try:
         for first in range(0, n, per_read):
-            last = min(n, first + per_read)  # exclusive
-            off = HEADER_SIZE + first * stride
-            want = h.length - first * seg + (last - first) * TAG_SIZE if last == n else (last - first) * stride
-            blob = memoryview(read_at(off, want))
-            if len(blob) != want:
-                raise ProtectedItemMalformed(f"records {first}..{last - 1} at byte offset {off} are short "
-                                             f"({len(blob)} of {want} bytes)")
-            pos = 0
-            for i in range(first, last):
-                start = i * seg
-                plain = min(seg, h.length - start)
-                try:
-                    aead.decrypt_into(prefix + _INDEX.pack(i), blob[pos : pos + plain + TAG_SIZE],
-                                      aad0 + _INDEX_FINAL.pack(i, i == n - 1), buf[start : start + plain])
-                except InvalidTag:
-                    raise _fail(i) from None
-                pos += plain + TAG_SIZE
+            last = min(n, first + per_read)
+            rec.decrypt(first, last, buf[first * seg : first * seg + rec.plain_span(first, last)])
     except BaseException:
-        buf[: h.length] = bytes(h.length)  # never leave partial plaintext behind
+        wipe(buf[: h.length])  # never leave partial plaintext behind
         raise
     return buf[: h.length]
+
+
+def decrypt_to(
+    read_at: ReadAt,
+    total_size: int,
+    key: bytes,
+    write: Callable[[memoryview], object],
+    *,
+    avatar_id: str,
+    uri: str,
+    kid: bytes,
+    batch: int = 1 << 20,
+) -> int:
+    """Decrypt the whole item a batch of records at a time into one reused buffer, handing each
+    batch to `write` (it must use or copy the bytes before it returns); returns the length.
+
+    Memory is one batch however large the item. Every byte handed over has authenticated, but
+    a later record can still fail (`DecryptionError`): the writer must then discard what it
+    got, as an atomic write does. The buffer is wiped in place at the end, success or not.
+    """
+    rec = _Records(read_at, total_size, key, avatar_id, uri, kid)
+    h = rec.h
+    n, seg, per_read = h.records, h.seg_size, rec.per_read(batch)
+    scratch = bytearray(min(h.length, per_read * seg))
+    view = memoryview(scratch)
+    try:
+        for first in range(0, n, per_read):
+            last = min(n, first + per_read)
+            dest = view[: rec.plain_span(first, last)]
+            rec.decrypt(first, last, dest)
+            write(dest)
+    finally:
+        wipe(view)
+        view.release()
+    return h.length
 
 
 def decrypt_bytes(data: bytes, key: bytes, *, avatar_id: str, uri: str, kid: bytes) -> bytes:
@@ -299,38 +383,19 @@ def decrypt_range(
     offsets, although the rest of the item is never read. One read of the header, one of the
     covering records.
     """
-    _check_context(key, avatar_id, uri, kid)
-    h = parse_header(read_at(0, HEADER_SIZE), total_size)
+    rec = _Records(read_at, total_size, key, avatar_id, uri, kid)
+    h = rec.h
     if not 0 <= start <= end <= h.length:
         raise ValueError(f"range [{start}, {end}) is outside the item's {h.length} bytes")
     if start == end:
         return b""
-    first, last = start // h.seg_size, (end - 1) // h.seg_size
-    aead = AESGCM(key)
-    n = h.records
-    aad0 = _aad_prefix(h.raw, avatar_id, uri, kid)
-    # One read for the covering records: they are contiguous in the item.
-    off0, _ = h.record_span(first)
-    off1, size1 = h.record_span(last)
-    want = off1 + size1 - off0
-    blob = memoryview(read_at(off0, want))
-    if len(blob) != want:
-        raise ProtectedItemMalformed(f"records {first}..{last} at byte offset {off0} are short "
-                                     f"({len(blob)} of {want} bytes)")
+    first, last = start // h.seg_size, (end - 1) // h.seg_size + 1
     base = first * h.seg_size
-    plain = bytearray(min(h.length, (last + 1) * h.seg_size) - base)
+    plain = bytearray(rec.plain_span(first, last))
     out = memoryview(plain)
     try:
-        for i in range(first, last + 1):
-            off, size = h.record_span(i)
-            rec = blob[off - off0 : off - off0 + size]
-            at = i * h.seg_size - base
-            try:
-                aead.decrypt_into(h.prefix + _INDEX.pack(i), rec, aad0 + _INDEX_FINAL.pack(i, i == n - 1),
-                                  out[at : at + size - TAG_SIZE])
-            except InvalidTag:
-                raise _fail(i) from None
+        rec.decrypt(first, last, out)
         return bytes(out[start - base : end - base])
     finally:
+        wipe(out)  # the covering plaintext beyond [start, end) is not handed out
         out.release()
-        plain[:] = bytes(len(plain))  # the covering plaintext beyond [start, end) is not handed out

@@ -25,7 +25,7 @@ from arfsec.errors import (
 )
 from arfsec.package import Package
 from arfsec.sample.build import SampleOptions, generate_sample
-from arfsec.security import TrustPolicy, check_package, sign_package, verify_package
+from arfsec.security import TrustPolicy, check_package, protected_entries, sign_package, verify_package
 from arfsec.security import package_protect as pp
 from arfsec.security import protect as scheme
 from arfsec.security.contentkeys import KeyRing, NotLicensed
@@ -272,8 +272,8 @@ def test_b12_flipped_ciphertext_fails_the_manifest_hash_before_any_decryption(
 
     rewrite(work, flip)
     attempts: list[str] = []
-    for name in ("decrypt_stream", "decrypt_range"):
-        monkeypatch.setattr(pp, name, _spy(attempts, name, getattr(pp, name)))
+    # Every decrypt path (whole item, batches to a writer, random access) runs this one loop.
+    monkeypatch.setattr(scheme._Records, "decrypt", _spy(attempts, "decrypt", scheme._Records.decrypt))
     result = check_package(work, policy=policy)
     assert not result.valid and isinstance(result.error, HashMismatch)
     assert result.error.entry == "meshes/body.glb" and "meshes/body.glb" in result.error.message
@@ -454,7 +454,7 @@ def test_failure_mid_write_leaves_the_original_and_no_temporary_file(
             raise OSError("disk full")
         return real(*args, **kwargs)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(pp, "encrypt_stream", failing)
+    monkeypatch.setattr(protected_entries, "encrypt_stream", failing)
     before = snapshot(tmp_path)
     for out in (tmp_path / "new.arf", None):  # to a new file, and in place
         calls["n"] = 0

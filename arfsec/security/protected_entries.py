@@ -1,0 +1,66 @@
+"""Writing protected and decrypted entries into the new container, each written once.
+
+The `EntryWriter`s that `protect_package` and `unprotect_package` hand to the rewrite
+primitive (`container/rewrite.py`). Both stream through `ZipWriter.add_streamed`: the
+entry's size is known from the header arithmetic before the first record is made
+(`protected_size`, or the plaintext length in the header), its CRC-32 is computed as the
+bytes pass and patched into the local header afterwards. So memory is one batch of records,
+nothing goes through a temporary file first, and the output of the atomic write is the only
+copy. Encrypting reads the source through `ZipReader.open` (its CRC-32 checked as it
+streams); decrypting authenticates every record before its bytes are written, and a record
+that fails aborts the atomic write, so no partly decrypted package is ever produced.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from pathlib import Path
+
+from arfsec.container import ZipReader, ZipWriter
+from arfsec.container.rewrite import EntryWriter
+from arfsec.errors import UsageError
+from arfsec.security.itemkeys import ItemKey
+from arfsec.security.protect import encrypt_stream, protected_size
+from arfsec.security.protected_read import ProtectedItemReader
+
+__all__ = ["check_output", "decrypting_entry", "encrypting_entry"]
+
+
+def check_output(dst: Path) -> None:
+    """The output's directory exists and the output is not a directory (before any work)."""
+    if not dst.absolute().parent.is_dir():
+        raise UsageError(f"cannot write {dst}: directory {dst.absolute().parent} does not exist")
+    if dst.is_dir():
+        raise UsageError(f"cannot write {dst}: it is a directory")
+
+
+class _Sink:
+    """`encrypt_stream` writes to a file-like object; this one forwards to `add_streamed`'s `write`."""
+
+    __slots__ = ("write",)
+
+    def __init__(self, write: Callable[[bytes], object]) -> None:
+        self.write = write
+
+
+def _encrypt(writer: ZipWriter, name: str, *, reader: ZipReader, key: ItemKey, avatar_id: str, seg_size: int) -> None:
+    size = reader.info(name).size
+    with reader.open(name) as plain:
+        writer.add_streamed(name, protected_size(size, seg_size), lambda write: encrypt_stream(
+            plain, size, _Sink(write), key.secret(), avatar_id=avatar_id, uri=name,  # type: ignore[arg-type]
+            kid=key.kid_bytes, seg_size=seg_size))
+
+
+def encrypting_entry(reader: ZipReader, key: ItemKey, avatar_id: str, seg_size: int) -> EntryWriter:
+    """The entry writer that stores `reader`'s entry encrypted under `key` (STORED: random access)."""
+    return functools.partial(_encrypt, reader=reader, key=key, avatar_id=avatar_id, seg_size=seg_size)
+
+
+def _decrypt(writer: ZipWriter, name: str, *, item: ProtectedItemReader) -> None:
+    writer.add_streamed(name, item.length, item.write_to)
+
+
+def decrypting_entry(item: ProtectedItemReader) -> EntryWriter:
+    """The entry writer that stores `item`'s plaintext, decrypted batch by batch into one buffer."""
+    return functools.partial(_decrypt, item=item)
