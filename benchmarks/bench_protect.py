@@ -14,21 +14,40 @@ it with `protect_package` (one recipient, the test X25519 key), then measures in
 Every timing is the median of `--runs` runs after one warm-up; the output buffer is touched
 before timing, so first-touch page faults (PERF.md section 1) do not count against anyone.
 
-    .venv/bin/python benchmarks/bench_protect.py                 # 1 GiB item
-    .venv/bin/python benchmarks/bench_protect.py --size-mib 64
+Then, the decrypt path of every consumer (issue 15 item 2) at each of `--path-sizes` (default
+64, 256 and 1024 MiB), against baselines measured in the same run:
+
+  (d) baseline "raw records to file": the protected records read from the package file into one
+      reused buffer, each `decrypt_into` one reused plaintext buffer, written to a file, fsynced:
+      the least any unprotect can do. Against it: `arf unprotect --grant` as a whole process
+      (start-up, the grant's KDF, the rewrite of the package, fsyncs); target <= 1.3x at 1 GiB;
+  (e) baseline `ProtectedItemReader.read_all` into a reused buffer. Against it:
+      `open_protected_item(..., out=buffer)` (the whole call: configuration, key, header, every
+      record); target <= 1.2x; and, for reference, `open_protected_item` into a new bytearray
+      beside the cost of `bytearray(n)` alone (fresh memory: page faults, PERF.md section 1);
+  (f) growth: seconds per MiB at each size, and the slope of a line through the sizes for
+      unprotect and its baseline (linear: the same per-MiB cost at every size).
+
+    .venv/bin/python benchmarks/bench_protect.py                 # 1 GiB item, then 64/256/1024 MiB paths
+    .venv/bin/python benchmarks/bench_protect.py --size-mib 64 --path-sizes 16,32,64
+    .venv/bin/python benchmarks/bench_protect.py --part paths --runs 3
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
+import contextlib
 import json
 import os
+import shutil
 import statistics
 import struct
+import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO, cast
 
@@ -38,16 +57,19 @@ from cryptography.hazmat.primitives.ciphers.aead import AESGCM
 from rich.console import Console
 from rich.table import Table
 
-from arfsec.container import ZipWriter
+from arfsec.container import ZipReader, ZipWriter
 from arfsec.limits import MiB
 from arfsec.package import Package
-from arfsec.security.contentkeys import KeyRing
+from arfsec.security.contentkeys import ContentKey, KeyRing, write_grant
 from arfsec.security.keys import PrivateKey
-from arfsec.security.package_protect import ProtectedItemReader, protect_package
+from arfsec.security.package_protect import ProtectedItemReader, protect_package, unprotect_package
 from arfsec.security.protect import HEADER_SIZE, TAG_SIZE, decrypt_stream
+from arfsec.security.protected_read import open_protected_item
 
 ROOT = Path(__file__).resolve().parent.parent
 URI = "data/blob.bin"
+AVATAR_ID = "8f9d3f4e-2b1a-4c3d-9e8f-7a6b5c4d3e2f"
+ARF = ROOT / ".venv" / "bin" / "arf"
 
 
 def document() -> bytes:
@@ -78,8 +100,18 @@ def main() -> None:
     parser.add_argument("--size-mib", type=int, default=1024, help="size of the protected item (MiB)")
     parser.add_argument("--segment", type=int, default=65536, help="plaintext bytes per record")
     parser.add_argument("--runs", type=int, default=5, help="timed runs per case (median)")
+    parser.add_argument("--part", choices=("all", "detail", "paths"), default="all",
+                        help="detail: (a)-(c) at --size-mib; paths: (d)-(f) at --path-sizes")
+    parser.add_argument("--path-sizes", default="64,256,1024", help="item sizes (MiB) for the decrypt paths")
     args = parser.parse_args()
-    console = Console(width=150)
+    console = Console(width=180)
+    if args.part in ("all", "detail"):
+        detail(args, console)
+    if args.part in ("all", "paths"):
+        paths(args, console, [int(x) for x in args.path_sizes.split(",")])
+
+
+def detail(args: argparse.Namespace, console: Console) -> None:
     size = args.size_mib * MiB
     recipient = PrivateKey.from_pem((ROOT / "keys_test" / "verifier-x25519.key.pem").read_bytes())
     t_total = time.perf_counter()
@@ -190,6 +222,189 @@ def main() -> None:
                   f"({raw_s / mem_s:.2f}); total run {time.perf_counter() - t_total:.0f} s")
     if ra_records != covering:
         sys.exit("random access decrypted more than the covering records")
+
+
+# --- (d)-(f): the decrypt path of every consumer, at several sizes -----------------------------------
+
+
+def build(tmp: Path, size: int, seg: int, recipient: PrivateKey) -> tuple[Path, bytes]:
+    """A protected package around one `size`-byte item; returns it and the item's plaintext."""
+    clear, paid = tmp / f"clear-{size}.arf", tmp / f"paid-{size}.arf"
+    plain = np.random.default_rng(size).bytes(size)
+    with open(clear, "wb") as f, ZipWriter(f) as w:
+        w.add("arf.json", document())
+        w.add(URI, plain)
+    protect_package(clear, paid, "0", recipients=[recipient.public_key], seg_size=seg)
+    clear.unlink()
+    return paid, plain
+
+
+def raw_records_to_file(paid: Path, key: ContentKey, dst: Path, batch: int = 1 << 20) -> None:
+    """The baseline: read the records into one buffer, decrypt each into one buffer, write, fsync."""
+    with ZipReader(paid) as r:
+        start = r.data_offset(URI)
+        protected = r.info(URI).size
+    aead = AESGCM(key.secret())
+    with open(paid, "rb", buffering=0) as src, open(dst, "wb", buffering=0) as out:
+        src.seek(start)
+        header = src.read(HEADER_SIZE)
+        seg, prefix, length = struct.unpack(">I8sQ", header[8:])
+        n = max(1, -(-length // seg))
+        assert protected == HEADER_SIZE + length + n * TAG_SIZE
+        aad0 = header + b"arfsec-seg-v1\x00" + AVATAR_ID.encode() + b"\x00" + URI.encode() + b"\x00" + key.kid_bytes
+        per = max(1, batch // (seg + TAG_SIZE))
+        inbuf, outbuf = bytearray(per * (seg + TAG_SIZE)), bytearray(per * seg)
+        iv, ov = memoryview(inbuf), memoryview(outbuf)
+        for first in range(0, n, per):
+            last = min(n, first + per)
+            plen = min(length, last * seg) - first * seg
+            want = plen + (last - first) * TAG_SIZE
+            if src.readinto(iv[:want]) != want:
+                raise SystemExit("short read")
+            pos = at = 0
+            for i in range(first, last):
+                p = min(seg, length - i * seg)
+                aead.decrypt_into(prefix + struct.pack(">I", i), iv[pos : pos + p + TAG_SIZE],
+                                  aad0 + struct.pack(">IB", i, i == n - 1), ov[at : at + p])
+                pos += p + TAG_SIZE
+                at += p
+            out.write(ov[:plen])
+        os.fsync(out.fileno())
+
+
+@contextlib.contextmanager
+def bytecode() -> Iterator[None]:
+    """arfsec's bytecode compiled, as an install-time `compileall` leaves it (issue 15 item 1): with
+    PYTHONDONTWRITEBYTECODE=1 and no `__pycache__`, every run compiles arfsec again. Only the
+    `__pycache__` directories this creates are removed afterwards."""
+    package = ROOT / "arfsec"
+    before = {p for p in package.rglob("__pycache__")}
+    compileall.compile_dir(package, quiet=1)
+    try:
+        yield
+    finally:
+        for d in set(package.rglob("__pycache__")) - before:
+            shutil.rmtree(d, ignore_errors=True)
+
+
+def whole_process(argv: list[str], runs: int, env: dict[str, str]) -> float:
+    def once() -> None:
+        subprocess.run(argv, check=True, env=env, stdout=subprocess.DEVNULL)
+
+    return median_time(once, runs)
+
+
+def slope(sizes_mib: list[int], seconds: list[float]) -> tuple[float, float]:
+    """Least-squares line through (MiB, s): (intercept s, s per MiB)."""
+    mx, my = statistics.fmean(sizes_mib), statistics.fmean(seconds)
+    b = sum((x - mx) * (y - my) for x, y in zip(sizes_mib, seconds, strict=True)) / sum(
+        (x - mx) ** 2 for x in sizes_mib)
+    return my - b * mx, b
+
+
+def measure(tmp: Path, mib: int, seg: int, recipient: PrivateKey, runs: int, env: dict[str, str],
+            passfile: Path) -> dict[str, float]:
+    """(d) and (e) at one size."""
+    size = mib * MiB
+    paid, plain = build(tmp, size, seg, recipient)
+    with Package.open(paid) as pkg:
+        ring = KeyRing.from_document(pkg.document, recipient)
+    (key,) = list(ring)
+    grant = tmp / f"g-{mib}.grant"
+    write_grant(grant, ring, passphrase=b"bench passphrase", avatar_id=AVATAR_ID, scrypt_n=2**10)
+    row: dict[str, float] = {"mib": mib}
+    row["raw_file"] = median_time(lambda: raw_records_to_file(paid, key, tmp / "raw.bin"), runs)
+    (tmp / "raw.bin").unlink()
+    argv = [str(ARF), "unprotect", str(paid), "--grant", str(grant), "-o", str(tmp / "clear.arf"),
+            "--passphrase-file", str(passfile), "--json"]
+    row["cli"] = whole_process(argv, runs, env)
+    with ZipReader(tmp / "clear.arf") as r:
+        if r.read(URI) != plain:
+            raise SystemExit("arf unprotect wrote the wrong bytes")
+    with bytecode():
+        row["cli_pyc"] = whole_process(argv, runs, env)
+    row["in_process"] = median_time(lambda: unprotect_package(paid, tmp / "clear.arf", ring), runs)
+    (tmp / "clear.arf").unlink()
+    out = bytearray(size)
+    np.frombuffer(out, np.uint8)[::4096] = 1  # touched once: no first-touch faults in timings
+    with Package.open(paid) as pkg:
+        reader = ProtectedItemReader.open(pkg, 0, ring)
+        row["read_all"] = median_time(lambda: reader.read_all(out), runs)
+        row["open_out"] = median_time(lambda: open_protected_item(pkg, 0, ring, out=out), runs)
+        if out != plain:
+            raise SystemExit("open_protected_item decrypted the wrong bytes")
+        row["open_new"] = median_time(lambda: open_protected_item(pkg, 0, ring), runs)
+    row["alloc"] = median_time(lambda: bytearray(size), runs)
+    paid.unlink()
+    return row
+
+
+def paths(args: argparse.Namespace, console: Console, sizes_mib: list[int]) -> None:
+    recipient = PrivateKey.from_pem((ROOT / "keys_test" / "verifier-x25519.key.pem").read_bytes())
+    seg = args.segment
+    rows: list[dict[str, float]] = []
+    t_total = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="arfsec-bench-", dir=os.environ.get("TMPDIR")) as tmp_name:
+        tmp = Path(tmp_name)
+        passfile = tmp / "pass"
+        passfile.write_bytes(b"bench passphrase\n")
+        passfile.chmod(0o600)
+        env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+        startup = whole_process([str(ARF), "--version"], args.runs, env)
+        with bytecode():
+            startup_pyc = whole_process([str(ARF), "--version"], args.runs, env)
+        for mib in sizes_mib:
+            rows.append(measure(tmp, mib, seg, recipient, args.runs, env, passfile))
+
+    table = Table(caption="ratios: arf unprotect / raw records to file (target <= 1.3), unprotect_package in-process "
+                          "/ raw, open_protected_item(out=) / read_all (target <= 1.2); open (new): into a new "
+                          "bytearray",
+                  title=f"Decrypt paths: one protected item, {seg}-byte records; median of {args.runs} "
+                        f"(whole-process start-up, `arf --version`: {startup * 1e3:.0f} ms, "
+                        f"{startup_pyc * 1e3:.0f} ms with bytecode)")
+    for col in ("MiB", "raw to file (d)", "arf unprotect", "ratio", "+ bytecode", "ratio", "in-process", "ratio",
+                "read_all (e)", "open(out=)", "ratio", "open (new)", "bytearray(n)"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(f"{r['mib']:.0f}", f"{r['raw_file']:.3f} s", f"{r['cli']:.3f} s",
+                      f"[bold]{r['cli'] / r['raw_file']:.2f}[/]", f"{r['cli_pyc']:.3f} s",
+                      f"[bold]{r['cli_pyc'] / r['raw_file']:.2f}[/]", f"{r['in_process']:.3f} s",
+                      f"{r['in_process'] / r['raw_file']:.2f}", f"{r['read_all']:.3f} s", f"{r['open_out']:.3f} s",
+                      f"[bold]{r['open_out'] / r['read_all']:.2f}[/]", f"{r['open_new']:.3f} s", f"{r['alloc']:.3f} s")
+    console.print(table)
+    growth = Table(title="Growth: milliseconds per MiB at each size (linear = the same at every size)")
+    growth.add_column("case")
+    for r in rows:
+        growth.add_column(f"{r['mib']:.0f} MiB", justify="right")
+    growth.add_column("largest / smallest", justify="right")
+    for case, label in (("raw_file", "raw records to file"), ("cli", "arf unprotect"),
+                        ("cli_pyc", "arf unprotect (bytecode compiled)"),
+                        ("in_process", "unprotect_package (in-process)"), ("read_all", "read_all"),
+                        ("open_out", "open_protected_item(out=)"), ("open_new", "open_protected_item (new)")):
+        per = [r[case] / r["mib"] * 1e3 for r in rows]
+        growth.add_row(label, *(f"{x:.2f}" for x in per), f"{per[-1] / per[0]:.2f}")
+    console.print(growth)
+    mibs = [int(r["mib"]) for r in rows]
+    if len(mibs) >= 2:
+        a_raw, b_raw = slope(mibs, [r["raw_file"] for r in rows])
+        a_cli, b_cli = slope(mibs, [r["cli"] for r in rows])
+        a_pyc, b_pyc = slope(mibs, [r["cli_pyc"] for r in rows])
+        a_all, b_all = slope(mibs, [r["read_all"] for r in rows])
+        a_out, b_out = slope(mibs, [r["open_out"] for r in rows])
+        console.print(f"line through the sizes: raw records to file {a_raw * 1e3:.0f} ms + {b_raw * 1e3:.2f} ms/MiB; "
+                      f"arf unprotect {a_cli * 1e3:.0f} ms + {b_cli * 1e3:.2f} ms/MiB (marginal ratio "
+                      f"{b_cli / b_raw:.2f}); with bytecode {a_pyc * 1e3:.0f} ms + {b_pyc * 1e3:.2f} ms/MiB "
+                      f"({b_pyc / b_raw:.2f}); read_all {a_all * 1e3:.0f} ms + {b_all * 1e3:.2f} ms/MiB; "
+                      f"open_protected_item(out=) {a_out * 1e3:.0f} ms + {b_out * 1e3:.2f} ms/MiB (marginal ratio "
+                      f"{b_out / b_all:.2f})")
+    last = rows[-1]
+    ok_cli, ok_open = last["cli"] / last["raw_file"] <= 1.3, last["open_out"] / last["read_all"] <= 1.2
+    ok_pyc = last["cli_pyc"] / last["raw_file"] <= 1.3
+    console.print(f"at {last['mib']:.0f} MiB: arf unprotect <= 1.3x raw records to file "
+                  f"{'[green]met[/]' if ok_cli else '[red]missed[/]'} (with bytecode: "
+                  f"{'[green]met[/]' if ok_pyc else '[red]missed[/]'}); open_protected_item <= 1.2x read_all "
+                  f"{'[green]met[/]' if ok_open else '[red]missed[/]'}; total run "
+                  f"{time.perf_counter() - t_total:.0f} s")
 
 
 if __name__ == "__main__":
