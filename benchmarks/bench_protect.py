@@ -28,6 +28,9 @@ Then, the decrypt path of every consumer (issue 15 item 2) at each of `--path-si
   (f) growth: seconds per MiB at each size, and the slope of a line through the sizes for
       unprotect and its baseline (linear: the same per-MiB cost at every size).
 
+The cases of each comparison take turns, round after round, and each ratio is the median of the
+per-round ratios, so a change of load on a shared machine hits both sides of a ratio alike.
+
     .venv/bin/python benchmarks/bench_protect.py                 # 1 GiB item, then 64/256/1024 MiB paths
     .venv/bin/python benchmarks/bench_protect.py --size-mib 64 --path-sizes 16,32,64
     .venv/bin/python benchmarks/bench_protect.py --part paths --runs 3
@@ -38,6 +41,7 @@ from __future__ import annotations
 import argparse
 import compileall
 import contextlib
+import functools
 import json
 import os
 import shutil
@@ -287,6 +291,22 @@ def bytecode() -> Iterator[None]:
             shutil.rmtree(d, ignore_errors=True)
 
 
+def interleaved(cases: dict[str, Callable[[], object]], runs: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Median time of each case, and the median per-round ratio of each case to the first one."""
+    for fn in cases.values():
+        fn()  # warm-up
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(runs):
+        for name, fn in cases.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    first = next(iter(cases))
+    ratios = {name: statistics.median(t / b for t, b in zip(ts, times[first], strict=True))
+              for name, ts in times.items()}
+    return {name: statistics.median(ts) for name, ts in times.items()}, ratios
+
+
 def whole_process(argv: list[str], runs: int, env: dict[str, str]) -> float:
     def once() -> None:
         subprocess.run(argv, check=True, env=env, stdout=subprocess.DEVNULL)
@@ -313,28 +333,36 @@ def measure(tmp: Path, mib: int, seg: int, recipient: PrivateKey, runs: int, env
     grant = tmp / f"g-{mib}.grant"
     write_grant(grant, ring, passphrase=b"bench passphrase", avatar_id=AVATAR_ID, scrypt_n=2**10)
     row: dict[str, float] = {"mib": mib}
-    row["raw_file"] = median_time(lambda: raw_records_to_file(paid, key, tmp / "raw.bin"), runs)
-    (tmp / "raw.bin").unlink()
     argv = [str(ARF), "unprotect", str(paid), "--grant", str(grant), "-o", str(tmp / "clear.arf"),
             "--passphrase-file", str(passfile), "--json"]
-    row["cli"] = whole_process(argv, runs, env)
+    raw = functools.partial(raw_records_to_file, paid, key, tmp / "raw.bin")
+    cli = functools.partial(subprocess.run, argv, check=True, env=env, stdout=subprocess.DEVNULL)
+    # Each comparison is interleaved (the cases take turns, round after round) and its ratio is
+    # the median of the per-round ratios: on a shared machine the load changes between rounds.
+    t1, r1 = interleaved({"raw_file": raw, "cli": cli}, runs)
     with ZipReader(tmp / "clear.arf") as r:
         if r.read(URI) != plain:
             raise SystemExit("arf unprotect wrote the wrong bytes")
     with bytecode():
-        row["cli_pyc"] = whole_process(argv, runs, env)
-    row["in_process"] = median_time(lambda: unprotect_package(paid, tmp / "clear.arf", ring), runs)
+        t2, r2 = interleaved({"raw_file": raw, "cli_pyc": cli,
+                              "in_process": lambda: unprotect_package(paid, tmp / "clear.arf", ring)}, runs)
+    row.update(t1 | t2, raw_file=statistics.median([t1["raw_file"], t2["raw_file"]]))
+    row["cli_ratio"], row["cli_pyc_ratio"] = r1["cli"], r2["cli_pyc"]
+    row["in_process_ratio"] = r2["in_process"]
+    (tmp / "raw.bin").unlink()
     (tmp / "clear.arf").unlink()
     out = bytearray(size)
     np.frombuffer(out, np.uint8)[::4096] = 1  # touched once: no first-touch faults in timings
     with Package.open(paid) as pkg:
         reader = ProtectedItemReader.open(pkg, 0, ring)
-        row["read_all"] = median_time(lambda: reader.read_all(out), runs)
-        row["open_out"] = median_time(lambda: open_protected_item(pkg, 0, ring, out=out), runs)
+        t3, r3 = interleaved({"read_all": lambda: reader.read_all(out),
+                              "open_out": lambda: open_protected_item(pkg, 0, ring, out=out),
+                              "open_new": lambda: open_protected_item(pkg, 0, ring),
+                              "alloc": lambda: bytearray(size)}, runs)
         if out != plain:
             raise SystemExit("open_protected_item decrypted the wrong bytes")
-        row["open_new"] = median_time(lambda: open_protected_item(pkg, 0, ring), runs)
-    row["alloc"] = median_time(lambda: bytearray(size), runs)
+    row.update(t3)
+    row["open_out_ratio"], row["open_new_ratio"] = r3["open_out"], r3["open_new"]
     paid.unlink()
     return row
 
@@ -367,10 +395,10 @@ def paths(args: argparse.Namespace, console: Console, sizes_mib: list[int]) -> N
         table.add_column(col, justify="right")
     for r in rows:
         table.add_row(f"{r['mib']:.0f}", f"{r['raw_file']:.3f} s", f"{r['cli']:.3f} s",
-                      f"[bold]{r['cli'] / r['raw_file']:.2f}[/]", f"{r['cli_pyc']:.3f} s",
-                      f"[bold]{r['cli_pyc'] / r['raw_file']:.2f}[/]", f"{r['in_process']:.3f} s",
-                      f"{r['in_process'] / r['raw_file']:.2f}", f"{r['read_all']:.3f} s", f"{r['open_out']:.3f} s",
-                      f"[bold]{r['open_out'] / r['read_all']:.2f}[/]", f"{r['open_new']:.3f} s", f"{r['alloc']:.3f} s")
+                      f"[bold]{r['cli_ratio']:.2f}[/]", f"{r['cli_pyc']:.3f} s",
+                      f"[bold]{r['cli_pyc_ratio']:.2f}[/]", f"{r['in_process']:.3f} s",
+                      f"{r['in_process_ratio']:.2f}", f"{r['read_all']:.3f} s", f"{r['open_out']:.3f} s",
+                      f"[bold]{r['open_out_ratio']:.2f}[/]", f"{r['open_new']:.3f} s", f"{r['alloc']:.3f} s")
     console.print(table)
     growth = Table(title="Growth: milliseconds per MiB at each size (linear = the same at every size)")
     growth.add_column("case")
@@ -398,8 +426,8 @@ def paths(args: argparse.Namespace, console: Console, sizes_mib: list[int]) -> N
                       f"open_protected_item(out=) {a_out * 1e3:.0f} ms + {b_out * 1e3:.2f} ms/MiB (marginal ratio "
                       f"{b_out / b_all:.2f})")
     last = rows[-1]
-    ok_cli, ok_open = last["cli"] / last["raw_file"] <= 1.3, last["open_out"] / last["read_all"] <= 1.2
-    ok_pyc = last["cli_pyc"] / last["raw_file"] <= 1.3
+    ok_cli, ok_open = last["cli_ratio"] <= 1.3, last["open_out_ratio"] <= 1.2
+    ok_pyc = last["cli_pyc_ratio"] <= 1.3
     console.print(f"at {last['mib']:.0f} MiB: arf unprotect <= 1.3x raw records to file "
                   f"{'[green]met[/]' if ok_cli else '[red]missed[/]'} (with bytecode: "
                   f"{'[green]met[/]' if ok_pyc else '[red]missed[/]'}); open_protected_item <= 1.2x read_all "
