@@ -17,8 +17,9 @@ Random access needs only the records that cover the requested bytes.
 The content key must be 32 bytes (AES-256: `AESGCM` itself would accept 16 and run
 AES-128). Structural problems are `ProtectedItemMalformed` (in `arfsec.errors`), found before
 any decryption; every authentication failure is the one `DecryptionError`, naming the
-record but not the cause. Package-level use (selectors, keys, loading) is in
-`package_protect` and `contentkeys`.
+record but not the cause. Package-level use is in `protected_read` (reading items),
+`package_protect` / `package_unprotect` (rewrites), `protect_select` (selectors) and
+`contentkeys` (keys).
 
 ```python
 key, kid = os.urandom(32), os.urandom(16)
