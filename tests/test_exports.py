@@ -31,7 +31,8 @@ def test_import_and_cli_help_load_nothing_heavy():
 def test_verification_needs_neither_the_document_model_nor_numpy():
     # a smaller trusted base for `arf verify`, and its start-up time (docs/security-model.md)
     heavy = ["numpy", "scipy", "pydantic", "arfsec.model", "arfsec.security.authfeatures",
-             "arfsec.security.package_protect"]
+             "arfsec.security.package_protect", "arfsec.security.package_unprotect",
+             "arfsec.security.protected_read", "arfsec.security.protect_select"]
     assert _loaded_after("from arfsec.security import check_package, verify_package", heavy) == []
 
 
