@@ -2,10 +2,13 @@
 
 The registry is `--registry URL`, else `$ARFSEC_REGISTRY`, else the one logged into last.
 Tokens are read from stdin (`--token-stdin`), never from an argument, and stored sealed under
-the keystore passphrase (`$ARFSEC_PASSPHRASE`, `--passphrase-file` or a prompt). Reads
-(`pull`, `search`, `info`) go without the token unless the registry asks for it. Exit codes
-are the library's: 0 ok, 1 bad input or transport, 2 usage (not logged in), 3 untrusted
-signer, 4 refused by TUF or by signature verification.
+the keystore passphrase (`--passphrase-file`, `$ARFSEC_PASSPHRASE`, or a prompt at a terminal;
+without any of them the command fails at once, exit 6). Reads (`pull`, `search`, `info`) go
+without the token unless the registry asks for it. Paths (the package, `--root`,
+`--passphrase-file`, `pull -o`) are checked while the command line is parsed, before anything
+is sent. Exit codes are the library's: 0 ok, 1 bad input or transport, 2 usage (not logged
+in, a path that cannot be used), 3 untrusted signer, 4 refused by TUF or by signature
+verification, 6 credentials (no or wrong passphrase, unknown key, a token the registry refuses).
 """
 
 from __future__ import annotations
@@ -16,18 +19,19 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, err, errors_handled, human_size, out
+from arfsec.cli._paths import input_file, output_file
 from arfsec.errors import UsageError
 
 if TYPE_CHECKING:
-    from arfsec.client.session import Session
+    from arfsec.client import Session
 
-JSON_OPT = typer.Option(False, "--json", help="Machine-readable output on stdout.")
-REGISTRY_OPT = typer.Option(None, "--registry", help="Registry URL (default: $ARFSEC_REGISTRY, else the last login).")
-PASSPHRASE_OPT = typer.Option(
-    None, "--passphrase-file", help="Read the passphrase sealing the token from this file (else $ARFSEC_PASSPHRASE, "
+JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
+REGISTRY_OPT = cli.Option(None, "--registry", help="Registry URL (default: $ARFSEC_REGISTRY, else the last login).")
+PASSPHRASE_OPT = cli.Option(
+    None, "--passphrase-file", callback=input_file,
+    help="Read the passphrase sealing the token from this file (else $ARFSEC_PASSPHRASE, "
     "else a prompt).")
 
 
@@ -36,14 +40,14 @@ def _say(message: str) -> None:
 
 
 def _passphrase_source(file: Path | None) -> Callable[[], bytes]:
-    def get() -> bytes:
-        from arfsec.security.keystore import passphrase_from_sources
+    """The passphrase sealing the token, asked for only when the token is needed."""
 
-        value = passphrase_from_sources(file)
-        if value is None:
-            value = typer.prompt("Passphrase (seals the registry token)", hide_input=True, err=True).encode("utf-8")
-            if not value:
-                raise UsageError("empty passphrase: tokens are always encrypted at rest")
+    def get() -> bytes:
+        from arfsec.cli._secrets import passphrase
+
+        value = passphrase("the registry token", file, prompt="Passphrase (seals the registry token)")
+        if not value:
+            raise UsageError("empty passphrase: tokens are always encrypted at rest")
         return value
 
     return get
@@ -51,7 +55,7 @@ def _passphrase_source(file: Path | None) -> Callable[[], bytes]:
 
 @contextmanager
 def _session(registry: str | None, passphrase_file: Path | None) -> Iterator[Session]:
-    from arfsec.client.session import Session
+    from arfsec.client import Session
 
     with Session.open(registry, _passphrase_source(passphrase_file)) as s:
         yield s
@@ -75,16 +79,17 @@ def _transfer(label: str, enabled: bool) -> Iterator[Callable[[int, int], None] 
 
 
 def login_cmd(
-    url: str = typer.Argument(..., help="Registry URL, e.g. http://127.0.0.1:8080"),
-    token_stdin: bool = typer.Option(False, "--token-stdin", help="Read the token from stdin (required: never an "
+    url: str = cli.Argument(..., help="Registry URL, e.g. http://127.0.0.1:8080"),
+    token_stdin: bool = cli.Option(False, "--token-stdin", help="Read the token from stdin (required: never an "
                                      "argument, which ps and shell history would show)."),
-    root: Path | None = typer.Option(None, "--root", help="The registry's TUF root (from `arf registry init`)."),
-    root_sha256: str | None = typer.Option(None, "--root-sha256", help="Or the sha256 of its 1.root.json."),
+    root: Path | None = cli.Option(None, "--root", callback=input_file,
+                                     help="The registry's TUF root (from `arf registry init`)."),
+    root_sha256: str | None = cli.Option(None, "--root-sha256", help="Or the sha256 of its 1.root.json."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
     """Log in: check the token and the TUF root against the registry, then store both (sealed)."""
-    from arfsec.client.session import login
+    from arfsec.client import login
 
     with errors_handled(as_json):
         if not token_stdin:
@@ -108,11 +113,11 @@ def login_cmd(
 
 
 def logout_cmd(
-    registry: str | None = typer.Argument(None, help="Registry URL (default: the last login)."),
+    registry: str | None = cli.Argument(None, help="Registry URL (default: the last login)."),
     as_json: bool = JSON_OPT,
 ) -> None:
     """Forget the stored token and trusted metadata of a registry."""
-    from arfsec.client.credentials import LoginStore
+    from arfsec.client import LoginStore
 
     with errors_handled(as_json):
         record = LoginStore().remove(registry)
@@ -134,13 +139,13 @@ def whoami_cmd(registry: str | None = REGISTRY_OPT, passphrase_file: Path | None
 
 
 def keys_register_cmd(
-    name: str = typer.Argument(..., help="Keystore signing key to register with the logged-in account."),
+    name: str = cli.Argument(..., help="Keystore signing key to register with the logged-in account."),
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
     """Register a keystore signing key's public half with your registry account."""
-    from arfsec.security.keystore import Keystore
+    from arfsec.security import Keystore
 
     with errors_handled(as_json):
         info = Keystore().info(name)
@@ -158,17 +163,16 @@ def keys_register_cmd(
 
 
 def publish_cmd(
-    package: Path = typer.Argument(..., help="A signed package (`arf sign --name OWNER/NAME --version V`)."),
+    package: Path = cli.Argument(..., callback=input_file,
+                                   help="A signed package (`arf sign --name OWNER/NAME --version V`)."),
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
     """Upload a signed package (resumable, chunked); the name and version are the signed ones."""
-    from arfsec.security.verify import check_package
+    from arfsec.security import check_package
 
     with errors_handled(as_json):
-        if not package.is_file():
-            raise UsageError(f"{package} does not exist")
         result = check_package(package)  # refuse locally what the server would refuse
         if result.error is not None:
             raise result.error
@@ -186,17 +190,17 @@ def publish_cmd(
 
 
 def pull_cmd(
-    ref: str = typer.Argument(..., help="OWNER/NAME[@VERSION] (default: the newest version not yanked)."),
-    output: Path | None = typer.Option(None, "-o", "--output", help="Where to write the package."),
-    lod: str | None = typer.Option(None, "--lod", help="Fetch only this LOD (a partial package)."),
-    asset: str | None = typer.Option(None, "--asset", help="The asset of --lod (when several have that LOD)."),
+    ref: str = cli.Argument(..., help="OWNER/NAME[@VERSION] (default: the newest version not yanked)."),
+    output: Path | None = cli.Option(None, "-o", "--output", callback=output_file,
+                                       help="Where to write the package."),
+    lod: str | None = cli.Option(None, "--lod", help="Fetch only this LOD (a partial package)."),
+    asset: str | None = cli.Option(None, "--asset", help="The asset of --lod (when several have that LOD)."),
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
     """Download through the TUF-signed index, check length and hash, verify the signatures."""
-    from arfsec.client.pull import pull_package
-    from arfsec.client.registry import parse_package_ref
+    from arfsec.client import parse_package_ref, pull_package
 
     with errors_handled(as_json):
         name, version = parse_package_ref(ref)
@@ -216,7 +220,7 @@ def pull_cmd(
 # --- search / info / yank ----------------------------------------------------------------------
 
 
-def search_cmd(query: str = typer.Argument(..., help="Text to look for."), registry: str | None = REGISTRY_OPT,
+def search_cmd(query: str = cli.Argument(..., help="Text to look for."), registry: str | None = REGISTRY_OPT,
                passphrase_file: Path | None = PASSPHRASE_OPT, as_json: bool = JSON_OPT) -> None:
     """Search package names and descriptions."""
     with errors_handled(as_json), _session(registry, passphrase_file) as s:
@@ -231,10 +235,10 @@ def search_cmd(query: str = typer.Argument(..., help="Text to look for."), regis
         _say(f"{r.get('name'):<40} {r.get('latest') or '-':<12} {str(r.get('description') or '')[:80]}")
 
 
-def info_cmd(name: str = typer.Argument(..., help="OWNER/NAME"), registry: str | None = REGISTRY_OPT,
+def info_cmd(name: str = cli.Argument(..., help="OWNER/NAME"), registry: str | None = REGISTRY_OPT,
              passphrase_file: Path | None = PASSPHRASE_OPT, as_json: bool = JSON_OPT) -> None:
     """Versions (yanked ones marked), signers and their trust, licence summary, LODs and sizes."""
-    from arfsec.client.registry import validate_name
+    from arfsec.client import validate_name
 
     with errors_handled(as_json):
         validate_name(name)
@@ -282,12 +286,12 @@ def _licence_summary(lic: dict[str, Any]) -> str:
     return "; ".join(shown)[:300] or "(no licence fields)"
 
 
-def yank_cmd(ref: str = typer.Argument(..., help="OWNER/NAME@VERSION"),
-             reason: str = typer.Option(..., "--reason", help="Why (shown to everyone who looks)."),
+def yank_cmd(ref: str = cli.Argument(..., help="OWNER/NAME@VERSION"),
+             reason: str = cli.Option(..., "--reason", help="Why (shown to everyone who looks)."),
              registry: str | None = REGISTRY_OPT, passphrase_file: Path | None = PASSPHRASE_OPT,
              as_json: bool = JSON_OPT) -> None:
     """Yank a version (PEP 592): still downloadable by exact version, skipped otherwise."""
-    from arfsec.client.registry import parse_package_ref
+    from arfsec.client import parse_package_ref
 
     with errors_handled(as_json):
         name, version = parse_package_ref(ref)
@@ -303,7 +307,7 @@ def yank_cmd(ref: str = typer.Argument(..., help="OWNER/NAME@VERSION"),
         _say(f"yanked {name}@{version}: {reason}")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: cli.App) -> None:
     from arfsec.cli.security_cmds import keys_app
 
     app.command("login")(login_cmd)
