@@ -16,14 +16,22 @@ THREE ?= three@0.187.0
 # and timings.json, written to $(SHOTS)
 SHOTS  ?= screenshots
 
-.PHONY: demo test test-fast lint bench clean tools screenshots
+.PHONY: demo test test-fast lint bench clean tools bytecode screenshots
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "arfsec needs Python >= 3.11")'
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(MAKE) bytecode
 	touch $(STAMP)
+
+# Bytecode for the project's own modules, written once here: machines that set
+# PYTHONDONTWRITEBYTECODE (ours do) would otherwise compile arfsec on every `arf` run, about
+# 0.1 s (issue 15). pip already compiles what it installs into site-packages; an editable
+# install leaves the sources here, so they are compiled here. Run again after editing.
+bytecode:
+	$(BIN)/python -m compileall -q -j 0 arfsec registry
 
 # DEMO_SERVE=1 make demo: keep the registry serving at the end (its page for the demo avatar is
 # printed) until interrupted
@@ -54,14 +62,15 @@ test: lint tools
 # The inner loop: tests over ~2 s are marked slow and skipped, properties run a sixth of their
 # examples (tests/_hypothesis.py), two workers (pytest-xdist). `make test` still runs everything.
 test-fast: $(STAMP) tools
-	HYPOTHESIS_PROFILE=fast $(BIN)/python -m pytest -q -m 'not slow' -n 2
+	HYPOTHESIS_PROFILE=fast $(BIN)/python -m pytest -q -m 'not slow' -n 2 $(PYTEST_ARGS)
 
 screenshots: $(STAMP) tools
 	mkdir -p $(SHOTS)
 	ARFSEC_SCREENSHOTS="$(abspath $(SHOTS))" $(BIN)/python -m pytest -q tests/registry/web/test_browser.py
 	@echo "screenshots and timings in $(SHOTS)/"
 
-bench: $(STAMP)
+bench: $(STAMP) bytecode
+	$(BIN)/python benchmarks/bench_startup.py
 	$(BIN)/python benchmarks/bench_partial_read.py --size-mib 256
 	$(BIN)/python benchmarks/bench_stream_decode.py
 	$(BIN)/python benchmarks/bench_sign_verify.py --size-mib 1024 --repeat 3

@@ -17,11 +17,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-import typer
-
+from arfsec.cli import _typed as cli
 from arfsec.errors import BadPassphrase, PassphraseRequired
 
-__all__ = ["TRIES", "new_passphrase", "unlock"]
+__all__ = ["TRIES", "new_passphrase", "passphrase", "unlock"]
 
 T = TypeVar("T")
 TRIES = 3
@@ -43,7 +42,7 @@ def unlock(what: str, file: Path | None, attempt: Callable[[bytes], T], *,
     A wrong passphrase from a file or the environment fails at once; at a terminal the user
     gets `TRIES` tries before `BadPassphrase` is raised.
     """
-    from arfsec.security.keystore import passphrase_from_sources
+    from arfsec.security import passphrase_from_sources
 
     given = passphrase_from_sources(file)
     if given is not None:
@@ -51,7 +50,7 @@ def unlock(what: str, file: Path | None, attempt: Callable[[bytes], T], *,
     if not _interactive():
         raise _required(what, option)
     for remaining in range(TRIES - 1, -1, -1):
-        value = typer.prompt(f"Passphrase for {what}", hide_input=True, err=True, default="",
+        value = cli.prompt(f"Passphrase for {what}", hide_input=True, err=True, default="",
                              show_default=False).encode("utf-8")
         try:
             if not value:
@@ -60,8 +59,24 @@ def unlock(what: str, file: Path | None, attempt: Callable[[bytes], T], *,
         except BadPassphrase:
             if not remaining:
                 raise
-            typer.echo(f"wrong passphrase; {remaining} {'tries' if remaining > 1 else 'try'} left", err=True)
+            cli.echo(f"wrong passphrase; {remaining} {'tries' if remaining > 1 else 'try'} left", err=True)
     raise AssertionError("unreachable")
+
+
+def passphrase(what: str, file: Path | None, *, prompt: str | None = None,
+               option: str = "--passphrase-file") -> bytes:
+    """The passphrase of `what` from 1 or 2, else one prompt at a terminal, else
+    `PassphraseRequired` at once: for a secret that cannot be checked when it is typed (the one
+    sealing a registry token is checked by unsealing, later)."""
+    from arfsec.security import passphrase_from_sources
+
+    given = passphrase_from_sources(file)
+    if given is not None:
+        return given
+    if not _interactive():
+        raise _required(what, option)
+    typed: str = cli.prompt(prompt or f"Passphrase for {what}", hide_input=True, err=True)
+    return typed.encode("utf-8")
 
 
 def new_passphrase(what: str, file: Path | None, *, option: str = "--passphrase-file", use_env: bool = True) -> bytes:
@@ -69,13 +84,13 @@ def new_passphrase(what: str, file: Path | None, *, option: str = "--passphrase-
 
     `use_env=False` when `$ARFSEC_PASSPHRASE` already holds the old one (`keys passwd`).
     """
-    from arfsec.security.keystore import check_new_passphrase, passphrase_from_sources
+    from arfsec.security import check_new_passphrase, passphrase_from_sources
 
     value = passphrase_from_sources(file, None if use_env else {})
     if value is None:
         if not _interactive():
             raise _required(what, option)
-        value = typer.prompt(f"New passphrase for {what}", hide_input=True, confirmation_prompt=True,
+        value = cli.prompt(f"New passphrase for {what}", hide_input=True, confirmation_prompt=True,
                              err=True).encode("utf-8")
     check_new_passphrase(value)
     return value

@@ -44,10 +44,10 @@ _EXPORTS: dict[str, str] = {
     "public_from_did_key": "arfsec.security.keyuri",
     "Manifest": "arfsec.security.manifest",
     "ProtectResult": "arfsec.security.package_protect",
-    "open_protected_item": "arfsec.security.package_protect",
+    "open_protected_item": "arfsec.security.protected_read",
     "protect_package": "arfsec.security.package_protect",
-    "select_items": "arfsec.security.package_protect",
-    "unprotect_package": "arfsec.security.package_protect",
+    "select_items": "arfsec.security.protect_select",
+    "unprotect_package": "arfsec.security.package_unprotect",
     "SCHEME": "arfsec.security.protect",
     "SignResult": "arfsec.security.sign",
     "sign_package": "arfsec.security.sign",
@@ -64,6 +64,16 @@ _EXPORTS: dict[str, str] = {
     "extract_partial": "arfsec.security.partial",
 }
 
+# Names the CLI needs (it imports only public API; docs/architecture.md "Public API").
+_EXPORTS.update({
+    "NotLicensed": "arfsec.security.contentkeys",
+    "grant_info": "arfsec.security.contentkeys",
+    "public_key_file": "arfsec.security.keyref",
+    "public_key_ref": "arfsec.security.keyref",
+    "check_new_passphrase": "arfsec.security.keystore",
+    "passphrase_from_sources": "arfsec.security.keystore",
+})
+
 __all__ = [
     "ENVELOPE_PATH",
     "KEY_TYPES",
@@ -75,6 +85,8 @@ __all__ = [
     "KeyRing",
     "Keystore",
     "Manifest",
+    # the CLI's (see the _EXPORTS.update above)
+    "NotLicensed",
     "PartialResult",
     "PrivateKey",
     "ProtectResult",
@@ -88,15 +100,20 @@ __all__ = [
     "VerifiedEntry",
     "VerifiedPackage",
     "arfsec_home",
+    "check_new_passphrase",
     "check_package",
     "check_user_association",
     "did_key_from_public",
     "extract_partial",
+    "grant_info",
     "load_public_key",
     "open_protected_item",
     "open_verified",
+    "passphrase_from_sources",
     "protect_package",
     "public_from_did_key",
+    "public_key_file",
+    "public_key_ref",
     "read_grant",
     "select_items",
     "set_auth_features",
@@ -118,21 +135,19 @@ if TYPE_CHECKING:
         check_user_association,
         set_auth_features,
     )
-    from arfsec.security.contentkeys import ContentKey, KeyRing, read_grant, write_grant
+    from arfsec.security.contentkeys import ContentKey, KeyRing, NotLicensed, grant_info, read_grant, write_grant
     from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE
+    from arfsec.security.keyref import public_key_file, public_key_ref
     from arfsec.security.keys import KEY_TYPES, PrivateKey, PublicKey, load_public_key
-    from arfsec.security.keystore import Keystore, arfsec_home
+    from arfsec.security.keystore import Keystore, arfsec_home, check_new_passphrase, passphrase_from_sources
     from arfsec.security.keyuri import KeyResolver, ResolvedKey, did_key_from_public, public_from_did_key
     from arfsec.security.manifest import Manifest
-    from arfsec.security.package_protect import (
-        ProtectResult,
-        open_protected_item,
-        protect_package,
-        select_items,
-        unprotect_package,
-    )
+    from arfsec.security.package_protect import ProtectResult, protect_package
+    from arfsec.security.package_unprotect import unprotect_package
     from arfsec.security.partial import PartialResult, extract_partial
     from arfsec.security.protect import SCHEME
+    from arfsec.security.protect_select import select_items
+    from arfsec.security.protected_read import open_protected_item
     from arfsec.security.sign import SignResult, sign_package
     from arfsec.security.trust import TrustPolicy
     from arfsec.security.truststore import TrustStore
