@@ -57,6 +57,7 @@ _EXPORTS: dict[str, str] = {
     "choose_skinning_backend": "arfsec.animate.skin:choose_backend",
     "atomic_write": "arfsec._internal.atomic",
     "parse_strict_json": "arfsec._internal.strictjson:loads",
+    "render_png": "arfsec.preview",
 }
 
 __all__ = [
@@ -94,6 +95,7 @@ __all__ = [
     "pack_directory",
     "parse_document",
     "parse_strict_json",
+    "render_png",
     "run_animation",
     "serialize_document",
     "validate_package",
@@ -119,6 +121,7 @@ if TYPE_CHECKING:
     from arfsec.model import Document, DocumentIndex, parse_document, serialize_document
     from arfsec.package import Package, build_package, pack_directory
     from arfsec.playback import AnimateRequest, PolicyCheck, run_animation
+    from arfsec.preview import render_png
     from arfsec.sample.build import SampleOptions, generate_sample
     from arfsec.security.partial import PartialResult, extract_partial
     from arfsec.security.verified import VerifiedPackage, open_verified

@@ -94,8 +94,7 @@ def png(registry: Registry, owner: str, name: str, version: str, index: int, vie
         raise RegistryError("NAME_UNKNOWN", "no such view", view=view[:20])
     import numpy as np
 
-    from arfsec import Avatar
-    from arfsec.preview import render_png
+    from arfsec import Avatar, render_png
 
     sha, row = _lod(registry, owner, name, version, index)
 
