@@ -9,8 +9,14 @@ DEMO   ?= demo-out
 # Project-local tools (not Python): the Khronos glTF validator, run by the exchange tests.
 TOOLS  ?= .tools
 GLTF_VALIDATOR ?= gltf-validator@2.0.0-dev.3.10
+# three.js for the registry's 3D preview (registry/web/vendor.py serves it from .tools; no CDN)
+THREE ?= three@0.187.0
 
-.PHONY: demo test test-fast lint bench clean tools bytecode
+# `make screenshots`: the browser tests' screenshots of the registry pages (home, package, request)
+# and timings.json, written to $(SHOTS)
+SHOTS  ?= screenshots
+
+.PHONY: demo test test-fast lint bench clean tools bytecode screenshots
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "arfsec needs Python >= 3.11")'
@@ -27,7 +33,9 @@ $(STAMP): pyproject.toml
 bytecode:
 	$(BIN)/python -m compileall -q -j 0 arfsec registry
 
-demo: $(STAMP)
+# DEMO_SERVE=1 make demo: keep the registry serving at the end (its page for the demo avatar is
+# printed) until interrupted
+demo: $(STAMP) tools
 	bash scripts/demo.sh $(DEMO)
 
 lint: $(STAMP)
@@ -41,8 +49,11 @@ tools:
 	  test -f $(TOOLS)/node_modules/gltf-validator/package.json || \
 	  npm install --prefix $(TOOLS) --no-save --no-audit --no-fund --loglevel=error $(GLTF_VALIDATOR) || \
 	  echo "note: could not install $(GLTF_VALIDATOR); the glTF validator tests will skip"; \
+	  grep -qs '"version": "$(THREE:three@%=%)"' $(TOOLS)/node_modules/three/package.json || \
+	  npm install --prefix $(TOOLS) --no-save --no-audit --no-fund --loglevel=error $(THREE) $(GLTF_VALIDATOR) || \
+	  echo "note: could not install $(THREE); registry pages show PNG previews instead of the 3D view"; \
 	else \
-	  echo "note: node/npm not found; the glTF validator tests will skip"; \
+	  echo "note: node/npm not found; the glTF validator tests will skip and registry pages show PNG previews"; \
 	fi
 
 test: lint tools
@@ -53,12 +64,18 @@ test: lint tools
 test-fast: $(STAMP) tools
 	HYPOTHESIS_PROFILE=fast $(BIN)/python -m pytest -q -m 'not slow' -n 2 $(PYTEST_ARGS)
 
+screenshots: $(STAMP) tools
+	mkdir -p $(SHOTS)
+	ARFSEC_SCREENSHOTS="$(abspath $(SHOTS))" $(BIN)/python -m pytest -q tests/registry/web/test_browser.py
+	@echo "screenshots and timings in $(SHOTS)/"
+
 bench: $(STAMP) bytecode
 	$(BIN)/python benchmarks/bench_startup.py
 	$(BIN)/python benchmarks/bench_partial_read.py --size-mib 256
 	$(BIN)/python benchmarks/bench_stream_decode.py
 	$(BIN)/python benchmarks/bench_sign_verify.py --size-mib 1024 --repeat 3
 	$(BIN)/python benchmarks/bench_verified_load.py
+	$(BIN)/python benchmarks/bench_web_pages.py
 
 clean:
-	rm -rf $(VENV) $(DEMO) $(TOOLS) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO) $(TOOLS) $(SHOTS) .pytest_cache .mypy_cache .ruff_cache
