@@ -8,8 +8,10 @@
 3. **name binding**: the signed manifest's name and version must be the upload's;
 4. **full verification and countersignature** (`arfsec.security.sign_package` with the registry's
    key): countersigning first verifies the container, every signature and every entry's sha256
-   against the manifest (one pass over the bytes, the only one here besides validation), then
-   writes the envelope in place: only the envelope and the end records are rewritten;
+   against the manifest, then writes the envelope in place: only the envelope and the end
+   records are rewritten. The entries' sha256 were computed as the upload arrived
+   (`registry.uploads`, `arfsec.container.received`): an entry whose data is exactly a range
+   hashed on receipt is checked against that digest, so there is no second pass over the bytes;
 5. **facts** for the version object and the TUF custom field: metadata and licence, LODs with
    their entries and bytes, protected items, the envelope entry's sha256.
 
@@ -21,12 +23,13 @@ was, and the caller removes the staging file.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from arfsec import ArfError, Limits, Package, validate_package
-from arfsec.container import ZipReader
+from arfsec.container import RangeDigest, ZipReader
 from arfsec.errors import UntrustedSigner
 from arfsec.security import ENVELOPE_PATH, PrivateKey, PublicKey, TrustPolicy, sign_package, verify_entry
 from registry.errors import RegistryError
@@ -76,8 +79,11 @@ def _jsonable(value: Any) -> Any:
 
 def check_and_countersign(path: Path, *, name: str, version: str, registered: dict[str, PublicKey],
                           known_keys: dict[str, tuple[str, bool]], countersign: PrivateKey,
-                          limits: Limits) -> Facts:
+                          limits: Limits, received: Mapping[int, RangeDigest] | None = None) -> Facts:
     """Steps 1-5 on the staging file at `path` (see the module docstring).
+
+    `received`: the STORED entries' digests computed as the upload arrived
+    (`registry.uploads`); step 4 checks those entries against them instead of reading them.
 
     `registered`: the publishing account's usable keys by key id; `known_keys`: every key id the
     registry knows -> (account name, revoked), for the signers list.
@@ -118,7 +124,7 @@ def check_and_countersign(path: Path, *, name: str, version: str, registered: di
                         "role": "publisher"})
     # 4. countersignature, in place when the package is in signed form (it is: it verified)
     try:
-        signed = sign_package(path, countersign, limits=limits)
+        signed = sign_package(path, countersign, limits=limits, received=received)
     except ArfError as e:
         raise _invalid(f"the package cannot be countersigned: {e.message}", e) from None
     signers.append({"keyid": countersign.keyid, "user": None, "registered": True, "role": "registry"})

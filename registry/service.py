@@ -130,7 +130,7 @@ class Registry:
         cleaned = self.blobs.clean_temp()
         if cleaned:
             logger.warning("removed %d temporary blob files left by a crash", cleaned)
-        self.staging = Staging(settings.staging_dir)
+        self.staging = Staging(settings.staging_dir, self.limits.max_entries)
         self.tuf = TufRepository(self.keys, settings.marks_file, settings.expiry)
         self._stop = threading.Event()
         self._refresher: threading.Thread | None = None
@@ -345,7 +345,8 @@ class Registry:
             registered = self._account_keys(conn, principal.account_id)
             known = self._known_keys(conn, list(registered))
         facts = check_and_countersign(staged.path, name=full, version=version, registered=registered,
-                                      known_keys=known, countersign=self.keys.countersign, limits=self.limits)
+                                      known_keys=known, countersign=self.keys.countersign, limits=self.limits,
+                                      received=staged.scanner.digests())
         if facts.in_place:
             sha, size = staged.sha256_after_tail_rewrite(facts.envelope_offset)
         else:

@@ -11,6 +11,13 @@ server process sharing the data directory, the hash is rebuilt from the staging 
 (the only second pass, and only then). Concurrent requests on one upload take its lock (a
 thread lock and `flock` on the staging file) in turn.
 
+In the same pass `arfsec.container.received.ReceivedScanner` follows the local headers and
+hashes every STORED entry's data (SHA-256 and CRC-32), in a second thread beside the file hash
+(hashlib and zlib release the GIL): finalising verifies the entries against the signed
+manifest with those digests instead of reading the package again (the signature check still
+uses hashes of exactly the bytes stored: `arfsec.security._hashing`). A rollback restores the
+scanner too; a rebuilt hash rebuilds it in the same read.
+
 The hash also keeps a checkpoint every `CHECKPOINT` bytes over the last `CHECKPOINTS` of them,
 so after the registry countersigns in place (which rewrites only the file's tail) the stored
 package's SHA-256 costs only the tail (`Staged.sha256_after_tail_rewrite`).
@@ -26,11 +33,14 @@ import re
 import threading
 from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from arfsec.container import ReceivedScanner
+from registry._fs import start_writeback
 from registry.errors import RegistryError
 
 __all__ = ["CHECKPOINT", "ContentRange", "Staging", "parse_content_range"]
@@ -101,14 +111,17 @@ class Staged:
     """One upload's staging file, held under its lock (`Staging.acquire` .. `Staging.release`)."""
 
     def __init__(self, upload_id: str, path: Path, fd: int, lock_fd: int, hasher: Hasher,
-                 lock: threading.Lock) -> None:
+                 scanner: ReceivedScanner, lock: threading.Lock, pool: ThreadPoolExecutor) -> None:
         self.upload_id = upload_id
         self.path = path
         self.fd = fd
         self.lock_fd = lock_fd
         self.hasher = hasher
+        self.scanner = scanner
         self.lock = lock
+        self._pool = pool
         self._before: Hasher | None = None
+        self._scan_before: tuple[Any, ...] | None = None
 
     @property
     def offset(self) -> int:
@@ -120,19 +133,30 @@ class Staged:
     def begin(self) -> None:
         """Start a request's writes: `rollback` returns to this point."""
         self._before = self.hasher.snapshot()
+        self._scan_before = self.scanner.snapshot()
         os.lseek(self.fd, self.hasher.pos, os.SEEK_SET)
 
     def write(self, data: bytes) -> None:
-        view = memoryview(data)
-        while view:
-            view = view[os.write(self.fd, view):]
-        self.hasher.update(data)
+        """Write `data` at the offset; the file hash here, the entries' in a second thread."""
+        scan = self._pool.submit(self.scanner.feed, data)
+        try:
+            start = self.hasher.pos
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self.fd, view):]
+            start_writeback(self.fd, start, len(data))  # the disk writes overlap the transfer
+            self.hasher.update(data)
+        finally:
+            scan.result()
 
     def rollback(self) -> None:
         if self._before is not None:
             os.ftruncate(self.fd, self._before.pos)
             self.hasher = self._before
             self._before = None
+        if self._scan_before is not None:
+            self.scanner.restore(self._scan_before)
+            self._scan_before = None
 
     def fsync(self) -> None:
         os.fsync(self.fd)
@@ -160,14 +184,17 @@ class Staged:
 class Staging:
     """Staging files under one directory, with this process's running hashes."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, max_entries: int = 100_000) -> None:
         self.root = root
+        self.max_entries = max_entries
         root.mkdir(parents=True, exist_ok=True)
         # one lock file per upload, beside the staging files (the staging file itself gets the
         # package write lock while it is countersigned, so it cannot also carry ours)
         self.locks = root.with_name(root.name + ".locks")
         self.locks.mkdir(parents=True, exist_ok=True)
         self._hashers: dict[str, Hasher] = {}
+        self._scanners: dict[str, ReceivedScanner] = {}
+        self._pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="upload-scan")
         self._locks: dict[str, threading.Lock] = {}
         self._guard = threading.Lock()
 
@@ -179,6 +206,7 @@ class Staging:
         os.close(fd)
         with self._guard:
             self._hashers[upload_id] = Hasher()
+            self._scanners[upload_id] = ReceivedScanner(self.max_entries)
 
     def acquire(self, upload_id: str) -> Staged:
         """The upload under its lock, with a hash that matches the file (rebuilt if needed)."""
@@ -203,19 +231,21 @@ class Staging:
             size = os.fstat(fd).st_size
             with self._guard:
                 hasher = self._hashers.get(upload_id)
-            if hasher is None or hasher.pos != size:
-                hasher = _rehash(fd, size)
+                scanner = self._scanners.get(upload_id)
+            if hasher is None or scanner is None or hasher.pos != size or scanner.pos != size:
+                hasher, scanner = _rehash(fd, size, self.max_entries)
         except BaseException:
             os.close(fd)
             os.close(lock_fd)
             lock.release()
             raise
-        return Staged(upload_id, path, fd, lock_fd, hasher, lock)
+        return Staged(upload_id, path, fd, lock_fd, hasher, scanner, lock, self._pool)
 
     def release(self, staged: Staged) -> None:
         with self._guard:
             if staged.path.exists():
                 self._hashers[staged.upload_id] = staged.hasher
+                self._scanners[staged.upload_id] = staged.scanner
         os.close(staged.fd)
         if not staged.path.exists():
             (self.locks / staged.upload_id).unlink(missing_ok=True)
@@ -234,17 +264,19 @@ class Staging:
         self.path(upload_id).unlink(missing_ok=True)
         with self._guard:
             self._hashers.pop(upload_id, None)
+            self._scanners.pop(upload_id, None)
 
     def ids(self) -> list[str]:
         return sorted(p.name for p in self.root.iterdir() if p.is_file())
 
 
-def _rehash(fd: int, size: int) -> Hasher:
-    hasher = Hasher()
+def _rehash(fd: int, size: int, max_entries: int) -> tuple[Hasher, ReceivedScanner]:
+    hasher, scanner = Hasher(), ReceivedScanner(max_entries)
     os.lseek(fd, 0, os.SEEK_SET)
     while hasher.pos < size:
         data = os.read(fd, min(_READ, size - hasher.pos))
         if not data:
             break
         hasher.update(data)
-    return hasher
+        scanner.feed(data)
+    return hasher, scanner

@@ -8,6 +8,11 @@ one descriptor the caller opened: positional reads (`PositionalFile`), never a s
 by name, and the central directory each extra reader parses must equal the primary's.
 Memory is bounded: one 1 MiB chunk per thread.
 
+An entry whose bytes the caller already hashed as it wrote the file (`received`: the digests of
+`arfsec.container.received`, by data offset) is not read again when its data is exactly that
+range: STORED, the reader's data offset, the central directory's size; its CRC-32 is checked
+against the central directory as the reader would.
+
 @private: used by `sign` and `verify`.
 """
 
@@ -18,17 +23,19 @@ import hashlib
 import io
 import os
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, BinaryIO, cast
 
 from arfsec.container import ZipReader
 from arfsec.container.rewrite import FileIdentity  # one definition, shared with the rewrite primitive
-from arfsec.errors import ContainerError
+from arfsec.errors import ContainerError, CorruptEntry
 from arfsec.limits import Limits
 
 if TYPE_CHECKING:
     from _typeshed import WriteableBuffer
+
+    from arfsec.container.received import RangeDigest
 
 __all__ = ["Digest", "FileIdentity", "PositionalFile", "ReaderPool", "digest_entries"]
 
@@ -131,8 +138,12 @@ def default_workers() -> int:
     return max(1, min(MAX_WORKERS, cpus))
 
 
-def digest_entries(readers: Sequence[ZipReader], names: Sequence[str]) -> dict[str, Digest]:
+def digest_entries(readers: Sequence[ZipReader], names: Sequence[str],
+                   received: Mapping[int, RangeDigest] | None = None) -> dict[str, Digest]:
     """SHA-256 and size of each entry's uncompressed bytes, CRC-32 checked by the reader.
+
+    `received`: digests of byte ranges of this file computed as it was written (module
+    docstring); an entry that is exactly one of them is not read.
 
     Raises the error of the first failing entry in `names` order (deterministic whichever
     thread met it first); once one entry fails, the others stop at their next entry.
@@ -140,11 +151,23 @@ def digest_entries(readers: Sequence[ZipReader], names: Sequence[str]) -> dict[s
     if not names:
         return {}
     primary = readers[0]
+    results: dict[str, Digest] = {}
+    errors: dict[str, BaseException] = {}
+    unread = list(names)
+    if received:
+        unread = []
+        for name in names:  # a CRC mismatch raises here: the first in `names` order
+            known = _received_digest(primary, name, received)
+            if known is None:
+                unread.append(name)
+            else:
+                results[name] = known
+    if not unread:
+        return results
+    names = unread
     # Largest first keeps both threads busy until the end.
     queue = sorted(names, key=lambda n: primary.info(n).compressed_size, reverse=True)
     lock = threading.Lock()
-    results: dict[str, Digest] = {}
-    errors: dict[str, BaseException] = {}
     failed = threading.Event()
 
     def work(reader: ZipReader) -> None:
@@ -173,6 +196,20 @@ def digest_entries(readers: Sequence[ZipReader], names: Sequence[str]) -> dict[s
         first = next(n for n in names if n in errors)
         raise errors[first]
     return results
+
+
+def _received_digest(reader: ZipReader, name: str, received: Mapping[int, RangeDigest]) -> Digest | None:
+    """The caller's digest of `name`'s data when it covers exactly those bytes, else None."""
+    info = reader.info(name)
+    if not info.is_stored or info.has_data_descriptor or info.compressed_size != info.size:
+        return None
+    known = received.get(reader.data_offset(name))  # the local header checked by the reader
+    if known is None or known.size != info.size:
+        return None
+    if known.crc32 != info.crc32:
+        raise CorruptEntry(f"CRC-32 mismatch: computed {known.crc32:08x}, declared {info.crc32:08x}",
+                           entry=name, offset=info.offset)
+    return Digest(known.size, known.sha256)
 
 
 def _digest_one(reader: ZipReader, name: str, buffer: bytearray) -> Digest:

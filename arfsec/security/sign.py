@@ -42,12 +42,14 @@ import errno
 import io
 import logging
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
 from arfsec.container import ZipReader, ZipWriter
 from arfsec.container.inplace import IN_PLACE_SUPPORTED, MAX_TAIL, locked, replace_tail
+from arfsec.container.received import RangeDigest
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import ContainerNotCanonical, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -95,6 +97,7 @@ def sign_package(
     now: dt.datetime | None = None,
     limits: Limits = DEFAULT_LIMITS,
     workers: int | None = None,
+    received: Mapping[int, RangeDigest] | None = None,
 ) -> SignResult:
     """Sign `path` (in place, or into `output`) with `key`.
 
@@ -105,6 +108,11 @@ def sign_package(
         rewrite: copy the whole package even when the envelope could be written in place
             (for a file that readers outside arfsec may hold open while it is signed).
         now: the manifest's `created` time (default: the current UTC time).
+        received: when countersigning, SHA-256 and CRC-32 of byte ranges of this very file that
+            the caller computed as it wrote them (`arfsec.container.received.ReceivedScanner`,
+            a server hashing an upload as it arrives): an entry whose data is exactly such a
+            range is verified against it instead of being read again. The caller vouches that
+            the file's bytes in those ranges are still the ones it hashed.
 
     Raises:
         UsageError: missing name/version, a key that cannot sign, or a key that already signed.
@@ -122,19 +130,20 @@ def sign_package(
     f = _open_source(src, writable=in_place)
     in_place = in_place and f.writable()
     with f, locked(f, src), ZipReader(f, limits=limits) as reader:  # (locked refuses a journal)
-        return _sign_open(reader, src, dst, f, key, name, version, replace, in_place, now, limits, workers)
+        return _sign_open(reader, src, dst, f, key, name, version, replace, in_place, now, limits, workers,
+                          received)
 
 
 def _sign_open(reader: ZipReader, src: Path, dst: Path, f: BinaryIO, key: PrivateKey, name: str | None,
                version: str | None, replace: bool, in_place: bool, now: dt.datetime | None, limits: Limits,
-               workers: int | None) -> SignResult:
+               workers: int | None, received: Mapping[int, RangeDigest] | None = None) -> SignResult:
     """Steps 1 to 4 of the module docstring on the opened, locked package."""
     before = FileIdentity.of(f)
     reader.verify_layout()
     workers = workers or default_workers()
     existing = ENVELOPE_PATH in reader and not replace
     if existing:
-        envelope, manifest = _countersign_base(reader, src, f, key, name, version, limits, workers)
+        envelope, manifest = _countersign_base(reader, src, f, key, name, version, limits, workers, received)
     else:
         if name is None or version is None:
             raise UsageError("a first signature needs --name owner/avatar and --version X.Y.Z")
@@ -237,14 +246,16 @@ def _build_manifest(reader: ZipReader, path: Path, f: BinaryIO, name: str, versi
 
 
 def _countersign_base(reader: ZipReader, path: Path, f: BinaryIO, key: PrivateKey, name: str | None,
-                      version: str | None, limits: Limits, workers: int) -> tuple[Envelope, Manifest]:
+                      version: str | None, limits: Limits, workers: int,
+                      received: Mapping[int, RangeDigest] | None = None) -> tuple[Envelope, Manifest]:
     """The existing envelope, after verifying it and every entry against it (nobody trusted)."""
     from arfsec.security.dsse import parse_envelope
 
     # A VerificationError here means the package changed since it was signed: the caller
     # decides (sign with replace=True) after finding out why; nothing is countersigned. A
     # partial package is never countersigned: a signature must cover what it was given.
-    manifest = verify_reader(reader, TrustPolicy(), fileobj=f, limits=limits, workers=workers).manifest
+    manifest = verify_reader(reader, TrustPolicy(), fileobj=f, limits=limits, workers=workers,
+                             received=received).manifest
     assert manifest is not None
     if (name is not None and name != manifest.name) or (version is not None and version != manifest.version):
         raise UsageError(f"the package is signed as {manifest.name} {manifest.version}; a countersignature "

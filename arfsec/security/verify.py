@@ -54,13 +54,14 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
 from arfsec.container import ZipReader
+from arfsec.container.received import RangeDigest
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import (
     ArfError,
@@ -248,12 +249,15 @@ def open_source(source: Source, limits: Limits) -> Iterator[tuple[ZipReader, Bin
 
 def verify_reader(reader: ZipReader, policy: TrustPolicy, *, fileobj: BinaryIO | None = None,
                   limits: Limits = DEFAULT_LIMITS, workers: int | None = None, complete: bool = True,
-                  result: VerificationResult | None = None) -> VerificationResult:
+                  result: VerificationResult | None = None,
+                  received: Mapping[int, RangeDigest] | None = None) -> VerificationResult:
     """Steps 1 to 10 on an open reader; raises the first failing step's error.
 
     Untrusted is not an error here (the result says so). `fileobj` is the reader's own file
     (for hashing on several threads over its descriptor); `result`, when given, is filled in
-    as the steps go, so a failure still reports what was learnt.
+    as the steps go, so a failure still reports what was learnt. `received`: digests of this
+    file's byte ranges computed as it was written (`arfsec.container.received`); an entry whose
+    data is exactly one of them is checked against it instead of being read again.
     """
     core = VerificationCore(policy, limits)
     res = result if result is not None else VerificationResult(threshold=policy.threshold)
@@ -276,7 +280,7 @@ def verify_reader(reader: ZipReader, policy: TrustPolicy, *, fileobj: BinaryIO |
     # Step 8: every other entry the package holds, streamed.
     present = [e.path for e in verified.manifest.entries if e.path not in set(missing)]
     with ReaderPool(reader, fileobj, workers or default_workers(), limits) as pool:
-        digests = digest_entries(pool.readers, present)
+        digests = digest_entries(pool.readers, present, received)
     for name in present:
         core.check_entry(name, digests[name])
     res.entries_checked = len(present) + 1

@@ -11,6 +11,8 @@ def test_all_is_the_public_surface():
     assert sorted(container.__all__) == [
         "EntryInfo",
         "PackageRewrite",
+        "RangeDigest",
+        "ReceivedScanner",
         "Recovery",
         "RewriteOutcome",
         "SECURITY_PREFIX",
