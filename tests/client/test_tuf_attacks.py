@@ -406,6 +406,78 @@ def test_f11_root_rotations(env: Env, keys: int, threshold: int, sign_old: bool,
         env.refused("UnsignedMetadataError")
 
 
+# python-tuf's root rotation table (tests/test_updater_key_rotations.py, `root_rotation_cases`):
+# each row is the root chain a repository publishes, version 1 first, as (key indices of the root
+# role, threshold, key indices that sign). A fresh client trusts version 1 and refreshes once;
+# the last version is accepted, or refused (UnsignedMetadataError) leaving the one before it.
+_ROTATIONS: dict[str, tuple[list[tuple[list[int], int, list[int]]], bool]] = {
+    "1-of-1 key rotation": ([([1], 1, [1]), ([2], 1, [2, 1]), ([2], 1, [2])], True),
+    "1-of-1 key rotation, unused signatures": ([([1], 1, [3, 1, 4]), ([2], 1, [3, 2, 1, 4]), ([2], 1, [3, 2, 4])],
+                                               True),
+    "1-of-1 key rotation fails: not signed with the old key": ([([1], 1, [1]), ([2], 1, [2, 3, 4])], False),
+    "1-of-1 key rotation fails: not signed with the new key": ([([1], 1, [1]), ([2], 1, [1, 3, 4])], False),
+    "3-of-5, signed with different key combinations": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                        ([0, 1, 2, 3, 4], 3, [0, 4, 1]),
+                                                        ([0, 1, 2, 3, 4], 3, [0, 1, 3]),
+                                                        ([0, 1, 2, 3, 4], 3, [0, 1, 3])], True),
+    "3-of-5, one key rotated": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]), ([0, 1, 3, 4, 5], 3, [0, 4, 1])], True),
+    "3-of-5, one key rotated fails: not signed with 3 new keys": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                                   ([0, 1, 3, 4, 5], 3, [0, 2, 4])], False),
+    "3-of-5, one key rotated fails: not signed with 3 old keys": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                                   ([0, 1, 3, 4, 5], 3, [0, 4, 5])], False),
+    "3-of-5, one key rotated, with an intermediate step": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                            ([0, 1, 3, 4, 5], 3, [0, 2, 4, 5]),
+                                                            ([0, 1, 3, 4, 5], 3, [0, 4, 5])], True),
+    "3-of-5, all keys rotated, with an intermediate step": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                             ([5, 6, 7, 8, 9], 3, [0, 2, 4, 5, 6, 7]),
+                                                             ([5, 6, 7, 8, 9], 3, [5, 6, 7])], True),
+    "3-of-5, all keys rotated fails: not signed by the old keys": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                                    ([5, 6, 7, 8, 9], 3, [5, 6, 7])], False),
+    "1-of-3 threshold raised to 2-of-3": ([([1, 2, 3], 1, [1]), ([1, 2, 3], 2, [1, 2])], True),
+    "1-of-3 threshold raised to 2-of-3 fails: new threshold not reached": ([([1, 2, 3], 1, [1]),
+                                                                            ([1, 2, 3], 2, [2])], False),
+    "2-of-3 threshold lowered to 1-of-3": ([([1, 2, 3], 2, [1, 2]), ([1, 2, 3], 1, [1, 2]), ([1, 2, 3], 1, [1])],
+                                           True),
+    "2-of-3 threshold lowered to 1-of-3 fails: old threshold not reached": ([([1, 2, 3], 2, [1, 2]),
+                                                                             ([1, 2, 3], 1, [1])], False),
+    "1-of-2 threshold raised to 2-of-2": ([([1], 1, [1]), ([1, 2], 2, [1, 2])], True),
+}
+_POOL = [CryptoSigner.generate_ed25519() for _ in range(10)]
+
+
+def _root_version(repo: Repo, version: int, keys: list[int], threshold: int, sigs: list[int]) -> None:
+    """Root `version` with the root role held by `keys` at `threshold`, signed by `sigs`."""
+    root = repo.root.signed
+    for keyid in list(root.roles["root"].keyids):
+        root.revoke_key(keyid, "root")
+    for k in keys:
+        root.add_key(_POOL[k].public_key, "root")
+    root.roles["root"].threshold = threshold
+    root.version = version
+    repo.root.signatures.clear()
+    for k in sigs:
+        repo.root.sign(_POOL[k], append=True)
+    repo.files[f"/tuf/metadata/{version}.root.json"] = repo.root.to_bytes()
+    repo.signers["root"] = [_POOL[k] for k in keys]
+
+
+@pytest.mark.parametrize("case", list(_ROTATIONS))
+def test_f11_root_rotation_table(env: Env, case: str) -> None:
+    chain, accepted = _ROTATIONS[case]
+    for stale in [k for k in env.repo.files if k.endswith(".root.json")]:
+        del env.repo.files[stale]
+    _root_version(env.repo, 1, *chain[0])
+    _fresh_client(env)  # trusts the table's version 1
+    for version, row in enumerate(chain[1:], start=2):
+        _root_version(env.repo, version, *row)
+    if accepted:
+        env.refresh()
+        assert env.local_version("root") == len(chain)
+    else:
+        env.refused("UnsignedMetadataError")
+        assert env.local_version("root") == len(chain) - 1
+
+
 def test_f11_threshold_up_with_too_few_new_signatures(env: Env) -> None:
     new = [CryptoSigner.generate_ed25519() for _ in range(3)]
     _rotate_root(env.repo, "root", new, 2, sign_new=False)
@@ -429,8 +501,11 @@ def test_f11_root_rotations_stop_at_the_cap(env: Env) -> None:
     for _ in range(5):
         env.repo.root.signed.version += 1
         env.repo.publish_root()
+    env.repo.requests.clear()
     env.refresh(DEFAULT_LIMITS.with_(tuf_max_root_rotations=3))
     assert env.local_version("root") == 4  # 1 + 3, the rest waits for the next refresh
+    asked = [int(p.rsplit("/", 1)[1].split(".")[0]) for p, _ in env.repo.requests if p.endswith(".root.json")]
+    assert asked == [2, 3, 4]  # python-tuf's test_max_root_rotations: nothing past the cap is fetched
     env.refresh()
     assert env.local_version("root") == 6
 
