@@ -17,7 +17,16 @@ Whole pull, in order (each step refuses with its own error, nothing is written b
    not counted) and the registry's countersign key (likewise checked against
    `registryKeyid`): a registered publisher key and the registry must both have signed.
    The manifest's name and version must be the ones asked for.
-5. **Rename** into place (atomic).
+5. **Self-contained** (SECURITY.md 10 F8, extraneous dependencies): arfsec resolves no
+   dependencies. The only way an ARF document names bytes outside its package is a data item
+   whose `uri` is a URL (`https://...`, a component on another server or in this registry);
+   nothing in arfsec fetches one (`Package.read_item` reads entries only), and a pull refuses a
+   package whose signed `arf.json` holds one (`RepositoryRefused`, reason
+   `ExternalReference`) before it is written, whether or not the URL names a package the
+   signed index lists or a role delegated for its path: the reference is never followed, and
+   no package that would need it is handed over. The registry refuses to publish one already
+   (strict validation: an external uri is a deviation).
+6. **Rename** into place (atomic).
 
 Partial pull (`lod=`): steps 1 and 2, then HTTP Range reads of the target file (the
 consistent-snapshot URL) through `HttpRangeFile`: the end records and central directory,
@@ -26,7 +35,8 @@ set, avatar binding, trust as in step 4); the envelope's sha256 must be the TUF-
 `envelope.sha256` (the whole-file hash cannot be checked on part of a file). Then the LOD's
 entries (the document's LOD and the TUF-signed list) are read, each checked against the signed
 manifest as it is read, and written by `extract_partial` as a partial package that `arf
-verify` reports as partial and `Avatar.load` / `arf animate --trust` open.
+verify` reports as partial and `Avatar.load` / `arf animate --trust` open; step 5 runs on the
+verified `arf.json` before any LOD entry is fetched.
 """
 
 from __future__ import annotations
@@ -162,6 +172,10 @@ def _pull_whole(api: RegistryClient, target: ArfTarget, dest: Path, limits: Limi
         result.raise_for_status()
         _check_trust(result.trusted_signers, target)
         _check_names(result.manifest, target)
+        from arfsec.package import Package
+
+        with Package.open(tmp, limits=limits) as pkg:
+            _check_self_contained(pkg.document, target)
         tmp.replace(dest)
     finally:
         tmp.unlink(missing_ok=True)
@@ -173,6 +187,18 @@ def _check_names(manifest: Any, target: ArfTarget) -> None:
     if manifest is None or manifest.name != target.name or manifest.version != target.version:
         got = f"{getattr(manifest, 'name', None)}@{getattr(manifest, 'version', None)}"
         raise VerificationError(f"the package is signed as {got}, not {target.name}@{target.version}")
+
+
+def _check_self_contained(document: Any, target: ArfTarget) -> None:
+    """Step 5 of the module docstring: a data item naming bytes outside the package is refused."""
+    for i, item in enumerate(document.data):
+        uri = str(item.uri)
+        scheme, sep, _rest = uri.partition(":")
+        if sep and scheme.isascii() and scheme.isalpha() and (uri[len(scheme):].startswith("://")):
+            raise RepositoryRefused(
+                f"{target.name}@{target.version} references {uri[:120]!r} outside the package ($.data[{i}].uri); "
+                "arfsec resolves no dependencies and never fetches such a reference", reason="ExternalReference",
+                field=f"$.data[{i}].uri", uri=uri[:200])
 
 
 def _lod_entries(target: ArfTarget, lod: str, asset: str | None) -> tuple[str, list[str]]:
@@ -217,6 +243,7 @@ def _pull_partial(api: RegistryClient, index: TrustedIndex, target: ArfTarget, d
                                       "the index lists", trusted=have, threshold=policy.threshold)
             _check_trust(list(vp.trust.trusted_signers), target)
             _check_names(vp.manifest, target)
+            _check_self_contained(vp.document, target)
             # The document's LOD (what Avatar.load reads) and the TUF-signed list, both signed.
             result = extract_partial(vp, dest, policy=policy, lod=lod, asset=asset_lod[: -len(lod) - 1],
                                      names=lod_names, limits=limits)

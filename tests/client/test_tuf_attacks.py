@@ -349,6 +349,100 @@ def test_f8_a_package_not_in_the_signed_index_is_not_found(env: Env) -> None:
         ix.target("alice/component", "1.0.0")
 
 
+# F8 with a reference inside the avatar: the only way an ARF document names bytes outside its
+# package is a data item whose uri is a URL. arfsec resolves no dependencies: the pull refuses such
+# a package before writing it, and nothing ever requests what it names (arfsec/client/pull.py, 5).
+
+COMPONENT = "alice/component"
+
+
+def _with_reference(env: Env, name: str, uri: str) -> str:
+    """Publish `name`@1.0.0: the sample avatar whose signed arf.json also names `uri` as a data
+    item, signed by alice and countersigned, listed in the right bin. Returns the uri."""
+    import json
+
+    from arfsec.container import ZipReader
+    from arfsec.security.dsse import ENVELOPE_PATH
+    from arfsec.security.sign import sign_package
+    from tests.client.registry_sim import arf_custom
+    from tests.security.helpers import write_entries
+
+    with ZipReader(env.pub.path) as r:
+        entries = {n: r.read(n) for n in r.names() if n != ENVELOPE_PATH}
+    doc = json.loads(entries["arf.json"])
+    doc["data"].append({"id": max(d["id"] for d in doc["data"]) + 1, "name": "component body",
+                        "type": "model/gltf-binary", "uri": uri})
+    entries["arf.json"] = json.dumps(doc).encode()
+    path = write_entries(env.tmp / "with-reference.arf", entries)
+    sign_package(path, env.pub.alice, name=name, version="1.0.0")
+    sign_package(path, env.pub.registry)
+    env.repo.add_package(name, "1.0.0", path.read_bytes(),
+                         arf_custom(path, name, "1.0.0", [env.pub.alice.keyid], env.pub.registry.keyid))
+    env.repo.publish()
+    return uri
+
+
+def _pull_named(env: Env, name: str, out: Path, **kw):  # type: ignore[no-untyped-def]
+    ix = env.index()
+    try:
+        with RegistryClient(env.server.url) as api:
+            return pull_package(api, ix, name, "1.0.0", out, **kw)
+    finally:
+        ix.fetcher.close()
+
+
+def _refused_reference(env: Env, name: str, component_path: str, **kw: object) -> None:
+    out = env.tmp / "out"
+    out.mkdir(exist_ok=True)
+    _pull_named(env, env.pub.name, out / "warm.arf")  # the client is up to date before the attack
+    before = snapshot_dir(env.tuf)
+    env.repo.requests.clear()
+    with pytest.raises(RepositoryRefused) as info:
+        _pull_named(env, name, out / "a.arf", **kw)
+    assert info.value.reason == "ExternalReference"
+    assert info.value.context["field"].startswith("$.data[")
+    asked = [p for p, _ in env.repo.requests]
+    assert not any(COMPONENT in p or component_path in p for p in asked), asked  # never followed
+    assert sorted(p.name for p in out.iterdir()) == ["warm.arf"]  # nothing written, no .part
+    assert snapshot_dir(env.tuf) == before
+
+
+@pytest.mark.parametrize("kw", [{}, {"lod": "low_quality"}], ids=["whole", "partial"])
+def test_f8_an_avatar_referencing_a_component_not_in_targets_is_refused(env: Env, kw: dict[str, str]) -> None:
+    path = f"{COMPONENT}/1.0.0.arf"
+    ix = env.index()
+    with pytest.raises(UsageError, match="not in the registry's signed index"):
+        ix.target(COMPONENT, "1.0.0")  # the component really is not in targets
+    ix.fetcher.close()
+    _with_reference(env, "alice/with-dependency", f"{env.server.url}/tuf/targets/{path}")
+    _refused_reference(env, "alice/with-dependency", path, **kw)
+
+
+def test_f8_an_avatar_referencing_a_component_in_an_undelegated_bin_is_refused(env: Env) -> None:
+    path = f"{COMPONENT}/1.0.0.arf"
+    _misplace(env, path)  # listed, but by a bin the delegation does not give this path
+    _with_reference(env, "alice/with-dependency",
+                    f"{env.server.url}/api/v1/packages/{COMPONENT}/1.0.0/download")
+    _refused_reference(env, "alice/with-dependency", path)
+
+
+def test_f8_a_reference_is_never_followed_when_the_package_is_read(env: Env) -> None:
+    """Opened directly (not pulled), such a package reads entries only: the URL is an entry name
+    it does not hold, and no request leaves the machine."""
+    from arfsec import Avatar, Package
+    from arfsec.errors import EntryNotFound
+
+    uri = _with_reference(env, "alice/with-dependency", f"{env.server.url}/api/v1/packages/{COMPONENT}/1.0.0/download")
+    env.repo.requests.clear()
+    path = env.tmp / "with-reference.arf"
+    with Package.open(path) as pkg:
+        item = next(d for d in pkg.document.data if d.uri == uri)
+        with pytest.raises(EntryNotFound):
+            pkg.read_item(item)
+    Avatar.load(path)  # the avatar itself loads: it never needed the reference
+    assert env.repo.requests == []
+
+
 def test_f12_a_target_listed_by_a_bin_not_delegated_for_its_path_is_not_found(env: Env) -> None:
     _misplace(env, "bob/avatar/1.0.0.arf")
     ix = env.index()
