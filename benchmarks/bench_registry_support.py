@@ -70,15 +70,15 @@ def sha256_seconds(path: Path) -> float:
 class Registry:
     """init + serve in a temporary directory (optionally on PostgreSQL/S3)."""
 
-    def __init__(self, tmp: Path, *, bin_bits: int = 10, database: str | None = None, blobs: str | None = None,
+    def __init__(self, tmp: Path, *, bin_bits: int | None = None, database: str | None = None, blobs: str | None = None,
                  env: dict[str, str] | None = None, extra: tuple[str, ...] = ()) -> None:
         from registry.service import init_registry
         from registry.settings import Settings
 
         self.data = tmp / "data"
         self.database, self.blobs, self.env, self.extra = database, blobs, env or {}, extra
-        self.token, self.root = init_registry(Settings(data_dir=self.data, database_url=database),
-                                              bit_length=bin_bits)
+        bits = {} if bin_bits is None else {"bit_length": bin_bits}  # None: init's default
+        self.token, self.root = init_registry(Settings(data_dir=self.data, database_url=database), **bits)
         self.proc: subprocess.Popen[bytes] | None = None
         self.port = 0
 

@@ -1,6 +1,6 @@
 """TUF metadata bytes a client downloads, in a registry with N published versions (default 100,000).
 
-    .venv/bin/python benchmarks/bench_registry_tuf.py [--versions 100000] [--bin-bits 10]
+    .venv/bin/python benchmarks/bench_registry_tuf.py [--versions 100000] [--bin-bits N]
 
 One real package (the default sample avatar, 52 blendshapes, two LODs) is published through the
 server, so its target carries the real custom field (signers, envelope sha256, both LODs' entry
@@ -13,7 +13,8 @@ runs), instead of N uploads. The server then runs as `arf registry serve`, and p
   bytes on the wire (the server gzips metadata for clients that accept it) and decoded;
 - the same client refreshing again when nothing changed.
 
-Targets (issue 13): fresh <= 256 KiB, up to date <= 4 KiB.
+Targets (issue 13): fresh <= 256 KiB, up to date <= 4 KiB, counted decoded (the stricter: on
+the wire gzip makes them far smaller).
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ class CountingFetcher:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--versions", type=int, default=100_000)
-    ap.add_argument("--bin-bits", type=int, default=10)
+    ap.add_argument("--bin-bits", type=int, default=None, help="default: arf registry init's")
     args = ap.parse_args()
     from tuf.api.metadata import TargetFile
     from tuf.ngclient import Updater
@@ -132,15 +133,18 @@ def main() -> None:
             assert up2.get_targetinfo("bench/real/1.0.0.arf") is not None
         finally:
             reg.stop()
-        bins = 1 << args.bin_bits
+        from registry.tufrepo import DEFAULT_BIN_BITS
+
+        bins = 1 << (args.bin_bits if args.bin_bits is not None else DEFAULT_BIN_BITS)
         print(f"registry: {args.versions} versions in {bins} succinct bins (~{args.versions / bins:.0f} per bin); "
               f"target custom field {custom_bytes} B; metadata for the {args.versions - 1} synthetic targets "
               f"signed in {build:.1f} s")
+        met = "met" if fresh_decoded <= 256 * KiB else "MISSED"
         print(f"fresh client: {fresh_wire / KiB:.1f} KiB on the wire ({fresh_decoded / KiB:.1f} KiB decoded) "
-              f"for {', '.join(fresh_urls)}   [target <= 256 KiB: {'met' if fresh_wire <= 256 * KiB else 'MISSED'}]")
+              f"for {', '.join(fresh_urls)}   [target <= 256 KiB decoded: {met}]")
         print(f"up-to-date client, nothing changed: {fetcher2.wire / KiB:.2f} KiB on the wire "
               f"({fetcher2.decoded / KiB:.2f} KiB decoded) for {', '.join(fetcher2.urls)}   "
-              f"[target <= 4 KiB: {'met' if fetcher2.wire <= 4 * KiB else 'MISSED'}]")
+              f"[target <= 4 KiB decoded: {'met' if fetcher2.decoded <= 4 * KiB else 'MISSED'}]")
     _ = build_signed_package
 
 

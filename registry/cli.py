@@ -17,6 +17,8 @@ if TYPE_CHECKING:
 
 __all__ = ["register"]
 
+DEFAULT_BIN_BITS = 11  # registry.tufrepo.DEFAULT_BIN_BITS, not imported here (tuf is heavy); a test pins both
+
 DATA_OPT = typer.Option(..., "--data", help="The registry's directory (keys, staging, SQLite and blobs by default).")
 DB_OPT = typer.Option(None, "--database", help="SQLAlchemy URL; postgresql://... uses psycopg 3. "
                       "Default: SQLite in DATA.")
@@ -41,7 +43,8 @@ def init(
     root_threshold: int = typer.Option(1, "--root-threshold", help="Root signatures a new root needs."),
     root_key_out: Path | None = typer.Option(None, "--root-key-out", help="Write the root private keys here "
                                              "(to keep them offline) instead of DATA/keys."),
-    bin_bits: int = typer.Option(10, "--bin-bits", help="Succinct hashed bins: 2^N delegated roles."),
+    bin_bits: int = typer.Option(DEFAULT_BIN_BITS, "--bin-bits", help="Succinct hashed bins: 2^N delegated roles "
+                                 "(docs/registry.md, Choosing --bin-bits)."),
     as_json: bool = typer.Option(False, "--json", help="Print {adminToken, root} as JSON."),
 ) -> None:
     """Create a registry: TUF keys and metadata, the schema, the admin account and its first token."""

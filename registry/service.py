@@ -44,7 +44,7 @@ from registry.keys import RepoKeys, generate_keys
 from registry.names import check_name, check_part
 from registry.package_checks import check_and_countersign
 from registry.settings import Settings
-from registry.tufrepo import TufRepository, target_path
+from registry.tufrepo import DEFAULT_BIN_BITS, TufRepository, target_path
 from registry.uploads import Staged, Staging
 
 __all__ = ["Principal", "Registry", "init_registry"]
@@ -77,7 +77,7 @@ def _token_hash(token: str) -> str:
 
 
 def init_registry(settings: Settings, *, admin: str = "admin", root_keys: int = 1, root_threshold: int = 1,
-                  root_out: Path | None = None, bit_length: int = 10) -> tuple[str, Path]:
+                  root_out: Path | None = None, bit_length: int = DEFAULT_BIN_BITS) -> tuple[str, Path]:
     """Create a repository in `settings.data_dir`: keys, schema, TUF metadata version 1, the
     admin account and its first token. Returns (token, path of the initial root metadata)."""
     check_part(admin, "admin")

@@ -3,8 +3,8 @@
 Layout (docs/registry.md, "TUF layout"; docs/format-decisions.md):
 - `root` (keys and thresholds of every top-level role; signed once at init by the root keys,
   which may then be kept offline), `targets` (top-level: it lists no target itself and
-  delegates every path to succinct hashed bins, TAP 15 `SuccinctRoles`, `bins-000`..`bins-3ff`
-  for 10 bits), `snapshot` (the version of `targets` and of every bin), `timestamp` (the
+  delegates every path to succinct hashed bins, TAP 15 `SuccinctRoles`, `bins-000`..`bins-7ff`
+  for the default 11 bits), `snapshot` (the version of `targets` and of every bin), `timestamp` (the
   version, length and sha256 of the current snapshot). `consistent_snapshot` is true: every
   version of every role stays addressable as `V.role.json`, targets as `<sha256>.<base>`.
 - A package version `OWNER/NAME@VERSION` is the target `OWNER/NAME/VERSION.arf`: the stored,
@@ -56,9 +56,11 @@ from registry._fs import write_durable
 from registry.errors import RegistryError
 from registry.keys import RepoKeys
 
-__all__ = ["Expiry", "TufRepository", "target_path"]
+__all__ = ["DEFAULT_BIN_BITS", "Expiry", "TufRepository", "target_path"]
 
 BIN_PREFIX = "bins"
+#: `arf registry init --bin-bits` default: 2,048 bins (docs/registry.md, "Choosing --bin-bits").
+DEFAULT_BIN_BITS = 11
 logger = logging.getLogger("registry")
 _SERIALIZER = JSONSerializer(compact=True)
 

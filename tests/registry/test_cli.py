@@ -54,3 +54,21 @@ def test_arf_help_lists_the_registry_commands():
     assert "registry" in arf("--help").stdout
     text = arf("registry", "--help").stdout
     assert all(cmd in text for cmd in ("init", "serve", "gc"))
+
+
+def test_init_defaults_to_2048_bins(tmp_path):
+    """docs/registry.md "Choosing --bin-bits": 11 bits keeps a fresh client's metadata at 100,000
+    versions under 256 KiB (benchmarks/bench_registry_tuf.py); the CLI and the library agree."""
+    import sqlite3
+
+    from registry.cli import DEFAULT_BIN_BITS as CLI_DEFAULT
+    from registry.tufrepo import DEFAULT_BIN_BITS
+
+    assert CLI_DEFAULT == DEFAULT_BIN_BITS == 11
+    data = tmp_path / "reg"
+    arf("registry", "init", "--data", str(data), "--json")
+    with sqlite3.connect(data / "registry.db") as db:
+        raw = db.execute("SELECT data FROM tuf_metadata WHERE role = 'targets' AND version = 1").fetchone()[0]
+        bins = db.execute("SELECT count(*) FROM tuf_metadata WHERE role LIKE 'bins-%'").fetchone()[0]
+    succinct = json.loads(raw)["signed"]["delegations"]["succinct_roles"]
+    assert succinct["bit_length"] == 11 and bins == 2048
