@@ -10,7 +10,10 @@ same httpx streaming loop for all (1 MiB reads, bytes counted, nothing written).
 `--repeat` runs is shown; the embedded server's first download of a blob also hashes it as it
 streams (its one integrity check per process), shown separately.
 
-Targets (issue 13, set for 1 GiB): embedded >= 0.5 of nginx, S3 redirect >= 0.8 of nginx.
+Targets (issue 13, set for 1 GiB): embedded >= 0.5 of nginx, S3 redirect >= 0.8 of nginx. The
+redirect can be no faster than SeaweedFS serving the object itself, so that line (the presigned
+URL fetched directly, no registry) is the ceiling; docs/registry.md "Downloads from S3" says what
+was tried on SeaweedFS's side.
 """
 
 from __future__ import annotations
@@ -82,7 +85,9 @@ def main() -> None:
         print(f"S3 presigned redirect         {rate(redirect)}" +
               (f"   ratio {ngx / redirect:.2f} of nginx [target >= 0.8: "
                f"{'met' if ngx / redirect >= 0.8 else 'MISSED'}]" if ngx else ""))
-        print(f"SeaweedFS GET (no registry)   {rate(direct)}")
+        print(f"SeaweedFS GET (no registry)   {rate(direct)}" +
+              (f"   ratio {ngx / direct:.2f} of nginx: the ceiling for the redirect" if ngx else ""))
+        print(f"redirect vs SeaweedFS GET     {direct / redirect:.2f} (1.00: the registry's 307 hop costs nothing)")
 
 
 def _s3_line(tmp: Path, pkg: Path, key, size: int, repeat: int) -> tuple[float, float] | None:
