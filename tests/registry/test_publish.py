@@ -345,3 +345,31 @@ def test_e5_twenty_concurrent_publishes_of_one_version_exactly_one_wins(server, 
     with zipfile.ZipFile(io.BytesIO(packages[winner])) as z:
         tail = z.getinfo(ENVELOPE_PATH).header_offset
     assert stored[:tail] == packages[winner][:tail]
+
+
+# --- F8 at the source: a package naming bytes outside itself is not published -----------------
+
+
+def test_f8_a_package_referencing_another_package_is_refused(server, publisher, sample_package, tmp_path):
+    """The only reference an ARF document can make outside its package is a URL data item; strict
+    validation refuses it, so the registry never lists a package a pull would have to resolve."""
+    import json
+
+    from arfsec.container import ZipReader
+    from arfsec.security import sign_package
+    from arfsec.security.dsse import ENVELOPE_PATH
+    from tests.security.helpers import write_entries
+
+    name = unique()
+    with ZipReader(sample_package) as r:
+        entries = {n: r.read(n) for n in r.names() if n != ENVELOPE_PATH}
+    doc = json.loads(entries["arf.json"])
+    doc["data"].append({"id": max(d["id"] for d in doc["data"]) + 1, "name": "component", "type": "model/gltf-binary",
+                        "uri": f"{server.url}/api/v1/packages/alice/component/1.0.0/download"})
+    entries["arf.json"] = json.dumps(doc).encode()
+    pkg = write_entries(tmp_path / "ref.arf", entries)
+    sign_package(pkg, publisher.key, name=name, version="1.0.0")
+    before = state(server)
+    err = error(publisher.publish(pkg.read_bytes(), name), "MANIFEST_INVALID", 400)
+    assert "external uri" in err["message"]
+    assert state(server) == before
