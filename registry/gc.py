@@ -1,5 +1,6 @@
 """Garbage collection: orphan blobs (stored, never committed: a crash between blob and commit,
-SECURITY.md 10 E2), stale uploads (their staging files), and with `scrub` a full hash of every
+SECURITY.md 10 E2), stale uploads (their staging files; an upload row with no staging file on
+this node only once it has expired, as it may be in progress on another node), and with `scrub` a full hash of every
 referenced blob (10 E8: a corrupt one is recorded and never served again).
 
 An orphan younger than `grace` seconds is left alone: a publish may be between its blob and its
@@ -8,6 +9,7 @@ commit right now. A blob is an orphan when no version row names its sha256.
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
 import time
 from typing import Any
@@ -31,7 +33,9 @@ def collect(registry: Registry, *, grace: float, upload_expiry: float, scrub: bo
             orphans.append(sha)
     stale = []
     with registry.db.read() as conn:
-        rows = {str(r.id) for r in conn.execute(sa.select(db.uploads.c.id))}
+        created = {str(r.id): _age(str(r.created_at), now) for r in
+                   conn.execute(sa.select(db.uploads.c.id, db.uploads.c.created_at))}
+    rows = set(created)
     for upload_id in registry.staging.ids():
         path = registry.staging.path(upload_id)
         try:
@@ -43,10 +47,14 @@ def collect(registry: Registry, *, grace: float, upload_expiry: float, scrub: bo
                 conn.execute(sa.delete(db.uploads).where(db.uploads.c.id == upload_id))
             registry.staging.remove(upload_id)
             stale.append(upload_id)
-    with registry.db.write() as conn:  # rows whose staging file is gone (finished elsewhere, or lost)
+    # Rows with no staging file here: an upload in progress on another server process with its
+    # own DIR (scale-out), or one whose file was lost. Only an expired one is removed: a node's gc
+    # must not end another node's upload.
+    with registry.db.write() as conn:
         for upload_id in rows - set(registry.staging.ids()):
-            conn.execute(sa.delete(db.uploads).where(db.uploads.c.id == upload_id))
-            stale.append(upload_id)
+            if created[upload_id] >= upload_expiry:
+                conn.execute(sa.delete(db.uploads).where(db.uploads.c.id == upload_id))
+                stale.append(upload_id)
     corrupt = []
     if scrub:
         for sha in sorted(referenced):
@@ -59,3 +67,12 @@ def collect(registry: Registry, *, grace: float, upload_expiry: float, scrub: bo
                 registry.mark_corrupt(sha, "missing" if size is None else "sha256 differs (scrub)")
                 corrupt.append(sha)
     return {"orphanBlobs": orphans, "staleUploads": sorted(set(stale)), "corruptBlobs": corrupt}
+
+
+def _age(created_at: str, now: float) -> float:
+    """Seconds since a row's `created_at` (`db.utcnow()` format); unparsable counts as old."""
+    try:
+        when = dt.datetime.strptime(created_at, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=dt.UTC)
+    except ValueError:
+        return float("inf")
+    return now - when.timestamp()

@@ -121,3 +121,45 @@ def test_s3_download_redirects_to_a_short_lived_presigned_url(fresh, engine_kind
     assert part.status_code == 206 and part.content == body.content[:100]
     time.sleep(3)
     assert httpx.get(location).status_code == 403  # expired
+
+
+def test_gc_on_one_node_leaves_an_upload_in_progress_on_another(fresh, engine_kind, sample_package, tmp_path):
+    """Nodes with their own DIR (a copy of the keys; docs/registry.md, Scale-out) share the upload
+    rows: one node's gc must not end an upload whose staging file is on another node, until it
+    has expired."""
+    import shutil
+
+    from tests.registry.conftest import Server
+    from tests.registry.test_durability import gc
+
+    if engine_kind == "sqlite-files":
+        pytest.skip("SQLite + files scale out by sharing DIR, so every node sees every staging file")
+    a = fresh().start()
+    node_b = tmp_path / "node-b"
+    node_b.mkdir()
+    shutil.copytree(a.data_dir / "keys", node_b / "keys")
+    b = Server(node_b, a.token, a.root_path, a.database, a.blobs, dict(a.env)).start()
+    try:
+        pub = Publisher.register(a)
+        name = unique()
+        data = pub.package(sample_package, tmp_path, name)
+        half = len(data) // 2
+        with b.client() as c:
+            location = c.post("/api/v1/uploads", json={"name": name, "version": "1.0.0", "size": len(data)}).json()[
+                "location"]
+            r = c.patch(location, content=data[:half], headers={"Content-Range": f"bytes 0-{half - 1}/{len(data)}"})
+            assert r.status_code == 202
+            assert gc(a)["staleUploads"] == []  # a's gc: b's upload is not a's to end
+            r = c.patch(location, content=data[half:],
+                        headers={"Content-Range": f"bytes {half}-{len(data) - 1}/{len(data)}"})
+            assert r.status_code == 202
+            r = c.put(location, params={"digest": f"sha256:{sha256(data)}"})
+            assert r.status_code == 201, r.text
+            # an upload on b that has expired is removed by a's gc (its row; b's file by b's gc)
+            other = unique()
+            r = c.post("/api/v1/uploads", json={"name": other, "version": "1.0.0", "size": 10})
+            upload_id = r.json()["uploadId"]
+            assert upload_id in gc(a, "--upload-expiry", "0")["staleUploads"]
+            assert c.get(r.json()["location"]).status_code == 404
+    finally:
+        b.stop()
