@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from tuf.api.metadata import Metadata, Root
 
 
@@ -56,6 +57,7 @@ def test_arf_help_lists_the_registry_commands():
     assert all(cmd in text for cmd in ("init", "serve", "gc"))
 
 
+@pytest.mark.slow
 def test_init_defaults_to_2048_bins(tmp_path):
     """docs/registry.md "Choosing --bin-bits": 11 bits keeps a fresh client's metadata at 100,000
     versions under 256 KiB (benchmarks/bench_registry_tuf.py); the CLI and the library agree."""

@@ -350,6 +350,7 @@ def test_e5_twenty_concurrent_publishes_of_one_version_exactly_one_wins(server, 
 # --- F8 at the source: a package naming bytes outside itself is not published -----------------
 
 
+@pytest.mark.slow
 def test_f8_a_package_referencing_another_package_is_refused(server, publisher, sample_package, tmp_path):
     """The only reference an ARF document can make outside its package is a URL data item; strict
     validation refuses it, so the registry never lists a package a pull would have to resolve."""

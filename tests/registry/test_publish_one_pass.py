@@ -58,6 +58,7 @@ def _check_stored(c: httpx.Client, name: str, key: PrivateKey, tmp: Path) -> Non
     verify_package(out, policy=TrustPolicy([key.public_key, load_public_key(registry_key.encode())], threshold=2))
 
 
+@pytest.mark.slow
 def test_finalise_reads_no_entry_again(engine, tmp_path, sample_package, reads):
     token, _root = helpers.init_registry(tmp_path / "reg", engine.database)
     with inprocess_server(tmp_path / "reg", engine) as (url, _registry), _client(url, token) as c:
@@ -71,6 +72,7 @@ def test_finalise_reads_no_entry_again(engine, tmp_path, sample_package, reads):
         _check_stored(c, name, key, tmp_path)
 
 
+@pytest.mark.slow
 def test_a_rolled_back_chunk_leaves_the_receipt_hashes_right(engine, tmp_path, sample_package, reads):
     token, _root = helpers.init_registry(tmp_path / "reg", engine.database)
     with inprocess_server(tmp_path / "reg", engine) as (url, _registry), _client(url, token) as c:
@@ -101,6 +103,7 @@ def test_a_rolled_back_chunk_leaves_the_receipt_hashes_right(engine, tmp_path, s
         _check_stored(c, name, key, tmp_path)
 
 
+@pytest.mark.slow
 def test_a_restart_mid_upload_rebuilds_the_receipt_hashes(engine, tmp_path, sample_package, reads):
     """Another process (here: a new Registry over the same data) has no hashes in memory: it
     rebuilds them from the staging file once, in one read, and finalising still reads no entry."""

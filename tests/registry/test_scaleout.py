@@ -123,6 +123,7 @@ def test_s3_download_redirects_to_a_short_lived_presigned_url(fresh, engine_kind
     assert httpx.get(location).status_code == 403  # expired
 
 
+@pytest.mark.slow
 def test_gc_on_one_node_leaves_an_upload_in_progress_on_another(fresh, engine_kind, sample_package, tmp_path):
     """Nodes with their own DIR (a copy of the keys; docs/registry.md, Scale-out) share the upload
     rows: one node's gc must not end an upload whose staging file is on another node, until it
