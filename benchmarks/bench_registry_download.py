@@ -116,12 +116,16 @@ def _s3_line(tmp: Path, pkg: Path, key, size: int, repeat: int) -> tuple[float, 
             with reg.client() as c:
                 v, _s, _f = upload(c, pkg, "bench/avatar", "1.0.0")
             url = f"{reg.url}/api/v1/packages/bench/avatar/1.0.0/download"
-            redirect = min(timed_download(url, expect=size) for _ in range(repeat))
             import httpx
 
             with httpx.Client() as c:
                 location = c.get(url).headers["location"]
-            direct = min(timed_download(location, expect=size) for _ in range(repeat))
+            timed_download(location, expect=size)  # warm SeaweedFS once, then interleave the two
+            redirects, directs = [], []
+            for _ in range(repeat):
+                redirects.append(timed_download(url, expect=size))
+                directs.append(timed_download(location, expect=size))
+            redirect, direct = min(redirects), min(directs)
             _ = v
         finally:
             reg.stop()
