@@ -44,7 +44,7 @@ from registry.keys import RepoKeys, generate_keys
 from registry.names import check_name, check_part
 from registry.package_checks import check_and_countersign
 from registry.settings import Settings
-from registry.tufrepo import TufRepository, target_path
+from registry.tufrepo import DEFAULT_BIN_BITS, TufRepository, target_path
 from registry.uploads import Staged, Staging
 
 __all__ = ["Principal", "Registry", "init_registry"]
@@ -77,7 +77,7 @@ def _token_hash(token: str) -> str:
 
 
 def init_registry(settings: Settings, *, admin: str = "admin", root_keys: int = 1, root_threshold: int = 1,
-                  root_out: Path | None = None, bit_length: int = 10) -> tuple[str, Path]:
+                  root_out: Path | None = None, bit_length: int = DEFAULT_BIN_BITS) -> tuple[str, Path]:
     """Create a repository in `settings.data_dir`: keys, schema, TUF metadata version 1, the
     admin account and its first token. Returns (token, path of the initial root metadata)."""
     check_part(admin, "admin")
@@ -130,7 +130,7 @@ class Registry:
         cleaned = self.blobs.clean_temp()
         if cleaned:
             logger.warning("removed %d temporary blob files left by a crash", cleaned)
-        self.staging = Staging(settings.staging_dir)
+        self.staging = Staging(settings.staging_dir, self.limits.max_entries)
         self.tuf = TufRepository(self.keys, settings.marks_file, settings.expiry)
         self._stop = threading.Event()
         self._refresher: threading.Thread | None = None
@@ -345,7 +345,8 @@ class Registry:
             registered = self._account_keys(conn, principal.account_id)
             known = self._known_keys(conn, list(registered))
         facts = check_and_countersign(staged.path, name=full, version=version, registered=registered,
-                                      known_keys=known, countersign=self.keys.countersign, limits=self.limits)
+                                      known_keys=known, countersign=self.keys.countersign, limits=self.limits,
+                                      received=staged.scanner.digests())
         if facts.in_place:
             sha, size = staged.sha256_after_tail_rewrite(facts.envelope_offset)
         else:

@@ -349,6 +349,100 @@ def test_f8_a_package_not_in_the_signed_index_is_not_found(env: Env) -> None:
         ix.target("alice/component", "1.0.0")
 
 
+# F8 with a reference inside the avatar: the only way an ARF document names bytes outside its
+# package is a data item whose uri is a URL. arfsec resolves no dependencies: the pull refuses such
+# a package before writing it, and nothing ever requests what it names (arfsec/client/pull.py, 5).
+
+COMPONENT = "alice/component"
+
+
+def _with_reference(env: Env, name: str, uri: str) -> str:
+    """Publish `name`@1.0.0: the sample avatar whose signed arf.json also names `uri` as a data
+    item, signed by alice and countersigned, listed in the right bin. Returns the uri."""
+    import json
+
+    from arfsec.container import ZipReader
+    from arfsec.security.dsse import ENVELOPE_PATH
+    from arfsec.security.sign import sign_package
+    from tests.client.registry_sim import arf_custom
+    from tests.security.helpers import write_entries
+
+    with ZipReader(env.pub.path) as r:
+        entries = {n: r.read(n) for n in r.names() if n != ENVELOPE_PATH}
+    doc = json.loads(entries["arf.json"])
+    doc["data"].append({"id": max(d["id"] for d in doc["data"]) + 1, "name": "component body",
+                        "type": "model/gltf-binary", "uri": uri})
+    entries["arf.json"] = json.dumps(doc).encode()
+    path = write_entries(env.tmp / "with-reference.arf", entries)
+    sign_package(path, env.pub.alice, name=name, version="1.0.0")
+    sign_package(path, env.pub.registry)
+    env.repo.add_package(name, "1.0.0", path.read_bytes(),
+                         arf_custom(path, name, "1.0.0", [env.pub.alice.keyid], env.pub.registry.keyid))
+    env.repo.publish()
+    return uri
+
+
+def _pull_named(env: Env, name: str, out: Path, **kw):  # type: ignore[no-untyped-def]
+    ix = env.index()
+    try:
+        with RegistryClient(env.server.url) as api:
+            return pull_package(api, ix, name, "1.0.0", out, **kw)
+    finally:
+        ix.fetcher.close()
+
+
+def _refused_reference(env: Env, name: str, component_path: str, **kw: object) -> None:
+    out = env.tmp / "out"
+    out.mkdir(exist_ok=True)
+    _pull_named(env, env.pub.name, out / "warm.arf")  # the client is up to date before the attack
+    before = snapshot_dir(env.tuf)
+    env.repo.requests.clear()
+    with pytest.raises(RepositoryRefused) as info:
+        _pull_named(env, name, out / "a.arf", **kw)
+    assert info.value.reason == "ExternalReference"
+    assert info.value.context["field"].startswith("$.data[")
+    asked = [p for p, _ in env.repo.requests]
+    assert not any(COMPONENT in p or component_path in p for p in asked), asked  # never followed
+    assert sorted(p.name for p in out.iterdir()) == ["warm.arf"]  # nothing written, no .part
+    assert snapshot_dir(env.tuf) == before
+
+
+@pytest.mark.parametrize("kw", [{}, {"lod": "low_quality"}], ids=["whole", "partial"])
+def test_f8_an_avatar_referencing_a_component_not_in_targets_is_refused(env: Env, kw: dict[str, str]) -> None:
+    path = f"{COMPONENT}/1.0.0.arf"
+    ix = env.index()
+    with pytest.raises(UsageError, match="not in the registry's signed index"):
+        ix.target(COMPONENT, "1.0.0")  # the component really is not in targets
+    ix.fetcher.close()
+    _with_reference(env, "alice/with-dependency", f"{env.server.url}/tuf/targets/{path}")
+    _refused_reference(env, "alice/with-dependency", path, **kw)
+
+
+def test_f8_an_avatar_referencing_a_component_in_an_undelegated_bin_is_refused(env: Env) -> None:
+    path = f"{COMPONENT}/1.0.0.arf"
+    _misplace(env, path)  # listed, but by a bin the delegation does not give this path
+    _with_reference(env, "alice/with-dependency",
+                    f"{env.server.url}/api/v1/packages/{COMPONENT}/1.0.0/download")
+    _refused_reference(env, "alice/with-dependency", path)
+
+
+def test_f8_a_reference_is_never_followed_when_the_package_is_read(env: Env) -> None:
+    """Opened directly (not pulled), such a package reads entries only: the URL is an entry name
+    it does not hold, and no request leaves the machine."""
+    from arfsec import Avatar, Package
+    from arfsec.errors import EntryNotFound
+
+    uri = _with_reference(env, "alice/with-dependency", f"{env.server.url}/api/v1/packages/{COMPONENT}/1.0.0/download")
+    env.repo.requests.clear()
+    path = env.tmp / "with-reference.arf"
+    with Package.open(path) as pkg:
+        item = next(d for d in pkg.document.data if d.uri == uri)
+        with pytest.raises(EntryNotFound):
+            pkg.read_item(item)
+    Avatar.load(path)  # the avatar itself loads: it never needed the reference
+    assert env.repo.requests == []
+
+
 def test_f12_a_target_listed_by_a_bin_not_delegated_for_its_path_is_not_found(env: Env) -> None:
     _misplace(env, "bob/avatar/1.0.0.arf")
     ix = env.index()
@@ -406,6 +500,78 @@ def test_f11_root_rotations(env: Env, keys: int, threshold: int, sign_old: bool,
         env.refused("UnsignedMetadataError")
 
 
+# python-tuf's root rotation table (tests/test_updater_key_rotations.py, `root_rotation_cases`):
+# each row is the root chain a repository publishes, version 1 first, as (key indices of the root
+# role, threshold, key indices that sign). A fresh client trusts version 1 and refreshes once;
+# the last version is accepted, or refused (UnsignedMetadataError) leaving the one before it.
+_ROTATIONS: dict[str, tuple[list[tuple[list[int], int, list[int]]], bool]] = {
+    "1-of-1 key rotation": ([([1], 1, [1]), ([2], 1, [2, 1]), ([2], 1, [2])], True),
+    "1-of-1 key rotation, unused signatures": ([([1], 1, [3, 1, 4]), ([2], 1, [3, 2, 1, 4]), ([2], 1, [3, 2, 4])],
+                                               True),
+    "1-of-1 key rotation fails: not signed with the old key": ([([1], 1, [1]), ([2], 1, [2, 3, 4])], False),
+    "1-of-1 key rotation fails: not signed with the new key": ([([1], 1, [1]), ([2], 1, [1, 3, 4])], False),
+    "3-of-5, signed with different key combinations": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                        ([0, 1, 2, 3, 4], 3, [0, 4, 1]),
+                                                        ([0, 1, 2, 3, 4], 3, [0, 1, 3]),
+                                                        ([0, 1, 2, 3, 4], 3, [0, 1, 3])], True),
+    "3-of-5, one key rotated": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]), ([0, 1, 3, 4, 5], 3, [0, 4, 1])], True),
+    "3-of-5, one key rotated fails: not signed with 3 new keys": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                                   ([0, 1, 3, 4, 5], 3, [0, 2, 4])], False),
+    "3-of-5, one key rotated fails: not signed with 3 old keys": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                                   ([0, 1, 3, 4, 5], 3, [0, 4, 5])], False),
+    "3-of-5, one key rotated, with an intermediate step": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                            ([0, 1, 3, 4, 5], 3, [0, 2, 4, 5]),
+                                                            ([0, 1, 3, 4, 5], 3, [0, 4, 5])], True),
+    "3-of-5, all keys rotated, with an intermediate step": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                             ([5, 6, 7, 8, 9], 3, [0, 2, 4, 5, 6, 7]),
+                                                             ([5, 6, 7, 8, 9], 3, [5, 6, 7])], True),
+    "3-of-5, all keys rotated fails: not signed by the old keys": ([([0, 1, 2, 3, 4], 3, [0, 2, 4]),
+                                                                    ([5, 6, 7, 8, 9], 3, [5, 6, 7])], False),
+    "1-of-3 threshold raised to 2-of-3": ([([1, 2, 3], 1, [1]), ([1, 2, 3], 2, [1, 2])], True),
+    "1-of-3 threshold raised to 2-of-3 fails: new threshold not reached": ([([1, 2, 3], 1, [1]),
+                                                                            ([1, 2, 3], 2, [2])], False),
+    "2-of-3 threshold lowered to 1-of-3": ([([1, 2, 3], 2, [1, 2]), ([1, 2, 3], 1, [1, 2]), ([1, 2, 3], 1, [1])],
+                                           True),
+    "2-of-3 threshold lowered to 1-of-3 fails: old threshold not reached": ([([1, 2, 3], 2, [1, 2]),
+                                                                             ([1, 2, 3], 1, [1])], False),
+    "1-of-2 threshold raised to 2-of-2": ([([1], 1, [1]), ([1, 2], 2, [1, 2])], True),
+}
+_POOL = [CryptoSigner.generate_ed25519() for _ in range(10)]
+
+
+def _root_version(repo: Repo, version: int, keys: list[int], threshold: int, sigs: list[int]) -> None:
+    """Root `version` with the root role held by `keys` at `threshold`, signed by `sigs`."""
+    root = repo.root.signed
+    for keyid in list(root.roles["root"].keyids):
+        root.revoke_key(keyid, "root")
+    for k in keys:
+        root.add_key(_POOL[k].public_key, "root")
+    root.roles["root"].threshold = threshold
+    root.version = version
+    repo.root.signatures.clear()
+    for k in sigs:
+        repo.root.sign(_POOL[k], append=True)
+    repo.files[f"/tuf/metadata/{version}.root.json"] = repo.root.to_bytes()
+    repo.signers["root"] = [_POOL[k] for k in keys]
+
+
+@pytest.mark.parametrize("case", list(_ROTATIONS))
+def test_f11_root_rotation_table(env: Env, case: str) -> None:
+    chain, accepted = _ROTATIONS[case]
+    for stale in [k for k in env.repo.files if k.endswith(".root.json")]:
+        del env.repo.files[stale]
+    _root_version(env.repo, 1, *chain[0])
+    _fresh_client(env)  # trusts the table's version 1
+    for version, row in enumerate(chain[1:], start=2):
+        _root_version(env.repo, version, *row)
+    if accepted:
+        env.refresh()
+        assert env.local_version("root") == len(chain)
+    else:
+        env.refused("UnsignedMetadataError")
+        assert env.local_version("root") == len(chain) - 1
+
+
 def test_f11_threshold_up_with_too_few_new_signatures(env: Env) -> None:
     new = [CryptoSigner.generate_ed25519() for _ in range(3)]
     _rotate_root(env.repo, "root", new, 2, sign_new=False)
@@ -429,8 +595,11 @@ def test_f11_root_rotations_stop_at_the_cap(env: Env) -> None:
     for _ in range(5):
         env.repo.root.signed.version += 1
         env.repo.publish_root()
+    env.repo.requests.clear()
     env.refresh(DEFAULT_LIMITS.with_(tuf_max_root_rotations=3))
     assert env.local_version("root") == 4  # 1 + 3, the rest waits for the next refresh
+    asked = [int(p.rsplit("/", 1)[1].split(".")[0]) for p, _ in env.repo.requests if p.endswith(".root.json")]
+    assert asked == [2, 3, 4]  # python-tuf's test_max_root_rotations: nothing past the cap is fetched
     env.refresh()
     assert env.local_version("root") == 6
 
