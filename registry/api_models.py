@@ -129,9 +129,13 @@ class VersionOut(BaseModel):
     protected: list[str]
 
 
+Visibility = Literal["public", "private", "gated"]
+
+
 class PackageOut(BaseModel):
     name: str
     owner: str
+    visibility: Visibility = "public"
     versions: list[VersionOut]
 
 
@@ -139,6 +143,7 @@ class SearchHit(BaseModel):
     name: str
     latest: str | None
     description: str | None
+    visibility: Visibility = "public"
 
 
 class SearchOut(BaseModel):
@@ -147,3 +152,136 @@ class SearchOut(BaseModel):
 
 class YankIn(_Strict):
     reason: str = Field(max_length=1000)
+
+
+# --- accounts, tokens, access, licences, audit (issue 14) ------------------------------------
+
+
+class UserIn(_Strict):
+    name: str = Field(max_length=64)
+    verifiedAge: int | None = Field(default=None, ge=0, le=150)
+    admin: bool = False
+
+
+class SignupIn(_Strict):
+    name: str = Field(max_length=64)
+
+
+class UserPatch(_Strict):
+    verifiedAge: int | None = Field(default=None, ge=0, le=150)
+
+
+class TokenInfo(BaseModel):
+    id: int
+    name: str | None
+    scopes: list[str]
+    createdAt: str
+    expiresAt: str | None
+    revoked: bool
+    current: bool = False
+
+
+class UserCreated(BaseModel):
+    user: str
+    admin: bool
+    verifiedAge: int | None
+    token: str
+    tokenInfo: TokenInfo
+
+
+class UserOut(BaseModel):
+    user: str
+    admin: bool
+    verifiedAge: int | None
+    createdAt: str | None = None
+
+
+class UserList(BaseModel):
+    users: list[UserOut]
+
+
+class TokenIn(_Strict):
+    scopes: list[str] = Field(max_length=8)
+    name: str | None = Field(default=None, max_length=64)
+    expiresInDays: int | None = Field(default=None, ge=1, le=366)
+
+
+class TokenCreated(TokenInfo):
+    token: str
+
+
+class TokenList(BaseModel):
+    tokens: list[TokenInfo]
+
+
+class AccessRequestOut(BaseModel):
+    user: str
+    status: Literal["pending", "approved", "rejected"]
+    message: str | None
+    createdAt: str
+    decidedAt: str | None
+    decidedBy: str | None
+
+
+class AccessOut(BaseModel):
+    name: str
+    visibility: Visibility
+    maintainers: list[str]
+    allow: list[str]
+    requests: list[AccessRequestOut]
+
+
+class AccessRequestIn(_Strict):
+    message: str | None = Field(default=None, max_length=1000)
+
+
+class VisibilityIn(_Strict):
+    visibility: Visibility
+
+
+class MemberIn(_Strict):
+    user: str = Field(max_length=64)
+    role: Literal["maintainer", "allow"] = "allow"
+
+
+class LicenceIn(_Strict):
+    days: int = Field(default=30, ge=1, le=365)
+
+
+class LicenceOut(BaseModel):
+    id: str
+    name: str
+    version: str
+    user: str
+    issuedAt: str
+    expiresAt: str
+    revoked: bool
+    live: bool
+
+
+class LicenceList(BaseModel):
+    licences: list[LicenceOut]
+
+
+class LicenceRevoked(BaseModel):
+    id: str
+    revoked: bool
+    name: str
+    version: str
+
+
+class AuditLine(BaseModel):
+    seq: int
+    at: str
+    actor: str | None
+    action: str
+    package: str | None
+    version: str | None
+    digest: str | None
+    address: str | None
+    detail: dict[str, Any]
+    hash: str
+
+
+class AuditOut(BaseModel):
+    lines: list[AuditLine]

@@ -18,7 +18,7 @@ import re
 from collections.abc import Iterator
 from typing import Annotated, Any
 
-from fastapi import Depends, FastAPI, Query, Request
+from fastapi import FastAPI, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse, Response, StreamingResponse
 from starlette.concurrency import run_in_threadpool
@@ -27,8 +27,12 @@ from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from registry import api_models as m
+from registry.accounts import Principal
+from registry.audit import client_address
+from registry.deps import Auth, MaybeAuth
 from registry.errors import RegistryError
-from registry.service import Principal, Registry, crash_point
+from registry.ratelimit import RateLimiter
+from registry.service import Registry, crash_point
 from registry.uploads import parse_content_range
 
 __all__ = ["create_app"]
@@ -111,21 +115,44 @@ def _error_response(error: RegistryError) -> JSONResponse:
     return JSONResponse(error.body(), status_code=error.status, headers=error.headers)
 
 
-def _principal(request: Request) -> Principal:
-    registry: Registry = request.app.state.registry
-    header = request.headers.get("authorization", "")
-    scheme, _, token = header.partition(" ")
-    return registry.authenticate(token.strip() if scheme.lower() == "bearer" else None)
+class AbuseLimit:
+    """Rate limits and lockout before any route (registry.ratelimit); also records the source
+    address for the audit log."""
+
+    def __init__(self, app: ASGIApp, limiter: RateLimiter) -> None:
+        self.app = app
+        self.limiter = limiter
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        address = (scope.get("client") or ("unknown", 0))[0]
+        token = None
+        for name, value in scope.get("headers", []):
+            if name == b"authorization":
+                scheme, _, rest = value.decode("latin-1").partition(" ")
+                token = rest.strip() if scheme.lower() == "bearer" else None
+        wait = self.limiter.check(address, token)
+        if wait:
+            await _send_error(send, RegistryError("TOOMANYREQUESTS", f"too many requests; retry in {wait} s",
+                                                  headers={"Retry-After": str(wait)}, retryAfter=wait))
+            return
+        client_address.set(address[:64])
+        await self.app(scope, receive, send)
 
 
-Auth = Annotated[Principal, Depends(_principal)]
 
 
 def create_app(registry: Registry) -> FastAPI:
     app = FastAPI(title="arfsec registry", version="1", summary="Publish and pull ARF avatars through a "
                   "TUF-signed index", openapi_url="/api/v1/openapi.json", docs_url=None, redoc_url=None)
     app.state.registry = registry
+    settings = registry.settings
+    app.state.limiter = RateLimiter(settings.rate_per_address, settings.rate_per_token,
+                                    settings.auth_failures_per_minute)
     app.add_middleware(BodyLimit, registry=registry)
+    app.add_middleware(AbuseLimit, limiter=app.state.limiter)
 
     @app.exception_handler(RegistryError)
     async def _registry_error(_request: Request, exc: RegistryError) -> JSONResponse:
@@ -191,8 +218,9 @@ def create_app(registry: Registry) -> FastAPI:
     @app.put("/api/v1/uploads/{upload_id}", status_code=201, response_model=m.VersionOut,
              responses=_errors(400, 401, 403, 404, 409, 503))
     def finalize(upload_id: str, who: Auth,
-                 digest: Annotated[str | None, Query(max_length=80)] = None) -> dict[str, Any]:
-        return registry.finalize(who, upload_id, digest)
+                 digest: Annotated[str | None, Query(max_length=80)] = None,
+                 visibility: Annotated[m.Visibility | None, Query()] = None) -> dict[str, Any]:
+        return registry.finalize(who, upload_id, digest, visibility)
 
     @app.delete("/api/v1/uploads/{upload_id}", status_code=204, responses=_errors(401, 404))
     def cancel_upload(upload_id: str, who: Auth) -> Response:
@@ -200,16 +228,17 @@ def create_app(registry: Registry) -> FastAPI:
         return Response(status_code=204)
 
     @app.get("/api/v1/search", response_model=m.SearchOut, responses=_errors(400))
-    def search(q: Annotated[str, Query(max_length=256)] = "") -> dict[str, Any]:
-        return {"results": registry.search(q)}
+    def search(who: MaybeAuth, q: Annotated[str, Query(max_length=256)] = "") -> dict[str, Any]:
+        return {"results": registry.search(q, who)}
 
-    @app.get("/api/v1/packages/{owner}/{name}", response_model=m.PackageOut, responses=_errors(400, 404))
-    def package(owner: str, name: str) -> dict[str, Any]:
-        return registry.package(owner, name)
+    @app.get("/api/v1/packages/{owner}/{name}", response_model=m.PackageOut, responses=_errors(400, 401, 403, 404))
+    def package(owner: str, name: str, who: MaybeAuth) -> dict[str, Any]:
+        return registry.package(owner, name, who)
 
-    @app.get("/api/v1/packages/{owner}/{name}/{version}", response_model=m.VersionOut, responses=_errors(400, 404))
-    def version(owner: str, name: str, version: str) -> dict[str, Any]:
-        return registry.version(owner, name, version)
+    @app.get("/api/v1/packages/{owner}/{name}/{version}", response_model=m.VersionOut,
+             responses=_errors(400, 401, 403, 404))
+    def version(owner: str, name: str, version: str, who: MaybeAuth) -> dict[str, Any]:
+        return registry.version(owner, name, version, who)
 
     @app.post("/api/v1/packages/{owner}/{name}/{version}/yank", response_model=m.VersionOut,
               responses=_errors(400, 401, 403, 404))
@@ -219,22 +248,22 @@ def create_app(registry: Registry) -> FastAPI:
     @app.get("/api/v1/packages/{owner}/{name}/{version}/download", response_class=Response,
              responses={200: {"content": {"application/octet-stream": {}}}, 206: {"description": "a range"},
                         307: {"description": "redirect to a short-lived presigned URL"},
-                        **_errors(400, 404, 416, 503)})
-    def download(owner: str, name: str, version: str, request: Request) -> Response:
-        sha, size = registry.blob_for(owner, name, version)
+                        **_errors(400, 401, 403, 404, 416, 503)})
+    def download(owner: str, name: str, version: str, request: Request, who: MaybeAuth) -> Response:
+        sha, size = registry.blob_for(owner, name, version, who)
         return _blob_response(registry, sha, size, request, redirect=True)
 
     @app.get("/api/v1/packages/{owner}/{name}/{version}/entries/{entry:path}", response_class=Response,
-             responses={200: {"content": {"application/octet-stream": {}}}, **_errors(400, 404, 503)})
-    def entry(owner: str, name: str, version: str, entry: str) -> Response:
-        length, body = registry.entry(owner, name, version, entry)
+             responses={200: {"content": {"application/octet-stream": {}}}, **_errors(400, 401, 403, 404, 503)})
+    def entry(owner: str, name: str, version: str, entry: str, who: MaybeAuth) -> Response:
+        length, body = registry.entry(owner, name, version, entry, who)
         return StreamingResponse(body, media_type="application/octet-stream",
                                  headers={"Content-Length": str(length)})
 
     @app.get("/tuf/metadata/{filename}", response_class=Response,
-             responses={200: {"content": {"application/json": {}}}, **_errors(404)})
-    def tuf_metadata(filename: str, request: Request) -> Response:
-        data = registry.metadata_file(filename)
+             responses={200: {"content": {"application/json": {}}}, **_errors(401, 403, 404)})
+    def tuf_metadata(filename: str, request: Request, who: MaybeAuth) -> Response:
+        data = registry.metadata_file(filename, who)
         headers = {"Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
         if len(data) > 1024 and "gzip" in request.headers.get("accept-encoding", ""):
             # metadata is JSON full of hex and repeated names: gzip cuts what a client downloads
@@ -245,11 +274,14 @@ def create_app(registry: Registry) -> FastAPI:
 
     @app.get("/tuf/targets/{path:path}", response_class=Response,
              responses={200: {"content": {"application/octet-stream": {}}}, 206: {"description": "a range"},
-                        **_errors(404, 416, 503)})
-    def tuf_target(path: str, request: Request) -> Response:
-        sha, size = registry.blob_for_target(path)
+                        **_errors(401, 403, 404, 416, 503)})
+    def tuf_target(path: str, request: Request, who: MaybeAuth) -> Response:
+        sha, size = registry.blob_for_target(path, who)
         return _blob_response(registry, sha, size, request, redirect=False)
 
+    from registry.routes_access import access_router
+
+    app.include_router(access_router(registry))
     return app
 
 

@@ -76,6 +76,14 @@ def serve(
                                            "at expiries (seconds)."),
     presign_seconds: int = typer.Option(60, "--presign-seconds", help="Lifetime of presigned S3 download URLs."),
     log_level: str = typer.Option("info", "--log-level", help="uvicorn log level."),
+    allow_signup: bool = typer.Option(False, "--allow-signup", help="Let anyone create an account "
+                                      "(POST /api/v1/signup, arf user signup)."),
+    policy: Path | None = typer.Option(None, "--policy", help="The policy every read is decided by (TOML or "
+                                       "JSON; default: arfsec's default policy)."),
+    rate_per_address: int = typer.Option(6000, "--rate-per-address", help="Requests per minute from one address."),
+    rate_per_token: int = typer.Option(6000, "--rate-per-token", help="Requests per minute with one token."),
+    auth_failures: int = typer.Option(30, "--auth-failures-per-minute", help="Failed authentications per minute "
+                                      "from one address before it is locked out (429) for the rest of the minute."),
 ) -> None:
     """Serve the registry's HTTP API and TUF repository with uvicorn."""
     import dataclasses
@@ -90,7 +98,8 @@ def serve(
         _settings(data, database, blobs, registry_max_package_bytes=max_package_bytes,
                   registry_max_owner_bytes=max_owner_bytes),
         expiry=Expiry(timestamp=timestamp_expiry), refresh_interval=refresh_interval,
-        presign_seconds=presign_seconds)
+        presign_seconds=presign_seconds, allow_signup=allow_signup, policy_file=policy,
+        rate_per_address=rate_per_address, rate_per_token=rate_per_token, auth_failures_per_minute=auth_failures)
     try:
         registry = Registry(settings)
     except FileNotFoundError as e:
@@ -128,9 +137,44 @@ def gc(
                    + (f"; {len(report['corruptBlobs'])} corrupt blobs" if scrub else ""))
 
 
+def audit_verify(
+    data: Path = DATA_OPT,
+    database: str | None = DB_OPT,
+    as_json: bool = typer.Option(False, "--json", help="Print {ok, lines, head, problems} as JSON."),
+) -> None:
+    """Check the audit log's hash chain: an edited, inserted or deleted line is reported (exit 4)."""
+    from registry import audit
+    from registry.db import Database
+
+    settings = _settings(data, database, None)
+    if not settings.data_dir.is_dir() and database is None:
+        typer.echo(f"error: {data} is not a registry directory", err=True)
+        raise typer.Exit(2)
+    db = Database(settings.effective_database_url)
+    try:
+        with db.read() as conn:
+            report = audit.verify(conn)
+    finally:
+        db.dispose()
+    if as_json:
+        typer.echo(json.dumps({"ok": report["ok"], "lines": report["lines"], "head": report["head"],
+                               "problems": report["problems"]}))
+    else:
+        for p in report["problems"]:
+            typer.echo(f"line {p['seq']}: {p['message']}")
+        state = "intact" if report["ok"] else "BROKEN"
+        typer.echo(f"audit log {state}: {report['lines']} lines; head {report['head']['seq']} "
+                   f"sha256 {report['head']['hash']} (keep this hash elsewhere to detect a rewritten log)")
+    if not report["ok"]:
+        raise typer.Exit(4)
+
+
 def register(app: typer.Typer) -> None:
-    group = typer.Typer(name="registry", help="Run a registry: init, serve, gc.", no_args_is_help=True)
+    group = typer.Typer(name="registry", help="Run a registry: init, serve, gc, audit.", no_args_is_help=True)
     group.command("init")(init)
     group.command("serve")(serve)
     group.command("gc")(gc)
+    audit_group = typer.Typer(name="audit", help="The registry's hash-chained audit log.", no_args_is_help=True)
+    audit_group.command("verify")(audit_verify)
+    group.add_typer(audit_group, name="audit")
     app.add_typer(group, name="registry")

@@ -37,6 +37,8 @@ accounts = sa.Table(
     sa.Column("name", sa.String(64), nullable=False, unique=True),
     sa.Column("admin", sa.Boolean, nullable=False),
     sa.Column("created_at", sa.String(32), nullable=False),
+    # an age an administrator verified (policy fact requester.verified_age); never set by the user
+    sa.Column("verified_age", sa.Integer, nullable=True),
 )
 
 tokens = sa.Table(
@@ -48,6 +50,9 @@ tokens = sa.Table(
     sa.Column("scopes", sa.String(200), nullable=False),
     sa.Column("created_at", sa.String(32), nullable=False),
     sa.Column("revoked", sa.Boolean, nullable=False),
+    sa.Column("name", sa.String(64), nullable=True),
+    # UTC, utcnow() format; NULL: no expiry (the init admin token only)
+    sa.Column("expires_at", sa.String(32), nullable=True),
 )
 
 signing_keys = sa.Table(
@@ -67,7 +72,72 @@ packages = sa.Table(
     sa.Column("name", sa.String(64), nullable=False),
     sa.Column("description", sa.Text, nullable=True),
     sa.Column("created_at", sa.String(32), nullable=False),
+    # public | private | gated (docs/registry.md, "Access control")
+    sa.Column("visibility", sa.String(16), nullable=False, server_default="public"),
+    # the delegated TUF role holding this package's targets while it is private ("p-<hex>")
+    sa.Column("private_role", sa.String(40), nullable=True),
     sa.UniqueConstraint("owner", "name", name="uq_packages_owner_name"),
+)
+
+# who besides the owner may act on a package: role "maintainer" (publish, manage access) or
+# "allow" (read and download a private package, download a gated one)
+package_acl = sa.Table(
+    "package_acl", metadata,
+    sa.Column("package_id", sa.Integer, sa.ForeignKey("packages.id"), primary_key=True),
+    sa.Column("account_id", sa.Integer, sa.ForeignKey("accounts.id"), primary_key=True),
+    sa.Column("role", sa.String(16), primary_key=True),
+    sa.Column("created_at", sa.String(32), nullable=False),
+)
+
+# requests for a gated package (Hugging Face's gated repos): pending, approved or rejected
+access_requests = sa.Table(
+    "access_requests", metadata,
+    sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+    sa.Column("package_id", sa.Integer, sa.ForeignKey("packages.id"), nullable=False),
+    sa.Column("account_id", sa.Integer, sa.ForeignKey("accounts.id"), nullable=False),
+    sa.Column("message", sa.Text, nullable=True),
+    sa.Column("status", sa.String(16), nullable=False),
+    sa.Column("created_at", sa.String(32), nullable=False),
+    sa.Column("decided_at", sa.String(32), nullable=True),
+    sa.Column("decided_by", sa.String(64), nullable=True),
+    sa.UniqueConstraint("package_id", "account_id", name="uq_access_requests_package_account"),
+)
+
+# download licences (VRoid Hub's model): one account, one version, an expiry, revocable
+licences = sa.Table(
+    "licences", metadata,
+    sa.Column("id", sa.String(40), primary_key=True),
+    sa.Column("account_id", sa.Integer, sa.ForeignKey("accounts.id"), nullable=False),
+    sa.Column("version_id", sa.Integer, sa.ForeignKey("versions.id"), nullable=False),
+    sa.Column("issued_at", sa.String(32), nullable=False),
+    sa.Column("expires_at", sa.String(32), nullable=False),
+    sa.Column("revoked_at", sa.String(32), nullable=True),
+    sa.Column("revoked_by", sa.String(64), nullable=True),
+)
+sa.Index("ix_licences_account_version", licences.c.account_id, licences.c.version_id)
+
+# the append-only, hash-chained audit log (registry.audit); seq has no gaps
+audit_log = sa.Table(
+    "audit_log", metadata,
+    sa.Column("seq", sa.BigInteger, primary_key=True, autoincrement=False),
+    sa.Column("at", sa.String(32), nullable=False),
+    sa.Column("actor", sa.String(64), nullable=True),
+    sa.Column("action", sa.String(40), nullable=False),
+    sa.Column("package", sa.String(140), nullable=True),
+    sa.Column("version", sa.String(64), nullable=True),
+    sa.Column("digest", sa.String(71), nullable=True),
+    sa.Column("address", sa.String(64), nullable=True),
+    sa.Column("detail", sa.Text, nullable=False),
+    sa.Column("prev_hash", sa.String(64), nullable=False),
+    sa.Column("hash", sa.String(64), nullable=False),
+)
+
+# the chain's head (seq and hash of the last line): deleting the last lines is detected too
+audit_head = sa.Table(
+    "audit_head", metadata,
+    sa.Column("id", sa.Integer, primary_key=True, autoincrement=False),
+    sa.Column("seq", sa.BigInteger, nullable=False),
+    sa.Column("hash", sa.String(64), nullable=False),
 )
 
 versions = sa.Table(
@@ -176,6 +246,12 @@ class Database:
 
     def dispose(self) -> None:
         self.engine.dispose()
+
+
+def lock_audit(conn: Connection) -> None:
+    """Serialise appends to the audit chain (SQLite: the write transaction already is)."""
+    if conn.dialect.name == "postgresql":
+        conn.execute(sa.text("SELECT pg_advisory_xact_lock(727366)"))
 
 
 def lock_repository(conn: Connection) -> None:

@@ -21,7 +21,7 @@ was, and the caller removes the staging file.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,8 @@ class Facts:
     envelope_sha256: str
     envelope_offset: int  # where the countersigned tail starts (bytes before it are as uploaded)
     in_place: bool
+    # the document's whole signed metadata: what the server's policy decisions read (registry.access)
+    document: dict[str, Any] = field(default_factory=dict)
 
     def custom(self, name: str, version: str, registry_keyid: str) -> dict[str, Any]:
         """The `arfsec` TUF custom field (docs/format-decisions.md, "Registry target")."""
@@ -127,9 +129,10 @@ def check_and_countersign(path: Path, *, name: str, version: str, registered: di
         envelope = pkg.read_entry(ENVELOPE_PATH)
         envelope_offset = pkg.reader.info(ENVELOPE_PATH).offset
         metadata, description = _metadata(pkg)
+        document = pkg.document.metadata.model_dump(mode="json", exclude_none=True)
         lods = _lods(pkg)
     return Facts(signers, metadata, description, lods, [str(p["id"]) for p in report.protected],
-                 hashlib.sha256(envelope).hexdigest(), envelope_offset, signed.in_place)
+                 hashlib.sha256(envelope).hexdigest(), envelope_offset, signed.in_place, document)
 
 
 def _keyids(path: Path, limits: Limits) -> list[str]:

@@ -27,7 +27,6 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,14 +36,17 @@ from tuf.api.metadata import TargetFile
 
 from arfsec import ArfError, Package
 from arfsec.security import PublicKey, load_public_key
-from registry import db
+from registry import access as acc
+from registry import audit, db
+from registry.accounts import Principal, authenticate, token_hash
 from registry.blobs import BlobStore, open_blob_store
 from registry.errors import RegistryError
 from registry.keys import RepoKeys, generate_keys
 from registry.names import check_name, check_part
 from registry.package_checks import check_and_countersign
 from registry.settings import Settings
-from registry.tufrepo import TufRepository, target_path
+from registry.sharing import Sharing, check_visibility_change
+from registry.tufrepo import PRIVATE_PREFIX, TufRepository, target_path
 from registry.uploads import Staged, Staging
 
 __all__ = ["Principal", "Registry", "init_registry"]
@@ -64,16 +66,8 @@ def crash_point(name: str) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
-@dataclass(frozen=True)
-class Principal:
-    account_id: int
-    user: str
-    admin: bool
-    scopes: tuple[str, ...]
-
-
 def _token_hash(token: str) -> str:
-    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+    return token_hash(token)
 
 
 def init_registry(settings: Settings, *, admin: str = "admin", root_keys: int = 1, root_threshold: int = 1,
@@ -136,6 +130,10 @@ class Registry:
         self._refresher: threading.Thread | None = None
         # blobs whose bytes were hashed and matched since this process started (see download)
         self._verified: dict[str, tuple[int, float]] = {}
+        self.sharing = Sharing(self.db)
+        from arfsec.policy import default_policy, load_policy
+
+        self.policy = load_policy(settings.policy_file) if settings.policy_file else default_policy()
 
     def close(self) -> None:
         self._stop.set()
@@ -168,28 +166,39 @@ class Registry:
     # --- identity --------------------------------------------------------------------------
 
     def authenticate(self, token: str | None) -> Principal:
-        if not token or len(token) > 512:
-            raise _unauthorized("a bearer token is required")
-        a, t = db.accounts, db.tokens
         with self.db.read() as conn:
-            row = conn.execute(sa.select(a.c.id, a.c.name, a.c.admin, t.c.scopes, t.c.revoked)
-                               .join(a, a.c.id == t.c.account_id)
-                               .where(t.c.token_sha256 == _token_hash(token))).first()
-        if row is None or row.revoked:
-            raise _unauthorized("the token is not valid")
-        return Principal(int(row.id), str(row.name), bool(row.admin), tuple(str(row.scopes).split()))
+            return authenticate(conn, token)
 
-    @staticmethod
-    def require(principal: Principal, scope: str, owner: str | None = None) -> None:
-        if scope not in principal.scopes:
-            raise RegistryError("DENIED", f"the token lacks the {scope!r} scope", scope=scope)
-        if owner is not None and not principal.admin and owner != principal.user:
-            raise RegistryError("DENIED", f"{principal.user} may not publish under {owner}/", owner=owner)
+    def require(self, principal: Principal, scope: str, owner: str | None = None, name: str | None = None) -> None:
+        """`publish` on `owner/name`: the token's scope covers it and the account owns the
+        namespace (or maintains the package, or is an administrator); `admin`: the admin scope."""
+        if scope == "admin":
+            if not principal.has_admin:
+                self._denied(principal, "the token lacks the 'admin' scope", scope="admin")
+            return
+        if scope != "publish":
+            raise ValueError(scope)
+        target = owner if owner is not None else principal.user
+        if not principal.scope_covers(target, name):
+            self._denied(principal, f"the token's scopes do not cover publishing to {target}/{name or '*'}",
+                         scope="publish", owner=target, package=f"{target}/{name}" if name else None)
+        if owner is None or owner == principal.user or principal.admin:
+            return
+        with self.db.read() as conn:
+            access = acc.load_access(conn, owner, name) if name is not None else None
+        if access is None or principal.user not in access.maintainers:
+            self._denied(principal, f"{principal.user} may not publish under {owner}/", owner=owner,
+                         package=f"{owner}/{name}" if name else None)
+
+    def _denied(self, principal: Principal, message: str, **detail: Any) -> None:
+        audit.append_alone(self.db, "access.denied", actor=principal.user, package=detail.get("package"),
+                           reason=message, tokenId=principal.token_id)
+        raise RegistryError("DENIED", message, **detail)
 
     # --- signing keys ----------------------------------------------------------------------
 
     def register_key(self, principal: Principal, label: str, pem: str) -> dict[str, Any]:
-        self.require(principal, "publish")
+        self.require(principal, "publish")  # a token that may publish to the account's own namespace
         check_part(label, "name")
         try:
             key = load_public_key(pem.encode("utf-8"), limits=self.limits)
@@ -206,7 +215,22 @@ class Registry:
                 conn.execute(sa.insert(k).values(keyid=key.keyid, account_id=principal.account_id, name=label,
                                                  public_key_pem=key.to_pem().decode("ascii"), revoked=False,
                                                  created_at=db.utcnow()))
+                audit.append(conn, "key.register", actor=principal.user, keyid=key.keyid, name=label)
         return {"keyid": key.keyid, "user": principal.user, "name": label}
+
+    def revoke_key(self, principal: Principal, keyid: str) -> dict[str, Any]:
+        """Revoke a registered key: from now on publish refuses it, and pulls stop trusting
+        versions it alone signed (rotation: register the new key first)."""
+        k, a = db.signing_keys, db.accounts
+        with self.db.write() as conn:
+            row = conn.execute(sa.select(k.c.account_id, k.c.revoked, a.c.name).join(a, a.c.id == k.c.account_id)
+                               .where(k.c.keyid == keyid)).first() if _printable(keyid) else None
+            if row is None or (int(row.account_id) != principal.account_id and not principal.has_admin):
+                raise RegistryError("NAME_UNKNOWN", "no such key", keyid=_shown_id(keyid))
+            if not row.revoked:
+                conn.execute(sa.update(k).where(k.c.keyid == keyid).values(revoked=True))
+                audit.append(conn, "key.revoke", actor=principal.user, keyid=keyid, user=row.name)
+        return self.get_key(keyid)
 
     def list_keys(self, user: str | None) -> list[dict[str, Any]]:
         if user is not None:
@@ -247,7 +271,7 @@ class Registry:
 
         owner, name = split_name(full_name)
         check_version(version)
-        self.require(principal, "publish", owner)
+        self.require(principal, "publish", owner, name)
         limit = self.limits.registry_max_package_bytes
         if size < 1 or size > limit:
             raise RegistryError("SIZE_INVALID", f"a package must be 1 to {limit} bytes (registry_max_package_bytes)",
@@ -300,8 +324,11 @@ class Registry:
 
     # --- publish ---------------------------------------------------------------------------
 
-    def finalize(self, principal: Principal, upload_id: str, digest: str | None) -> dict[str, Any]:
+    def finalize(self, principal: Principal, upload_id: str, digest: str | None,
+                 visibility: str | None = None) -> dict[str, Any]:
         row = self.upload_row(principal, upload_id)
+        if visibility is not None and visibility not in acc.VISIBILITIES:
+            raise RegistryError("MANIFEST_INVALID", "visibility is public, private or gated", field="visibility")
         if digest is None or not digest.startswith("sha256:") or len(digest) != 71 or \
                 not all(c in "0123456789abcdef" for c in digest[7:]):
             raise RegistryError("DIGEST_INVALID", "finalising needs ?digest=sha256:<64 lower-case hex digits>",
@@ -320,7 +347,7 @@ class Registry:
                 self._drop_upload(upload_id)
                 return existing
             try:
-                return self._publish(principal, staged, owner, name, version, upload_sha, size)
+                return self._publish(principal, staged, owner, name, version, upload_sha, size, visibility)
             finally:
                 # refused or done: the staging file was checked (and perhaps countersigned); a
                 # retry starts a new upload
@@ -337,8 +364,14 @@ class Registry:
                             "versions are immutable", name=f"{owner}/{name}", version=version)
 
     def _publish(self, principal: Principal, staged: Staged, owner: str, name: str, version: str,
-                 upload_sha: str, upload_size: int) -> dict[str, Any]:
+                 upload_sha: str, upload_size: int, visibility: str | None = None) -> dict[str, Any]:
         full = f"{owner}/{name}"
+        with self.db.read() as conn:
+            current = acc.load_access(conn, owner, name)
+        private = (visibility or (current.visibility if current else "public")) == "private"
+        if visibility is not None and current is not None:
+            with self.db.read() as conn:  # refuse before storing anything (registry.sharing says why)
+                check_visibility_change(conn, principal, current, visibility)
         with self.db.read() as conn:
             # a repository behind its high-water marks refuses before anything is stored (E9)
             self.tuf.check_marks(conn)
@@ -352,14 +385,15 @@ class Registry:
             sha, size = _sha256_file(staged.path)
         self.blobs.put_file(staged.path, sha, size)
         crash_point("after-blob")
-        path = target_path(owner, name, version)
+        role = (current.private_role if current is not None else None) or PRIVATE_PREFIX + secrets.token_hex(16)
+        path = f"_p/{role}/{version}.arf" if private else target_path(owner, name, version)
         info = {"signers": facts.signers, "metadata": facts.metadata, "lods": facts.lods,
-                "protected": facts.protected, "envelopeSha256": facts.envelope_sha256}
+                "protected": facts.protected, "envelopeSha256": facts.envelope_sha256, "document": facts.document}
         target = TargetFile(size, {"sha256": sha}, path,
                             unrecognized_fields={"custom": facts.custom(full, version, self.keys.countersign.keyid)})
         try:
-            written = self._commit(owner, name, version, sha, size, upload_sha, upload_size, path, info,
-                                   facts.description, target)
+            written = self._commit(principal, owner, name, version, sha, size, upload_sha, upload_size, path, info,
+                                   facts.description, target, visibility, role if private else None)
         except BaseException:
             self._forget_blob(sha)
             raise
@@ -373,8 +407,9 @@ class Registry:
             row = self._version_row(conn, owner, name, version)
         return self._version_object(row)
 
-    def _commit(self, owner: str, name: str, version: str, sha: str, size: int, upload_sha: str, upload_size: int,
-                path: str, info: dict[str, Any], description: str | None, target: TargetFile) -> dict[str, int] | None:
+    def _commit(self, principal: Principal, owner: str, name: str, version: str, sha: str, size: int,
+                upload_sha: str, upload_size: int, path: str, info: dict[str, Any], description: str | None,
+                target: TargetFile, visibility: str | None, private_role: str | None) -> dict[str, int] | None:
         """Step 5 of the module docstring; None when an identical concurrent publish won."""
         full = f"{owner}/{name}"
         now = db.utcnow()
@@ -389,16 +424,29 @@ class Registry:
             p = db.packages
             pkg = conn.execute(sa.select(p.c.id).where(p.c.owner == owner, p.c.name == name)).first()
             if pkg is None:
-                package_id = conn.execute(sa.insert(p).values(owner=owner, name=name, description=description,
-                                                              created_at=now).returning(p.c.id)).scalar_one()
+                package_id = conn.execute(sa.insert(p).values(
+                    owner=owner, name=name, description=description, created_at=now,
+                    visibility=visibility or "public", private_role=private_role).returning(p.c.id)).scalar_one()
             else:
                 package_id = int(pkg.id)
                 conn.execute(sa.update(p).where(p.c.id == package_id).values(description=description))
+                current = acc.load_access(conn, owner, name)
+                assert current is not None
+                if visibility is not None:
+                    self.sharing.set_visibility(conn, principal, current, visibility)
+                elif (current.visibility == "private") != (private_role is not None):
+                    raise RegistryError("VERSION_EXISTS", f"the visibility of {full} changed during this publish; "
+                                        "publish again", name=full)
             conn.execute(sa.insert(db.versions).values(
                 package_id=package_id, version=version, sha256=sha, size=size, upload_sha256=upload_sha,
                 upload_size=upload_size, published_at=now, yanked=False, yank_reason=None, target_path=path,
                 info=json.dumps(info, sort_keys=True)))
-            written = self.tuf.add_targets(conn, [(path, target)])
+            if private_role is not None:
+                written = self.tuf.add_private_target(conn, private_role, path, target)
+            else:
+                written = self.tuf.add_targets(conn, [(path, target)])
+            audit.append(conn, "publish", actor=principal.user, package=full, version=version, digest=sha,
+                         size=size, visibility=visibility or ("private" if private_role else None))
             crash_point("in-commit")
         return written
 
@@ -430,8 +478,8 @@ class Registry:
                 "signers": info["signers"], "metadata": info["metadata"], "lods": info["lods"],
                 "protected": info["protected"]}
 
-    def version(self, owner: str, name: str, version: str) -> dict[str, Any]:
-        return self._version_object(self._require_version(owner, name, version))
+    def version(self, owner: str, name: str, version: str, who: Principal | None = None) -> dict[str, Any]:
+        return self._version_object(self._readable_version(who, owner, name, version, "read-metadata", "version"))
 
     def _require_version(self, owner: str, name: str, version: str) -> Any:
         check_name(owner, name, version)
@@ -442,18 +490,44 @@ class Registry:
                                 name=f"{owner}/{name}", version=version)
         return row
 
-    def package(self, owner: str, name: str) -> dict[str, Any]:
+    def _readable_version(self, who: Principal | None, owner: str, name: str, version: str, action: str,
+                          route: str) -> Any:
+        """The version row, after visibility and the policy (registry.access, steps 1-4)."""
+        check_name(owner, name, version)
+        with self.db.read() as conn:
+            access = acc.load_access(conn, owner, name)
+            row = self._version_row(conn, owner, name, version) if access is not None else None
+            visible = access is not None and access.can_see(who)
+            if row is not None and visible:
+                assert access is not None
+                acc.decide_read(self.db, self.policy, conn, who, access, row, action)
+        if row is None or not visible:
+            if access is not None and not visible:
+                acc.audit_hidden(self.db, who, f"{owner}/{name}", version, route)
+            raise acc.hidden(f"{owner}/{name}@{version}", name=f"{owner}/{name}", version=version)
+        return row
+
+    def package(self, owner: str, name: str, who: Principal | None = None) -> dict[str, Any]:
         check_name(owner, name)
         p, v = db.packages, db.versions
         with self.db.read() as conn:
+            access = acc.load_access(conn, owner, name)
+            visible = access is not None and access.can_see(who)
             rows = conn.execute(sa.select(v, p.c.owner, p.c.name.label("package_name"))
                                 .join(p, p.c.id == v.c.package_id)
-                                .where(p.c.owner == owner, p.c.name == name).order_by(v.c.id)).all()
+                                .where(p.c.owner == owner, p.c.name == name).order_by(v.c.id)).all() if visible else []
+            if rows:
+                assert access is not None
+                acc.decide_read(self.db, self.policy, conn, who, access, rows[-1], "read-metadata")
         if not rows:
-            raise RegistryError("NAME_UNKNOWN", f"{owner}/{name} is not published", name=f"{owner}/{name}")
-        return {"name": f"{owner}/{name}", "owner": owner, "versions": [self._version_object(r) for r in rows]}
+            if access is not None and not visible:
+                acc.audit_hidden(self.db, who, f"{owner}/{name}", None, "package")
+            raise acc.hidden(f"{owner}/{name}", name=f"{owner}/{name}")
+        assert access is not None
+        return {"name": f"{owner}/{name}", "owner": owner, "visibility": access.visibility,
+                "versions": [self._version_object(r) for r in rows]}
 
-    def search(self, query: str) -> list[dict[str, Any]]:
+    def search(self, query: str, who: Principal | None = None) -> list[dict[str, Any]]:
         if len(query) > self.limits.registry_max_query:
             raise RegistryError("NAME_INVALID", f"a query is at most {self.limits.registry_max_query} characters",
                                 field="q", limit="registry_max_query")
@@ -463,53 +537,62 @@ class Registry:
         like = "%" + query.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
         full = p.c.owner + "/" + p.c.name
         with self.db.read() as conn:
-            pkgs = conn.execute(sa.select(p.c.id, p.c.owner, p.c.name, p.c.description)
+            pkgs = conn.execute(sa.select(p.c.id, p.c.owner, p.c.name, p.c.description, p.c.visibility)
                                 .where(sa.or_(sa.func.lower(full).like(like, escape="\\"),
                                               sa.func.lower(sa.func.coalesce(p.c.description, "")).like(
-                                                  like, escape="\\")))
+                                                  like, escape="\\")), acc.visible_clause(who))
                                 .order_by(p.c.owner, p.c.name).limit(self.limits.registry_max_search_results)).all()
             out = []
             for pkg in pkgs:
                 latest = conn.execute(sa.select(v.c.version).where(v.c.package_id == pkg.id, v.c.yanked.is_(False))
                                       .order_by(v.c.id.desc()).limit(1)).scalar()
-                out.append({"name": f"{pkg.owner}/{pkg.name}", "latest": latest, "description": pkg.description})
+                out.append({"name": f"{pkg.owner}/{pkg.name}", "latest": latest, "description": pkg.description,
+                            "visibility": pkg.visibility})
         return out
 
     def yank(self, principal: Principal, owner: str, name: str, version: str, reason: str) -> dict[str, Any]:
-        row = self._require_version(owner, name, version)
-        self.require(principal, "publish", owner)
+        row = self._readable_version(principal, owner, name, version, "read-metadata", "yank")
+        self.require(principal, "publish", owner, name)
         if len(reason) > 1000:
             raise RegistryError("MANIFEST_INVALID", "a yank reason is at most 1000 characters", field="reason")
         with self.db.write() as conn:
             conn.execute(sa.update(db.versions).where(db.versions.c.id == row.id)
                          .values(yanked=True, yank_reason=reason))
-        return self.version(owner, name, version)
+            audit.append(conn, "yank", actor=principal.user, package=f"{owner}/{name}", version=version,
+                         digest=row.sha256, reason=reason)
+        return self.version(owner, name, version, principal)
 
     # --- downloads -------------------------------------------------------------------------
 
-    def blob_for(self, owner: str, name: str, version: str) -> tuple[str, int]:
-        row = self._require_version(owner, name, version)
+    def blob_for(self, owner: str, name: str, version: str, who: Principal | None = None,
+                 route: str = "download") -> tuple[str, int]:
+        row = self._readable_version(who, owner, name, version, "download", route)
         sha, size = str(row.sha256), int(row.size)
         self._check_blob(sha, size)
         return sha, size
 
-    def blob_for_target(self, path: str) -> tuple[str, int]:
-        """`OWNER/NAME/<sha256>.VERSION.arf` (a consistent-snapshot target URL) -> its blob."""
-        parts = path.split("/")
-        if len(parts) != 3 or "." not in parts[2]:
-            raise RegistryError("BLOB_UNKNOWN", "no such target", path=path[:200])
-        owner, name, base = parts
-        sha, _, rest = base.partition(".")
-        if not rest.endswith(".arf"):
-            raise RegistryError("BLOB_UNKNOWN", "no such target", path=path[:200])
+    def blob_for_target(self, path: str, who: Principal | None = None) -> tuple[str, int]:
+        """`DIR/<sha256>.BASE` (a consistent-snapshot target URL) -> its blob, after the same
+        checks as a download: knowing a digest is not authorisation (SECURITY.md 10 D6)."""
+        unknown = RegistryError("BLOB_UNKNOWN", "no such target", path=path[:200])
+        dirname, sep, base = path.rpartition("/")
+        sha, dot, rest = base.partition(".")
+        if not sep or not dot or not rest.endswith(".arf") or len(path) > 400 or not _printable(path):
+            raise unknown
+        p, v = db.packages, db.versions
+        with self.db.read() as conn:
+            row = conn.execute(sa.select(p.c.owner, p.c.name, v.c.version).join(p, p.c.id == v.c.package_id)
+                               .where(v.c.target_path == f"{dirname}/{rest}")).first()
+        if row is None:
+            raise unknown
         try:
-            blob_sha, size = self.blob_for(owner, name, rest[:-4])
+            blob_sha, size = self.blob_for(str(row.owner), str(row.name), str(row.version), who, route="tuf-target")
         except RegistryError as e:
-            if e.oci_code == "BLOB_CORRUPT":
+            if e.oci_code in ("BLOB_CORRUPT", "DENIED"):
                 raise
-            raise RegistryError("BLOB_UNKNOWN", "no such target", path=path[:200]) from None
+            raise unknown from None
         if blob_sha != sha:
-            raise RegistryError("BLOB_UNKNOWN", "no such target", path=path[:200])
+            raise unknown
         return blob_sha, size
 
     def _check_blob(self, sha: str, size: int) -> None:
@@ -542,8 +625,9 @@ class Registry:
     def verified(self, sha: str, size: int) -> None:
         self._verified[sha] = (size, time.time())
 
-    def entry(self, owner: str, name: str, version: str, entry: str) -> tuple[int, Iterator[bytes]]:
-        sha, _size = self.blob_for(owner, name, version)
+    def entry(self, owner: str, name: str, version: str, entry: str,
+              who: Principal | None = None) -> tuple[int, Iterator[bytes]]:
+        sha, _size = self.blob_for(owner, name, version, who, route="entry")
         f = self.blobs.open(sha)
         try:
             pkg = Package.open(f, limits=self.limits)
@@ -569,8 +653,10 @@ class Registry:
 
     # --- TUF -------------------------------------------------------------------------------
 
-    def metadata_file(self, filename: str) -> bytes:
+    def metadata_file(self, filename: str, who: Principal | None = None) -> bytes:
         role, version = _parse_metadata_name(filename)
+        if role.startswith(PRIVATE_PREFIX):
+            self._check_private_role(role, who, filename)
         with self.db.read() as conn:
             if version is None:
                 latest = self.tuf.latest(conn, role)
@@ -580,6 +666,23 @@ class Registry:
         if data is None:
             raise RegistryError("NAME_UNKNOWN", "no such metadata", file=filename[:100])
         return data
+
+    def _check_private_role(self, role: str, who: Principal | None, filename: str) -> None:
+        """A private package's TUF role is served to whoever can see the package (after the
+        policy's read-metadata on its newest version), and is unknown to everyone else."""
+        p, v = db.packages, db.versions
+        with self.db.read() as conn:
+            pkg = conn.execute(sa.select(p.c.owner, p.c.name).where(p.c.private_role == role)).first()
+            access = acc.load_access(conn, str(pkg.owner), str(pkg.name)) if pkg is not None else None
+            if access is not None and access.can_see(who):
+                newest = conn.execute(sa.select(v).where(v.c.package_id == access.package_id)
+                                      .order_by(v.c.id.desc()).limit(1)).first()
+                if newest is not None:
+                    acc.decide_read(self.db, self.policy, conn, who, access, newest, "read-metadata")
+                return
+        if access is not None:
+            acc.audit_hidden(self.db, who, access.full, None, "tuf-metadata")
+        raise RegistryError("NAME_UNKNOWN", "no such metadata", file=filename[:100])
 
     def registry_info(self) -> dict[str, Any]:
         key = self.keys.countersign.public_key

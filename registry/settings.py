@@ -27,6 +27,15 @@ class Settings:
     upload_expiry: float = 24 * 3600.0
     # orphan blobs younger than this are left alone by gc (a publish may be about to commit them)
     orphan_grace: float = 3600.0
+    # the policy every read is decided by (None: arfsec's default policy, arfsec/policy/default.toml)
+    policy_file: Path | None = None
+    # self-service sign-up (POST /api/v1/signup); off unless the operator turns it on
+    allow_signup: bool = False
+    # abuse limits (registry.ratelimit): requests per minute per address and per token, and
+    # failed authentications per minute per address (then every request from it waits)
+    rate_per_address: int = 6000
+    rate_per_token: int = 6000
+    auth_failures_per_minute: int = 30
 
     @property
     def keys_dir(self) -> Path:

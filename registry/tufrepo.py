@@ -39,6 +39,7 @@ import sqlalchemy as sa
 from securesystemslib.signer import Signer
 from sqlalchemy.engine import Connection
 from tuf.api.metadata import (
+    DelegatedRole,
     Delegations,
     Metadata,
     MetaFile,
@@ -59,6 +60,7 @@ from registry.keys import RepoKeys
 __all__ = ["Expiry", "TufRepository", "target_path"]
 
 BIN_PREFIX = "bins"
+PRIVATE_PREFIX = "p-"  # a private package's delegated role (registry.access; docs/format-decisions.md)
 logger = logging.getLogger("registry")
 _SERIALIZER = JSONSerializer(compact=True)
 
@@ -79,7 +81,7 @@ class Expiry:
     timestamp: int = 86400
 
     def of(self, role: str) -> int:
-        kind = BIN_PREFIX if role.startswith(BIN_PREFIX + "-") else role
+        kind = BIN_PREFIX if role.startswith((BIN_PREFIX + "-", PRIVATE_PREFIX)) else role
         return int(getattr(self, kind))
 
 
@@ -178,6 +180,33 @@ class TufRepository:
         self._write_snapshot_and_timestamp(conn, pending, now)
         self._store(conn, pending)
         return {role: v for role, (v, _b, _e) in pending.written.items()}
+
+    def add_private_target(self, conn: Connection, role: str, path: str, target: TargetFile) -> dict[str, int]:
+        """Add a private package's target to its own delegated role `role` (`p-<hex>`, signed by
+        the bins key, served only to accounts that can see the package). The bin `path` hashes
+        to gets a delegation of `<dir of path>/*` to `role` the first time; snapshot and timestamp
+        name the role's version like any other (docs/format-decisions.md, "Private packages")."""
+        self.check_marks(conn)
+        bin_name = self.succinct(conn).get_role_for_target(path)
+        pending = _Pending()
+        now = _now()
+        bins_signer = self.keys.online["bins"]
+        bin_md = self._load(conn, bin_name, Targets)
+        roles = dict(bin_md.signed.delegations.roles or {}) if bin_md.signed.delegations else {}
+        if role not in roles:
+            key = bins_signer.public_key
+            roles[role] = DelegatedRole(role, [key.keyid], 1, True, paths=[path.rsplit("/", 1)[0] + "/*"])
+            bin_md.signed.delegations = Delegations(keys={key.keyid: key}, roles=roles)
+            self._bump(bin_md, now, bin_name)
+            self._put(pending, bin_name, bin_md, signers=(bins_signer,))
+        latest = self.latest(conn, role)
+        md: Metadata[Targets] = Metadata.from_bytes(latest[1]) if latest else Metadata(Targets(version=0))
+        md.signed.targets[path] = target
+        self._bump(md, now, role)
+        self._put(pending, role, md, signers=(bins_signer,))
+        self._write_snapshot_and_timestamp(conn, pending, now)
+        self._store(conn, pending)
+        return {r: v for r, (v, _b, _e) in pending.written.items()}
 
     def refresh(self, conn: Connection) -> dict[str, int]:
         """Re-sign every online role with less than half its lifetime left; returns what was written."""

@@ -162,11 +162,16 @@ def publish_cmd(
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
+    visibility: str | None = typer.Option(None, "--visibility", help="public, private (owner, maintainers, allow "
+                                          "list) or gated (download with a licence after approval). Default: "
+                                          "the package's current one, public for a new package."),
 ) -> None:
     """Upload a signed package (resumable, chunked); the name and version are the signed ones."""
     from arfsec.security.verify import check_package
 
     with errors_handled(as_json):
+        if visibility is not None and visibility not in ("public", "private", "gated"):
+            raise UsageError("--visibility is public, private or gated", field="visibility")
         if not package.is_file():
             raise UsageError(f"{package} does not exist")
         result = check_package(package)  # refuse locally what the server would refuse
@@ -177,7 +182,7 @@ def publish_cmd(
         with _session(registry, passphrase_file) as s:
             api = s.authenticated()
             with _transfer(f"publish {name}@{version}", not as_json) as progress:
-                answer = api.publish(package, name=name, version=version, progress=progress)
+                answer = api.publish(package, name=name, version=version, progress=progress, visibility=visibility)
     if as_json:
         emit_json({"ok": True, **answer})
     else:
@@ -315,3 +320,6 @@ def register(app: typer.Typer) -> None:
     app.command("info")(info_cmd)
     app.command("yank")(yank_cmd)
     keys_app.command("register")(keys_register_cmd)
+    from arfsec.cli import access_cmds  # accounts, tokens, access, licences (issue 14)
+
+    access_cmds.register(app)

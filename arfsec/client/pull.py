@@ -133,7 +133,7 @@ def pull_package(api: RegistryClient, index: TrustedIndex, name: str, version: s
         raise UsageError("--asset selects the asset of a partial pull; give --lod too")
     if version is None:
         version = latest_version(api.package(name))
-    target = index.target(name, version)
+    target = _signed_target(api, index, name, version)
     short = name.split("/", 1)[1]
     dest = Path(out) if out is not None else Path(f"{short}-{version}{'-' + lod if lod else ''}.arf")
     if dest.is_dir():
@@ -143,6 +143,20 @@ def pull_package(api: RegistryClient, index: TrustedIndex, name: str, version: s
     if lod is not None:
         return _pull_partial(api, index, target, dest, lod, asset, limits)
     return _pull_whole(api, target, dest, limits, progress)
+
+
+def _signed_target(api: RegistryClient, index: TrustedIndex, name: str, version: str) -> ArfTarget:
+    """The public target path first; a private package's target is in its own delegated role,
+    at the path its version object names (only an account that can see it gets either)."""
+    try:
+        return index.target(name, version)
+    except UsageError:
+        if not api.has_token:
+            raise
+    path = str(api.version(name, version).get("targetPath", ""))
+    if not path.startswith("_p/p-") or ".." in path or len(path) > 300:
+        raise UsageError(f"{name}@{version} is not in the registry's signed index", package=f"{name}@{version}")
+    return index.target(name, version, path)
 
 
 def _pull_whole(api: RegistryClient, target: ArfTarget, dest: Path, limits: Limits,
@@ -191,14 +205,31 @@ def _lod_entries(target: ArfTarget, lod: str, asset: str | None) -> tuple[str, l
 
 def _pull_partial(api: RegistryClient, index: TrustedIndex, target: ArfTarget, dest: Path, lod: str,
                   asset: str | None, limits: Limits) -> PullResult:
-    from arfsec.client.range_file import HttpRangeFile
-    from arfsec.security.partial import extract_partial
-    from arfsec.security.verified import VerifiedPackage
 
     asset_lod, lod_names = _lod_entries(target, lod, asset)
     policy = signer_policy(api, target)
     url = index.target_url(target)
-    with HttpRangeFile(url, timeout=limits.tuf_fetch_timeout) as remote:
+    client = None
+    headers = api.credential_headers(url) if target.path.startswith("_p/") else {}
+    if headers:  # a private target: served to the account only, on the registry's own origin
+        import httpx
+
+        client = httpx.Client(timeout=limits.tuf_fetch_timeout, follow_redirects=False, trust_env=False,
+                              headers=headers)
+    try:
+        return _read_partial(api, target, dest, lod, asset, limits, policy, asset_lod, lod_names, url, client)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _read_partial(api: RegistryClient, target: ArfTarget, dest: Path, lod: str, asset: str | None, limits: Limits,
+                  policy: Any, asset_lod: str, lod_names: list[str], url: str, client: Any) -> PullResult:
+    from arfsec.client.range_file import HttpRangeFile
+    from arfsec.security.partial import extract_partial
+    from arfsec.security.verified import VerifiedPackage
+
+    with HttpRangeFile(url, timeout=limits.tuf_fetch_timeout, client=client) as remote:
         if remote.size != target.length:
             raise RepositoryRefused(f"{url} is {remote.size} bytes; the signed index says {target.length}",
                                     reason="LengthOrHashMismatchError")

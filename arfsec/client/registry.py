@@ -45,7 +45,15 @@ from urllib.parse import quote, urljoin, urlsplit
 import httpx
 
 from arfsec._internal import strictjson
-from arfsec.errors import ArfError, FetchTimeout, RegistryError, ResponseTooLarge, TransportError, UsageError
+from arfsec.errors import (
+    ArfError,
+    FetchTimeout,
+    PolicyDenied,
+    RegistryError,
+    ResponseTooLarge,
+    TransportError,
+    UsageError,
+)
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
 __all__ = ["Progress", "RegistryClient", "parse_package_ref", "validate_name", "validate_version"]
@@ -70,6 +78,12 @@ def validate_name(name: str) -> tuple[str, str]:
             raise UsageError(f"package name {name!r}: the {what} must match [a-z0-9][a-z0-9._-]{{0,63}} without "
                              "'..' (names are OWNER/NAME, lower case)", field=what)
     return owner, short
+
+
+def _part(value: str, what: str) -> str:
+    if not _PART.fullmatch(value) or ".." in value:
+        raise UsageError(f"{what} {value[:80]!r} must match [a-z0-9][a-z0-9._-]{{0,63}}", field=what)
+    return value
 
 
 def validate_version(version: str) -> str:
@@ -150,7 +164,79 @@ class RegistryClient:
     def yank(self, name: str, version: str, reason: str) -> dict[str, Any]:
         return self._json("POST", self._package_path(name, version) + "/yank", json={"reason": reason})
 
-    def publish(self, path: str | Path, *, name: str, version: str, progress: Progress | None = None) -> dict[str, Any]:
+    # --- accounts, tokens, access, licences (docs/registry.md, "Access control") ---------------
+
+    def create_user(self, name: str, *, verified_age: int | None = None, admin: bool = False) -> dict[str, Any]:
+        body: dict[str, Any] = {"name": name, "admin": admin}
+        if verified_age is not None:
+            body["verifiedAge"] = verified_age
+        return self._json("POST", "api/v1/users", json=body, expect=(201,))
+
+    def signup(self, name: str) -> dict[str, Any]:
+        return self._json("POST", "api/v1/signup", json={"name": name}, expect=(201,))
+
+    def users(self) -> dict[str, Any]:
+        return self._json("GET", "api/v1/users")
+
+    def set_verified_age(self, user: str, age: int | None) -> dict[str, Any]:
+        return self._json("PATCH", f"api/v1/users/{_part(user, 'user')}", json={"verifiedAge": age})
+
+    def create_token(self, scopes: list[str], *, name: str | None = None, days: int | None = None) -> dict[str, Any]:
+        body: dict[str, Any] = {"scopes": scopes}
+        if name is not None:
+            body["name"] = name
+        if days is not None:
+            body["expiresInDays"] = days
+        return self._json("POST", "api/v1/tokens", json=body, expect=(201,))
+
+    def tokens(self) -> dict[str, Any]:
+        return self._json("GET", "api/v1/tokens")
+
+    def revoke_token(self, token_id: int) -> dict[str, Any]:
+        return self._json("DELETE", f"api/v1/tokens/{int(token_id)}")
+
+    def revoke_key(self, keyid: str) -> dict[str, Any]:
+        if not re.fullmatch(r"[0-9a-f]{64}", keyid):
+            raise UsageError(f"key id {keyid[:80]!r} is not 64 lower-case hex digits", field="keyid")
+        return self._json("POST", f"api/v1/keys/{keyid}/revoke")
+
+    def access(self, name: str) -> dict[str, Any]:
+        return self._json("GET", self._package_path(name) + "/access")
+
+    def set_visibility(self, name: str, visibility: str) -> dict[str, Any]:
+        return self._json("PUT", self._package_path(name) + "/access/visibility", json={"visibility": visibility})
+
+    def set_member(self, name: str, user: str, role: str, *, add: bool) -> dict[str, Any]:
+        base = self._package_path(name) + "/access/members"
+        if add:
+            return self._json("POST", base, json={"user": user, "role": role})
+        return self._json("DELETE", f"{base}/{_part(role, 'role')}/{_part(user, 'user')}")
+
+    def request_access(self, name: str, message: str | None) -> dict[str, Any]:
+        return self._json("POST", self._package_path(name) + "/access/requests", json={"message": message},
+                          expect=(201,))
+
+    def decide_access(self, name: str, user: str, *, approve: bool) -> dict[str, Any]:
+        verb = "approve" if approve else "reject"
+        return self._json("POST", self._package_path(name) + f"/access/requests/{_part(user, 'user')}/{verb}")
+
+    def take_licence(self, name: str, version: str, days: int) -> dict[str, Any]:
+        return self._json("POST", self._package_path(name, version) + "/licences", json={"days": days},
+                          expect=(201,))
+
+    def licences(self) -> dict[str, Any]:
+        return self._json("GET", "api/v1/licences")
+
+    def revoke_licence(self, licence_id: str) -> dict[str, Any]:
+        if not re.fullmatch(r"lic_[0-9a-f]{24}", licence_id):
+            raise UsageError(f"licence id {licence_id[:80]!r} is not lic_ and 24 hex digits", field="id")
+        return self._json("POST", f"api/v1/licences/{licence_id}/revoke")
+
+    def audit(self, package: str | None = None) -> dict[str, Any]:
+        return self._json("GET", "api/v1/audit", params={"package": package} if package else None)
+
+    def publish(self, path: str | Path, *, name: str, version: str, progress: Progress | None = None,
+                visibility: str | None = None) -> dict[str, Any]:
         """Upload `path` as `name@version` (resumable) and return the published version object."""
         validate_name(name)
         validate_version(version)
@@ -187,7 +273,10 @@ class RegistryClient:
                 if progress is not None:
                     progress(offset, size)
             hexdigest = digest.hexdigest(size)
-            return self._json("PUT", location, params={"digest": f"sha256:{hexdigest}"}, expect=(201,))
+            params = {"digest": f"sha256:{hexdigest}"}
+            if visibility is not None:
+                params["visibility"] = visibility
+            return self._json("PUT", location, params=params, expect=(201,))
 
     def download(self, name: str, version: str, dest: BinaryIO, *, max_bytes: int, offset: int = 0,
                  progress: Progress | None = None) -> int:
@@ -255,6 +344,14 @@ class RegistryClient:
             return _offset_of(error.detail, "offset", size)
         status = self._json("GET", location)
         return _offset_of(status, "offset", size)
+
+    @property
+    def has_token(self) -> bool:
+        return self._token is not None
+
+    def credential_headers(self, url: str) -> dict[str, str]:
+        """The Authorization header for `url` when it is on the registry's own origin, else none."""
+        return self._headers(url, None)
 
     def _headers(self, url: str, extra: Mapping[str, str] | None) -> dict[str, str]:
         headers = dict(extra or {})
@@ -331,7 +428,7 @@ class RegistryClient:
             raise TransportError(f"{method} {_safe(str(resp.url))}: the answer is not a JSON object")
         return cast(dict[str, Any], value)
 
-    def _error(self, method: str, url: str, resp: httpx.Response) -> RegistryError:
+    def _error(self, method: str, url: str, resp: httpx.Response) -> ArfError:
         status = resp.status_code
         try:
             raw = _read_capped(resp, 64 * 1024)
@@ -348,6 +445,10 @@ class RegistryClient:
         retry = resp.headers.get("retry-after")
         if status == 429 and retry is not None:
             message += f" (Retry-After {retry[:32]})"
+        if status == 403 and isinstance(detail, dict) and isinstance(detail.get("rule"), str):
+            # a refusal by the server's policy engine: the same error (exit 5) as `arf policy check`
+            return PolicyDenied(str(detail.get("action", "request"))[:40], detail["rule"][:80],
+                                str(detail.get("reason", message))[:300])
         return RegistryError(f"{method} {_safe(url)}: {status} {code}: {message[:500]}", oci_code=code[:64],
                              status=status, detail=detail)
 

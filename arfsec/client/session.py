@@ -27,7 +27,7 @@ from arfsec.client.credentials import Login, LoginStore, root_sha256
 from arfsec.client.registry import RegistryClient
 from arfsec.client.trusted_index import TrustedIndex, tuf_errors
 from arfsec.client.tuf_fetcher import HttpxFetcher
-from arfsec.errors import RegistryError, RepositoryRefused, TransportError, UsageError
+from arfsec.errors import PolicyDenied, RegistryError, RepositoryRefused, TransportError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
 __all__ = ["REGISTRY_ENV", "Session", "login"]
@@ -118,14 +118,32 @@ class Session:
             self.api.close()
             self.api = RegistryClient(self.login.url, token=token, limits=self.limits)
             self._authed = True
+            if self._index is not None:
+                self._share_credentials(self._index)
         return self.api
 
+    def _share_credentials(self, index: TrustedIndex) -> None:
+        """Private packages' TUF roles need the account (tuf_fetcher, step 1): same origin only."""
+        if self._authed:
+            index.fetcher.credentials = (self.api.url, self.api.credential_headers(self.api.url))
+
+    @property
+    def has_token(self) -> bool:
+        return (self.login.directory / "token.bin").exists()
+
     def read(self, call: Callable[[RegistryClient], Any]) -> Any:
-        """A read without the token first; with it only if the registry asks (401)."""
+        """A read without the token first; with it when the registry asks (401), or when the
+        answer may depend on who asks (403, a policy refusal, or a 404 that a private package
+        gives everyone who cannot see it) and a token is stored."""
         try:
             return call(self.api)
-        except RegistryError as e:
-            if e.status != 401 or self._authed:
+        except (RegistryError, PolicyDenied, UsageError) as e:
+            if self._authed:
+                raise
+            status = e.status if isinstance(e, RegistryError) else (403 if isinstance(e, PolicyDenied) else 404)
+            if isinstance(e, UsageError) and "signed index" not in e.message:
+                raise
+            if status != 401 and not (status in (403, 404) and self.has_token):
                 raise
         return call(self.authenticated())
 
@@ -134,4 +152,5 @@ class Session:
         if self._index is None:
             self._index = TrustedIndex(self.login.tuf_dir, self.login.metadata_url, self.login.targets_url,
                                        limits=self.limits)
+            self._share_credentials(self._index)
         return self._index

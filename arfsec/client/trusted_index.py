@@ -161,13 +161,17 @@ class TrustedIndex:
                 self._updater.refresh()
             self._refreshed = True
 
-    def target(self, name: str, version: str) -> ArfTarget:
-        """The signed target of `name@version` (refreshing first), or `UsageError` if unlisted."""
+    def target(self, name: str, version: str, path: str | None = None) -> ArfTarget:
+        """The signed target of `name@version` (refreshing first), or `UsageError` if unlisted.
+
+        `path`: where the registry says a private package's target is (`_p/<role>/...`); the
+        signed custom field must still name `name@version`, so a wrong path is refused."""
         self.refresh()
-        path = target_path(name, version)
+        path = path or target_path(name, version)
         with tuf_errors(path):
             info = self._updater.get_targetinfo(path)
         if info is None:
+            # "signed index" in this message is what Session.read looks for (retry as the account)
             raise UsageError(f"{name}@{version} is not in the registry's signed index", package=f"{name}@{version}")
         return _arf_target(info, name, version)
 

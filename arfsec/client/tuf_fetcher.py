@@ -4,8 +4,11 @@ python-tuf does every TUF check itself (signatures, thresholds, versions, expiry
 hashes); what it leaves to the fetcher is the network (SECURITY.md 1.2, "slow retrieval" was
 removed from TUF's goals because the spec cannot prevent it). This fetcher therefore:
 
-1. never follows a redirect (a TUF URL answers itself or fails) and sends no credentials:
-   TUF needs none, and a token must never reach a mirror;
+1. never follows a redirect (a TUF URL answers itself or fails) and sends no credentials,
+   with one exception: a private package's delegated role (`V.p-<hex>.json`) and its
+   targets (`/_p/`) are served only to accounts that may see the package, so those two kinds
+   of URL carry the session's token, and only when the URL's origin is the registry's own
+   (`credentials`, set by `Session`); a token never reaches another host;
 2. asks for identity encoding, so a length cap is a cap on bytes received, not on bytes
    after decompression (a gzip bomb would otherwise pass a 16 KiB timestamp cap);
 3. has a connect and per-read timeout, plus an overall deadline for each file: the deadline is
@@ -37,6 +40,12 @@ __all__ = ["HttpxFetcher"]
 
 
 
+def _private_url(url: str) -> bool:
+    path = url.split("?", 1)[0]
+    name = path.rsplit("/", 1)[-1]
+    return "/_p/" in path or (name.endswith(".json") and ".p-" in name)
+
+
 class HttpxFetcher(FetcherInterface):
     def __init__(self, *, limits: Limits = DEFAULT_LIMITS, client: httpx.Client | None = None,
                  user_agent: str = "arfsec") -> None:
@@ -46,6 +55,8 @@ class HttpxFetcher(FetcherInterface):
         self._client = client or httpx.Client(timeout=timeout, follow_redirects=False, trust_env=False)
         self._headers = {"Accept-Encoding": "identity", "User-Agent": user_agent}
         self._max_length: int | None = None
+        #: (origin URL prefix, headers): sent only with private-role URLs under that prefix
+        self.credentials: tuple[str, dict[str, str]] | None = None
         self.requests: list[str] = []
         self.bytes_received = 0
 
@@ -67,7 +78,10 @@ class HttpxFetcher(FetcherInterface):
         cap = self._max_length
         deadline = time.monotonic() + self._limits.tuf_fetch_deadline + (cap or 0) / self._limits.registry_min_rate
         self.requests.append(url)
-        request = self._client.build_request("GET", url, headers=self._headers)
+        headers = self._headers
+        if self.credentials is not None and url.startswith(self.credentials[0]) and _private_url(url):
+            headers = {**headers, **self.credentials[1]}
+        request = self._client.build_request("GET", url, headers=headers)
         try:
             response = self._client.send(request, stream=True)
         except httpx.TimeoutException as e:

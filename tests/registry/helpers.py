@@ -96,7 +96,8 @@ def state(server: Server) -> dict[str, Any]:
     out: dict[str, Any] = {}
     try:
         with database.read() as conn:
-            for table in (regdb.packages, regdb.versions, regdb.tuf_marks, regdb.signing_keys, regdb.corrupt_blobs):
+            for table in (regdb.packages, regdb.versions, regdb.tuf_marks, regdb.signing_keys, regdb.corrupt_blobs,
+                          regdb.accounts, regdb.tokens, regdb.package_acl, regdb.access_requests, regdb.licences):
                 out[table.name] = [tuple(r) for r in conn.execute(table.select().order_by(*table.primary_key))]
             t = regdb.tuf_metadata
             out["tuf"] = [(r.role, r.version, sha256(bytes(r.data)))
@@ -104,6 +105,27 @@ def state(server: Server) -> dict[str, Any]:
     finally:
         database.dispose()
     out["blobs"] = blob_listing(server)
+    return out
+
+
+def audit_lines(server: Server, **match: Any) -> list[dict[str, Any]]:
+    """The audit log's lines (read from the database) whose fields equal `match`
+    (`detail__KEY=value` matches inside the JSON detail)."""
+    import json
+
+    from registry import db as regdb
+
+    database = regdb.Database(server.database or regdb.sqlite_url(server.data_dir))
+    try:
+        with database.read() as conn:
+            rows = [dict(r._mapping) for r in conn.execute(regdb.audit_log.select().order_by(regdb.audit_log.c.seq))]
+    finally:
+        database.dispose()
+    out = []
+    for r in rows:
+        r["detail"] = json.loads(r["detail"])
+        if all((r["detail"].get(k[8:]) if k.startswith("detail__") else r.get(k)) == v for k, v in match.items()):
+            out.append(r)
     return out
 
 

@@ -61,7 +61,7 @@ def test_version_object_describes_the_stored_package(server, publisher, publishe
         listing = c.get(f"/api/v1/packages/{name}").json()
         assert listing["owner"] == name.split("/")[0] and listing["versions"] == [v]
         hits = c.get("/api/v1/search", params={"q": name.split("/")[0]}).json()["results"]
-        assert hits == [{"name": name, "latest": "1.0.0", "description": None}]
+        assert hits == [{"name": name, "latest": "1.0.0", "description": None, "visibility": "public"}]
         assert c.get("/api/v1/search", params={"q": "no-such-avatar-anywhere"}).json() == {"results": []}
         assert c.get("/api/v1/search", params={"q": "%"}).status_code == 200
         assert c.get(f"/api/v1/packages/{name}/9.9.9").json()["errors"][0]["code"] == "NAME_UNKNOWN"
@@ -122,7 +122,7 @@ def test_yank_keeps_the_version_downloadable_by_exact_version(server, publisher,
         assert r.status_code == 200 and r.json()["yanked"] is True and r.json()["yankReason"] == "wrong rig"
         assert c.get(f"/api/v1/packages/{name}/1.0.0/download", follow_redirects=True).status_code == 200
         hits = c.get("/api/v1/search", params={"q": name.split("/")[0]}).json()["results"]
-        assert hits == [{"name": name, "latest": None, "description": None}]
+        assert hits == [{"name": name, "latest": None, "description": None, "visibility": "public"}]
     with server.client(None) as c:
         r = c.post(f"/api/v1/packages/{name}/1.0.0/yank", json={"reason": "x"})
         assert r.status_code == 401

@@ -1,0 +1,55 @@
+"""Who is asking: the FastAPI dependencies that turn a bearer token into a `Principal`.
+
+`Auth` needs a valid token (401 otherwise); `MaybeAuth` is anonymous without an
+Authorization header and needs a valid token with one (a bad token is never read as
+anonymous). Each failed authentication counts against the source address
+(`registry.ratelimit`, lockout).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, Request
+
+from registry.accounts import Principal
+from registry.errors import RegistryError
+
+__all__ = ["Auth", "MaybeAuth"]
+
+
+def _bearer(request: Request) -> str | None:
+    header = request.headers.get("authorization")
+    if header is None:
+        return None
+    scheme, _, token = header.partition(" ")
+    return token.strip() if scheme.lower() == "bearer" else ""
+
+
+def _authenticate(request: Request, token: str | None) -> Principal:
+    registry = request.app.state.registry
+    try:
+        principal: Principal = registry.authenticate(token)
+        return principal
+    except RegistryError:
+        from registry import audit
+
+        request.app.state.limiter.note_auth_failure(request.client.host if request.client else "unknown")
+        # bounded by the lockout (registry.ratelimit): a guesser cannot fill the log
+        audit.append_alone(registry.db, "auth.failed", actor=None, route=request.url.path[:200],
+                           method=request.method)
+        raise
+
+
+def _principal(request: Request) -> Principal:
+    return _authenticate(request, _bearer(request))
+
+
+def _maybe_principal(request: Request) -> Principal | None:
+    """Reads: anonymous without an Authorization header; with one, it must be valid."""
+    token = _bearer(request)
+    return None if token is None else _authenticate(request, token)
+
+
+Auth = Annotated[Principal, Depends(_principal)]
+MaybeAuth = Annotated[Principal | None, Depends(_maybe_principal)]
