@@ -200,9 +200,12 @@ class TufRepository:
             self._bump(bin_md, now, bin_name)
             self._put(pending, bin_name, bin_md, signers=(bins_signer,))
         latest = self.latest(conn, role)
-        md: Metadata[Targets] = Metadata.from_bytes(latest[1]) if latest else Metadata(Targets(version=0))
+        if latest is not None:
+            md: Metadata[Targets] = Metadata.from_bytes(latest[1])
+            self._bump(md, now, role)
+        else:
+            md = Metadata(Targets(version=1, expires=now + dt.timedelta(seconds=self.expiry.of(role))))
         md.signed.targets[path] = target
-        self._bump(md, now, role)
         self._put(pending, role, md, signers=(bins_signer,))
         self._write_snapshot_and_timestamp(conn, pending, now)
         self._store(conn, pending)

@@ -32,6 +32,10 @@ ENGINES = ["sqlite-files", "postgresql-s3"]
 # limits of the session's shared server (D9 tests go past them)
 SHARED_MAX_PACKAGE = 16 << 20
 SHARED_MAX_OWNER = 16 << 20
+# every test of the session talks to the shared server from 127.0.0.1, many of them with bad
+# tokens on purpose: its abuse limits are far above what they send (test_ratelimit.py tests them)
+SHARED_ABUSE_LIMITS = ("--rate-per-address", "1000000", "--rate-per-token", "1000000",
+                       "--auth-failures-per-minute", "1000000")
 
 
 def free_port() -> int:
@@ -168,7 +172,7 @@ def server(engine_kind: str, tmp_path_factory: pytest.TempPathFactory) -> Iterat
     with new_engine(engine_kind) as engine:
         srv = make_server(engine, tmp_path_factory.mktemp(f"registry-{engine_kind}") / "data",
                           "--max-package-bytes", str(SHARED_MAX_PACKAGE), "--max-owner-bytes",
-                          str(SHARED_MAX_OWNER)).start()
+                          str(SHARED_MAX_OWNER), *SHARED_ABUSE_LIMITS).start()
         try:
             yield srv
         finally:
