@@ -78,7 +78,7 @@ def access_router(registry: Registry) -> APIRouter:
 
     # --- access --------------------------------------------------------------------------------
 
-    base = "/api/v1/packages/{owner}/{name}/access"
+    base = "/api/v1/access/{owner}/{name}"
 
     @r.get(base, response_model=m.AccessOut, responses=_errors(400, 401, 404))
     def access_info(owner: str, name: str, who: MaybeAuth) -> dict[str, Any]:

@@ -201,24 +201,24 @@ class RegistryClient:
         return self._json("POST", f"api/v1/keys/{keyid}/revoke")
 
     def access(self, name: str) -> dict[str, Any]:
-        return self._json("GET", self._package_path(name) + "/access")
+        return self._json("GET", self._access_path(name))
 
     def set_visibility(self, name: str, visibility: str) -> dict[str, Any]:
-        return self._json("PUT", self._package_path(name) + "/access/visibility", json={"visibility": visibility})
+        return self._json("PUT", self._access_path(name) + "/visibility", json={"visibility": visibility})
 
     def set_member(self, name: str, user: str, role: str, *, add: bool) -> dict[str, Any]:
-        base = self._package_path(name) + "/access/members"
+        base = self._access_path(name) + "/members"
         if add:
             return self._json("POST", base, json={"user": user, "role": role})
         return self._json("DELETE", f"{base}/{_part(role, 'role')}/{_part(user, 'user')}")
 
     def request_access(self, name: str, message: str | None) -> dict[str, Any]:
-        return self._json("POST", self._package_path(name) + "/access/requests", json={"message": message},
+        return self._json("POST", self._access_path(name) + "/requests", json={"message": message},
                           expect=(201,))
 
     def decide_access(self, name: str, user: str, *, approve: bool) -> dict[str, Any]:
         verb = "approve" if approve else "reject"
-        return self._json("POST", self._package_path(name) + f"/access/requests/{_part(user, 'user')}/{verb}")
+        return self._json("POST", self._access_path(name) + f"/requests/{_part(user, 'user')}/{verb}")
 
     def take_licence(self, name: str, version: str, days: int) -> dict[str, Any]:
         return self._json("POST", self._package_path(name, version) + "/licences", json={"days": days},
@@ -323,6 +323,10 @@ class RegistryClient:
         owner, short = validate_name(name)
         path = f"api/v1/packages/{owner}/{short}"
         return path if version is None else f"{path}/{quote(validate_version(version), safe='')}"
+
+    def _access_path(self, name: str) -> str:
+        owner, short = validate_name(name)
+        return f"api/v1/access/{owner}/{short}"
 
     def _chunk_size(self) -> int:
         try:

@@ -117,8 +117,8 @@ def test_d3_bob_cannot_publish_under_alice_or_change_her_access(server, alice, b
     r = bob.publish(bob_data, name, "2.0.0")
     assert r.status_code == 403 and error(r)["code"] == "DENIED"
     with bob.client() as c:
-        for method, path, body in (("PUT", f"/api/v1/packages/{name}/access/visibility", {"visibility": "gated"}),
-                                   ("POST", f"/api/v1/packages/{name}/access/members", {"user": bob.name}),
+        for method, path, body in (("PUT", f"/api/v1/access/{name}/visibility", {"visibility": "gated"}),
+                                   ("POST", f"/api/v1/access/{name}/members", {"user": bob.name}),
                                    ("POST", f"/api/v1/packages/{name}/1.0.0/yank", {"reason": "mine now"})):
             r = c.request(method, path, json=body)
             assert r.status_code == 403 and error(r)["code"] == "DENIED", (path, r.text)

@@ -48,7 +48,8 @@ def _fill(template: str, values: dict[str, str]) -> str:
     return re.sub(r"\{([a-z_]+)(?::path)?\}", lambda m: values[m.group(1)], template)
 
 
-def _walk(server, token: str | None, values: dict[str, str], schema: dict[str, Any]) -> list[tuple[str, str, httpx.Response]]:
+def _walk(server, token: str | None, values: dict[str, str],
+          schema: dict[str, Any]) -> list[tuple[str, str, httpx.Response]]:
     out = []
     bodies = {"post": {"name": "x", "reason": "x", "days": 1, "scopes": ["read"], "user": "x", "message": "x",
                        "publicKeyPem": "x", "version": "1", "size": 1},
@@ -142,7 +143,7 @@ def test_private_packages_are_absent_from_search_except_for_those_with_access(se
     with alice.client() as c:
         hits = c.get("/api/v1/search", params={"q": q}).json()["results"]
         assert [h["name"] for h in hits] == [name] and hits[0]["visibility"] == "private"
-        r = c.post(f"/api/v1/packages/{name}/access/members", json={"user": bob.name, "role": "allow"})
+        r = c.post(f"/api/v1/access/{name}/members", json={"user": bob.name, "role": "allow"})
         assert r.status_code == 200 and r.json()["allow"] == [bob.name]
     assert helpers.audit_lines(server, action="acl.add", package=name, detail__user=bob.name)
     with bob.client() as c:  # on the allow list, bob sees and downloads it
@@ -178,7 +179,7 @@ def test_a_public_package_cannot_become_private(server, alice, sample_package, t
     assert alice.publish(data, name).status_code == 201
     before = helpers.state(server)
     with alice.client() as c:
-        r = c.put(f"/api/v1/packages/{name}/access/visibility", json={"visibility": "private"})
+        r = c.put(f"/api/v1/access/{name}/visibility", json={"visibility": "private"})
     assert r.status_code == 400 and error(r)["code"] == "MANIFEST_INVALID" and "public signed index" in r.text
     _n, data2 = alice.package(sample_package, tmp_path, "open", "2.0.0")
     r = alice.publish(data2, name, "2.0.0", visibility="private")
