@@ -42,11 +42,19 @@ class RegistryLimits(BaseModel):
     chunkBytes: int
 
 
+class KeyReleaseInfo(BaseModel):
+    keyid: str
+    publicKeyPem: str
+    endpoint: str
+    signature: str
+
+
 class RegistryInfo(BaseModel):
     name: str
     apiVersion: int
     tuf: TufUrls
     countersignKey: CountersignKey
+    keyRelease: KeyReleaseInfo | None = None
     limits: RegistryLimits
 
 
@@ -285,3 +293,32 @@ class AuditLine(BaseModel):
 
 class AuditOut(BaseModel):
     lines: list[AuditLine]
+
+
+class KeyReleaseIn(_Strict):
+    name: str = Field(max_length=129)
+    version: str = Field(max_length=64)
+    kids: list[str] = Field(max_length=64)
+    recipient: str = Field(max_length=64)
+
+
+class ReleasedKey(BaseModel):
+    kid: str
+    wrapped: dict[str, str]
+
+
+class RefusedKey(BaseModel):
+    kid: str
+    rule: str
+    reason: str
+
+
+class KeyReleaseOut(BaseModel):
+    name: str
+    version: str
+    licence: str
+    expiresAt: str | None
+    recipient: str
+    avatarId: str
+    keys: list[ReleasedKey]
+    refused: list[RefusedKey]

@@ -46,6 +46,9 @@ class RepoKeys:
     root: list[CryptoSigner]  # empty on a server whose root keys are offline
     online: dict[str, CryptoSigner]
     countersign: PrivateKey
+    # X25519: publishers wrap content keys to it (`arf protect --registry`); the key-release
+    # endpoint unwraps them and re-wraps to an entitled requester (registry.keyrelease)
+    keyrelease: PrivateKey | None = None
 
     @classmethod
     def load(cls, keys_dir: Path) -> RepoKeys:
@@ -54,7 +57,18 @@ class RepoKeys:
         root = [load_signer(p) for p in sorted(keys_dir.glob("root-*.pem"))]
         online = {role: load_signer(keys_dir / f"{role}.pem") for role in ONLINE_ROLES}
         countersign = PrivateKey.from_pem((keys_dir / "countersign.pem").read_bytes())
-        return cls(root, online, countersign)
+        release = keys_dir / "keyrelease.pem"
+        keyrelease = PrivateKey.from_pem(release.read_bytes()) if release.exists() else None
+        return cls(root, online, countersign, keyrelease)
+
+    def ensure_keyrelease(self, keys_dir: Path) -> PrivateKey:
+        """The key-release key, made the first time (a registry initialised before it existed)."""
+        if self.keyrelease is None:
+            path = keys_dir / "keyrelease.pem"
+            if not path.exists():
+                write_durable(path, PrivateKey.generate("x25519").to_pem_unencrypted(), mode=0o600)
+            self.keyrelease = PrivateKey.from_pem(path.read_bytes())
+        return self.keyrelease
 
 
 def generate_keys(keys_dir: Path, *, root_keys: int, root_out: Path | None) -> RepoKeys:
@@ -75,4 +89,6 @@ def generate_keys(keys_dir: Path, *, root_keys: int, root_out: Path | None) -> R
         online[role] = _signer(private)
     countersign = PrivateKey.generate("ed25519")
     write_durable(keys_dir / "countersign.pem", countersign.to_pem_unencrypted(), mode=0o600)
-    return RepoKeys(root, online, countersign)
+    keyrelease = PrivateKey.generate("x25519")
+    write_durable(keys_dir / "keyrelease.pem", keyrelease.to_pem_unencrypted(), mode=0o600)
+    return RepoKeys(root, online, countersign, keyrelease)

@@ -123,6 +123,16 @@ def access_router(registry: Registry) -> APIRouter:
     def revoke_licence(licence_id: str, who: Auth) -> dict[str, Any]:
         return sharing.revoke_licence(who, licence_id)
 
+    # --- key release (registry.keyrelease) -----------------------------------------------------
+
+    @r.post("/api/v1/key-release", response_model=m.KeyReleaseOut, responses=_errors(400, 401, 403, 404))
+    def key_release(body: m.KeyReleaseIn, who: Auth) -> dict[str, Any]:
+        from registry.keyrelease import release_keys
+        from registry.names import split_name
+
+        owner, short = split_name(body.name)
+        return release_keys(registry, who, owner, short, body.version, body.kids, body.recipient)
+
     # --- audit ---------------------------------------------------------------------------------
 
     @r.get("/api/v1/audit", response_model=m.AuditOut, responses=_errors(401, 403))

@@ -118,6 +118,7 @@ class Registry:
         self.settings = settings
         self.limits = settings.limits
         self.keys = RepoKeys.load(settings.keys_dir)
+        self.keys.ensure_keyrelease(settings.keys_dir)
         self.db = db.Database(settings.effective_database_url)
         db.migrate(self.db)
         self.blobs: BlobStore = open_blob_store(settings.blobs_url, settings.data_dir)
@@ -204,8 +205,9 @@ class Registry:
             key = load_public_key(pem.encode("utf-8"), limits=self.limits)
         except ArfError as e:
             raise RegistryError("MANIFEST_INVALID", f"not a public key: {e.message}", field="publicKeyPem") from None
-        if not key.can_sign:
-            raise RegistryError("MANIFEST_INVALID", f"a {key.type} key cannot sign packages", field="publicKeyPem")
+        if not key.can_sign and key.type != "x25519":
+            raise RegistryError("MANIFEST_INVALID", f"a {key.type} key can neither sign packages nor receive "
+                                "content keys", field="publicKeyPem")
         k = db.signing_keys
         with self.db.write() as conn:
             row = conn.execute(sa.select(k.c.account_id).where(k.c.keyid == key.keyid)).first()
@@ -257,7 +259,9 @@ class Registry:
         k = db.signing_keys
         rows = conn.execute(sa.select(k.c.keyid, k.c.public_key_pem)
                             .where(k.c.account_id == account_id, k.c.revoked.is_(False)))
-        return {r.keyid: load_public_key(r.public_key_pem.encode("ascii")) for r in rows}
+        keys = {r.keyid: load_public_key(r.public_key_pem.encode("ascii")) for r in rows}
+        # X25519 keys receive released content keys (registry.keyrelease); only signing keys sign
+        return {keyid: key for keyid, key in keys.items() if key.can_sign}
 
     def _known_keys(self, conn: Connection, keyids: list[str]) -> dict[str, tuple[str, bool]]:
         k, a = db.signing_keys, db.accounts
@@ -684,11 +688,24 @@ class Registry:
             acc.audit_hidden(self.db, who, access.full, None, "tuf-metadata")
         raise RegistryError("NAME_UNKNOWN", "no such metadata", file=filename[:100])
 
+    def _keyrelease_info(self) -> dict[str, Any]:
+        from registry.keyrelease import ENDPOINT
+
+        release = self.keys.ensure_keyrelease(self.settings.keys_dir).public_key
+        # countersigned, so a client holding the countersign key from a pulled package's TUF
+        # custom field (registryKeyid) can check it; `arf protect --registry` checks it that way
+        signature = self.keys.countersign.sign(release.to_pem())
+        import base64
+
+        return {"keyid": release.keyid, "publicKeyPem": release.to_pem().decode("ascii"), "endpoint": ENDPOINT,
+                "signature": base64.b64encode(signature).decode("ascii")}
+
     def registry_info(self) -> dict[str, Any]:
         key = self.keys.countersign.public_key
         return {"name": self.settings.name, "apiVersion": 1,
                 "tuf": {"metadataUrl": "/tuf/metadata/", "targetsUrl": "/tuf/targets/"},
                 "countersignKey": {"keyid": key.keyid, "publicKeyPem": key.to_pem().decode("ascii")},
+                "keyRelease": self._keyrelease_info(),
                 "limits": {"maxPackageBytes": self.limits.registry_max_package_bytes,
                            "maxOwnerBytes": self.limits.registry_max_owner_bytes,
                            "chunkBytes": self.limits.registry_chunk_bytes}}

@@ -214,6 +214,47 @@ $arf pull alice/sample-avatar@1.0.0 --registry "http://127.0.0.1:$mport" -o "$ou
 set -e
 if [ "$rc" -ne 4 ] || [ -e "$out/tampered-pull.arf" ]; then echo "unexpected: the tampered pull gave exit $rc"; exit 1; fi
 echo "(refused, exit $rc)"
+
+echo "== access control: the admin makes two accounts; each token is printed once"
+carol_home="$out/home-carol"; bob_home="$out/home-bob"
+$arf user create carol --json > "$out/carol-user.json"
+$arf user create bob --json > "$out/bob-user.json"
+$arf user list
+token_of() { .venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["token"])' "$1"; }
+token_of "$out/carol-user.json" | ARFSEC_HOME="$carol_home" $arf login "$url" --token-stdin --root "$root"
+token_of "$out/bob-user.json" | ARFSEC_HOME="$bob_home" $arf login "$url" --token-stdin --root "$root"
+echo "== carol registers her own signing key and publishes a gated avatar under carol/"
+ARFSEC_HOME="$carol_home" $arf keys generate carol
+ARFSEC_HOME="$carol_home" $arf keys register carol
+cp "$out/repacked.arf" "$out/gated.arf"
+ARFSEC_HOME="$carol_home" $arf sign "$out/gated.arf" --key carol --name carol/gated-avatar --version 1.0.0
+ARFSEC_HOME="$carol_home" $arf publish "$out/gated.arf" --visibility gated
+echo "== bob may see it, but the registry's policy refuses the download (exit 5, the rule named)"
+ARFSEC_HOME="$bob_home" $arf info carol/gated-avatar | head -3
+set +e
+ARFSEC_HOME="$bob_home" $arf pull carol/gated-avatar@1.0.0 -o "$out/bob-gated.arf"; rc=$?
+set -e
+if [ "$rc" -ne 5 ] || [ -e "$out/bob-gated.arf" ]; then echo "unexpected: exit $rc, not 5"; exit 1; fi
+echo "(refused, exit $rc)"
+echo "== bob asks for access; carol sees the request and approves it"
+ARFSEC_HOME="$bob_home" $arf access request carol/gated-avatar --message "for my weekly stream"
+ARFSEC_HOME="$carol_home" $arf access list carol/gated-avatar
+ARFSEC_HOME="$carol_home" $arf access approve carol/gated-avatar bob
+echo "== bob takes a download licence for 1.0.0 and pulls: TUF, sha256, signatures as always"
+ARFSEC_HOME="$bob_home" $arf licence take carol/gated-avatar@1.0.0 --days 7 --json > "$out/bob-licence.json"
+licence=$(.venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["id"])' "$out/bob-licence.json")
+echo "licence $licence"
+ARFSEC_HOME="$bob_home" $arf pull carol/gated-avatar@1.0.0 -o "$out/bob-gated.arf"
+echo "== carol revokes the licence; bob's next download is refused at once"
+ARFSEC_HOME="$carol_home" $arf licence list
+ARFSEC_HOME="$carol_home" $arf licence revoke "$licence"
+set +e
+ARFSEC_HOME="$bob_home" $arf pull carol/gated-avatar@1.0.0 -o "$out/bob-gated-again.arf"; rc=$?
+set -e
+if [ "$rc" -ne 5 ] || [ -e "$out/bob-gated-again.arf" ]; then echo "unexpected: exit $rc, not 5"; exit 1; fi
+echo "(refused, exit $rc)"
+echo "== the audit log saw all of it, hash-chained"
+$arf registry audit verify --data "$out/registry"
 stop_servers
 trap - EXIT
 echo "== registry stopped"

@@ -15,6 +15,7 @@ that does not decrypt, 5 no key held for a protected item (`NotLicensed`).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -106,17 +107,31 @@ def protect(
                                           "grant file (to deposit with the key service later)."),
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
+    registry: bool = typer.Option(False, "--registry", help="Wrap the content keys to the logged-in registry's "
+                                  "key-release key too, and record its endpoint as keyUri (entitled users get "
+                                  "the keys with `arf pull`)."),
 ) -> None:
     """Encrypt data items in place of their bytes and wrap their keys to recipients."""
     from arfsec.security.contentkeys import write_grant
     from arfsec.security.package_protect import protect_package
 
-    if not recipient and grant_out is None:
+    if not recipient and grant_out is None and not registry:
         raise UsageError("give at least one --recipient (X25519 key) or --grant-out FILE: the content keys "
                          "would otherwise exist nowhere and nobody could ever decrypt")
     if grant_out is not None and grant_out.exists():
         raise UsageError(f"{grant_out} exists; choose another name (a grant is never overwritten)")
     keys = [_recipient(r) for r in recipient]
+    if registry:
+        from arfsec.client.credentials import LoginStore
+        from arfsec.client.keyrelease import registry_recipient
+        from arfsec.client.registry import RegistryClient
+        from arfsec.client.session import REGISTRY_ENV
+
+        login = LoginStore().load(os.environ.get(REGISTRY_ENV) or None)
+        with RegistryClient(login.url) as api:
+            release_key, release_uri = registry_recipient(api)
+        keys.append(release_key)
+        key_uri = key_uri or release_uri
     grant_pass = new_passphrase(f"grant {str(grant_out)!r}", passphrase_file) if grant_out else None
     with progress("protecting", not as_json, total=size_of(path)):
         result = protect_package(path, output, items, recipients=keys, key_uri=key_uri, group=group,

@@ -208,14 +208,28 @@ def pull_cmd(
         with _session(registry, passphrase_file) as s, _transfer(f"pull {ref}", not as_json and lod is None) as bar:
             result = s.read(lambda api: pull_package(api, s.index, name, version, output, lod=lod, asset=asset,
                                                      progress=bar))
+            grant = _fetch_grant(s, result)
     if as_json:
-        emit_json({"ok": True, **result.to_dict()})
+        emit_json({"ok": True, **result.to_dict(), "grant": grant})
         return
+    if grant is not None:
+        _say(f"content keys: {len(grant['kids'])} released into {grant['grant']} (licence {grant['licence']}, "
+             f"until {grant['expiresAt']})" + (f"; refused: {', '.join(r['kid'] for r in grant['refused'])}"
+                                               if grant["refused"] else ""))
     what = f"LOD {lod} ({len(result.entries)} entries, partial)" if result.partial else "whole package"
     _say(f"pulled [bold]{result.name}@{result.version}[/], {what}: {result.path} ({human_size(result.size)}; "
          f"{human_size(result.bytes_transferred)} transferred)")
     _say(f"  verified: TUF index, {'envelope hash and entries' if result.partial else 'length and sha256'}, "
          f"signatures by {len(result.signers)} trusted key(s)")
+
+
+def _fetch_grant(s: Session, result: Any) -> dict[str, Any] | None:
+    """The keys a pulled package's `keyUri` on this registry releases to the account (FILE.grant)."""
+    from arfsec.client.keyrelease import fetch_grant
+
+    if not s.has_token:
+        return None
+    return fetch_grant(s.authenticated(), result.name, result.version, result.path, s.passphrase())
 
 
 # --- search / info / yank ----------------------------------------------------------------------

@@ -147,6 +147,9 @@ class RegistryClient:
     def register_key(self, name: str, public_key_pem: str) -> dict[str, Any]:
         return self._json("POST", "api/v1/keys", json={"name": name, "publicKeyPem": public_key_pem}, expect=(201,))
 
+    def keys(self, user: str) -> dict[str, Any]:
+        return self._json("GET", "api/v1/keys", params={"user": _part(user, "user")})
+
     def key(self, keyid: str) -> dict[str, Any]:
         if not re.fullmatch(r"[0-9a-f]{64}", keyid):
             raise UsageError(f"key id {keyid[:80]!r} is not 64 lower-case hex digits", field="keyid")
@@ -231,6 +234,13 @@ class RegistryClient:
         if not re.fullmatch(r"lic_[0-9a-f]{24}", licence_id):
             raise UsageError(f"licence id {licence_id[:80]!r} is not lic_ and 24 hex digits", field="id")
         return self._json("POST", f"api/v1/licences/{licence_id}/revoke")
+
+    def release_keys(self, name: str, version: str, kids: list[str], recipient: str) -> dict[str, Any]:
+        """Content keys re-wrapped to `recipient` (a registered X25519 key id); registry.keyrelease."""
+        validate_name(name)
+        validate_version(version)
+        return self._json("POST", "api/v1/key-release", json={"name": name, "version": version, "kids": kids,
+                                                              "recipient": recipient})
 
     def audit(self, package: str | None = None) -> dict[str, Any]:
         return self._json("GET", "api/v1/audit", params={"package": package} if package else None)

@@ -30,6 +30,9 @@ _EXPORTS: dict[str, str] = {
     "KeyRing": "arfsec.security.contentkeys",
     "read_grant": "arfsec.security.contentkeys",
     "write_grant": "arfsec.security.contentkeys",
+    "unwrap_configuration": "arfsec.security.contentkeys",
+    "unwrap_key": "arfsec.security.contentkeys",
+    "wrap_key": "arfsec.security.contentkeys",
     "ENVELOPE_PATH": "arfsec.security.dsse",
     "PAYLOAD_TYPE": "arfsec.security.dsse",
     "KEY_TYPES": "arfsec.security.keys",
@@ -102,8 +105,11 @@ __all__ = [
     "set_auth_features",
     "sign_package",
     "unprotect_package",
+    "unwrap_configuration",
+    "unwrap_key",
     "verify_entry",
     "verify_package",
+    "wrap_key",
     "write_grant",
 ]
 
@@ -118,7 +124,15 @@ if TYPE_CHECKING:
         check_user_association,
         set_auth_features,
     )
-    from arfsec.security.contentkeys import ContentKey, KeyRing, read_grant, write_grant
+    from arfsec.security.contentkeys import (
+        ContentKey,
+        KeyRing,
+        read_grant,
+        unwrap_configuration,
+        unwrap_key,
+        wrap_key,
+        write_grant,
+    )
     from arfsec.security.dsse import ENVELOPE_PATH, PAYLOAD_TYPE
     from arfsec.security.keys import KEY_TYPES, PrivateKey, PublicKey, load_public_key
     from arfsec.security.keystore import Keystore, arfsec_home

@@ -290,8 +290,12 @@ def _check_key_uri(key_uri: str | None) -> None:
     from urllib.parse import urlsplit
 
     parts = urlsplit(key_uri)
-    if parts.scheme != "https" or not parts.hostname or parts.username or parts.password or len(key_uri) > 2048:
-        raise UsageError(f"keyUri must be an https:// URL with a host and no credentials, not {key_uri[:80]!r}")
+    # plain http only to this machine (a registry on loopback, as `make demo` runs one)
+    loopback = parts.scheme == "http" and parts.hostname in ("127.0.0.1", "localhost", "::1")
+    if (parts.scheme != "https" and not loopback) or not parts.hostname or parts.username or parts.password \
+            or len(key_uri) > 2048:
+        raise UsageError(f"keyUri must be an https:// URL (http only to loopback) with a host and no credentials, "
+                         f"not {key_uri[:80]!r}")
 
 
 def _recipients(recipients: Sequence[PublicKey]) -> list[PublicKey]:

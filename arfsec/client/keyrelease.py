@@ -1,0 +1,92 @@
+"""The client side of key release (registry.keyrelease; docs/protection.md section 2).
+
+- `registry_recipient`: the logged-in registry's X25519 key-release key and endpoint, for
+  `arf protect --registry`. The key is checked against the registry's countersignature over
+  it (the countersign key is the one every pulled package's TUF-signed `registryKeyid` names).
+- `fetch_grant`: after a pull, the content keys the account is entitled to, in this order:
+  1. the package's protection configurations whose `keyUri` is this registry's endpoint (none:
+     nothing to fetch);
+  2. an X25519 key held in the local keystore that is registered to the account (none: a
+     `UsageError` saying how to register one);
+  3. the release request (the server checks policy `get-key` and the licence per kid);
+  4. each answer is unwrapped with the local private key (HPKE, bound to the avatar id and kid)
+     and the keys go into `FILE.grant`, encrypted at rest under the keystore passphrase
+     (`arfsec.security.write_grant`); kids the server refused are reported, never guessed.
+"""
+
+from __future__ import annotations
+
+import base64
+import hmac
+from pathlib import Path
+from typing import Any
+
+from arfsec.client.registry import RegistryClient
+from arfsec.errors import KeyPinMismatch, UsageError
+
+__all__ = ["fetch_grant", "registry_recipient"]
+
+
+def registry_recipient(api: RegistryClient) -> tuple[Any, str]:
+    """(the key-release public key, the keyUri to record)."""
+    from arfsec.security import load_public_key
+
+    info = api.registry_info()
+    release = info.get("keyRelease")
+    if not isinstance(release, dict):
+        raise UsageError(f"{api.url} offers no key release (an older registry)")
+    pem = str(release.get("publicKeyPem", "")).encode()[: 1 << 14]
+    key = load_public_key(pem)
+    counter = load_public_key(str(info.get("countersignKey", {}).get("publicKeyPem", "")).encode()[: 1 << 14])
+    try:
+        signature = base64.b64decode(str(release.get("signature", "")), validate=True)
+    except ValueError:
+        signature = b""
+    if key.type != "x25519" or not hmac.compare_digest(key.keyid, str(release.get("keyid", ""))) or \
+            not counter.verify(signature, key.to_pem()):
+        raise KeyPinMismatch("the registry's key-release key is not countersigned by its countersign key")
+    endpoint = str(release.get("endpoint", ""))
+    if not endpoint.startswith("/api/"):
+        raise UsageError(f"the registry names a key-release endpoint {endpoint[:80]!r} outside its API")
+    return key, api.url.rstrip("/") + endpoint
+
+
+def _configs_for(package: Path, key_uri: str) -> tuple[str, list[str]]:
+    from arfsec import Package
+
+    with Package.open(package) as pkg:
+        doc = pkg.document
+        kids = [c.kid for c in (doc.structure.protectionConfigurations or []) if c.keyUri == key_uri]
+        return str(doc.metadata.id), kids
+
+
+def fetch_grant(api: RegistryClient, name: str, version: str, package: Path,
+                passphrase: bytes) -> dict[str, Any] | None:
+    """Steps 1-4 of the module docstring; None when the package names no key release here."""
+    from arfsec.security import KeyRing, Keystore, unwrap_key, write_grant
+
+    key_uri = api.url.rstrip("/") + "/api/v1/key-release"
+    avatar_id, kids = _configs_for(package, key_uri)
+    if not kids:
+        return None
+    user = api.whoami().get("user")
+    registered = {str(k.get("keyid")) for k in api.keys(str(user)).get("keys", []) if not k.get("revoked")}
+    store = Keystore()
+    mine = [k for k in store.list() if k.type == "x25519" and k.keyid in registered]
+    if not mine:
+        raise UsageError("the package's keys are released to a registered X25519 key: run `arf keys generate NAME "
+                         "--type x25519` and `arf keys register NAME`")
+    held = mine[0]
+    answer = api.release_keys(name, version, sorted(set(kids)), held.keyid)
+    private = store.private_key(held.name, passphrase)
+    ring = KeyRing()
+    try:
+        for item in answer.get("keys", []):
+            ring.add(unwrap_key(item["wrapped"], private, avatar_id, str(item["kid"])))
+        grant = package.with_name(package.name + ".grant")
+        if len(ring):
+            write_grant(grant, ring, passphrase=passphrase, avatar_id=avatar_id, overwrite=True)
+        return {"grant": str(grant) if len(ring) else None, "kids": ring.kids(), "licence": answer.get("licence"),
+                "expiresAt": answer.get("expiresAt"), "refused": answer.get("refused", [])}
+    finally:
+        ring.wipe()
