@@ -316,7 +316,7 @@ class RefusedKey(BaseModel):
 class KeyReleaseOut(BaseModel):
     name: str
     version: str
-    licence: str
+    licence: str | None
     expiresAt: str | None
     recipient: str
     avatarId: str

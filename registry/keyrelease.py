@@ -13,7 +13,8 @@ key to that key. In this order:
 3. **the policy**: `get-key` for this account on this version (`access.decide_read`, which also
    refuses protected content without a live licence); a refusal is 403 naming the rule, audited;
 4. **the licence**: a live download licence for the version is required (rule
-   `licence-required`); the release is bound to it: the answer carries its id and expiry,
+   `licence-required`; the owner, maintainers and the allow list are exempt, as for
+   downloads, and get `licence: null`); the release is bound to it: the answer carries its id and expiry,
    which the client keeps in its grant file, and an expired or revoked licence stops the next
    release at once;
 5. **per key id** (SECURITY.md 10 B13, partial entitlement): a kid that names no protection
@@ -68,7 +69,10 @@ def release_keys(registry: Registry, who: Principal, owner: str, name: str, vers
         expires = None
         if licence is not None:
             expires = conn.execute(sa.select(db.licences.c.expires_at).where(db.licences.c.id == licence)).scalar()
-    if licence is None:
+    with registry.db.read() as conn:
+        access = acc.load_access(conn, owner, name)
+    exempt = access is not None and (access.is_manager(who) or who.user in access.allowed)
+    if licence is None and not exempt:
         audit.append_alone(registry.db, "access.denied", actor=who.user, package=full, version=version,
                            digest=vrow.sha256, rule="licence-required", request="get-key")
         raise RegistryError("DENIED", "get-key denied by rule 'licence-required': content keys are released only "

@@ -223,10 +223,12 @@ $arf user list
 token_of() { .venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["token"])' "$1"; }
 token_of "$out/carol-user.json" | ARFSEC_HOME="$carol_home" $arf login "$url" --token-stdin --root "$root"
 token_of "$out/bob-user.json" | ARFSEC_HOME="$bob_home" $arf login "$url" --token-stdin --root "$root"
-echo "== carol registers her own signing key and publishes a gated avatar under carol/"
+echo "== carol registers her own signing key and publishes a gated avatar under carol/ whose high LOD is"
+echo "   protected, its content keys wrapped to the registry's key-release key (keyUri = the registry)"
 ARFSEC_HOME="$carol_home" $arf keys generate carol
 ARFSEC_HOME="$carol_home" $arf keys register carol
 cp "$out/repacked.arf" "$out/gated.arf"
+ARFSEC_HOME="$carol_home" $arf protect "$out/gated.arf" --items lod:high_quality --registry
 ARFSEC_HOME="$carol_home" $arf sign "$out/gated.arf" --key carol --name carol/gated-avatar --version 1.0.0
 ARFSEC_HOME="$carol_home" $arf publish "$out/gated.arf" --visibility gated
 echo "== bob may see it, but the registry's policy refuses the download (exit 5, the rule named)"
@@ -240,12 +242,18 @@ echo "== bob asks for access; carol sees the request and approves it"
 ARFSEC_HOME="$bob_home" $arf access request carol/gated-avatar --message "for my weekly stream"
 ARFSEC_HOME="$carol_home" $arf access list carol/gated-avatar
 ARFSEC_HOME="$carol_home" $arf access approve carol/gated-avatar bob
-echo "== bob takes a download licence for 1.0.0 and pulls: TUF, sha256, signatures as always"
+echo "== bob takes a download licence for 1.0.0, registers an X25519 key, and pulls: TUF, sha256, signatures,"
+echo "   then the content keys he is entitled to, re-wrapped to his key, into bob-gated.arf.grant (encrypted)"
 ARFSEC_HOME="$bob_home" $arf licence take carol/gated-avatar@1.0.0 --days 7 --json > "$out/bob-licence.json"
 licence=$(.venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["id"])' "$out/bob-licence.json")
 echo "licence $licence"
+ARFSEC_HOME="$bob_home" $arf keys generate bob-device --type x25519
+ARFSEC_HOME="$bob_home" $arf keys register bob-device
 ARFSEC_HOME="$bob_home" $arf pull carol/gated-avatar@1.0.0 -o "$out/bob-gated.arf"
-echo "== carol revokes the licence; bob's next download is refused at once"
+echo "== bob animates the protected high LOD with the grant"
+ARFSEC_HOME="$bob_home" $arf animate "$out/bob-gated.arf" body --sequence wave --grant "$out/bob-gated.arf.grant" \
+  -o "$out/bob-wave-high.npz"
+echo "== carol revokes the licence; bob's next download and key request are refused at once"
 ARFSEC_HOME="$carol_home" $arf licence list
 ARFSEC_HOME="$carol_home" $arf licence revoke "$licence"
 set +e

@@ -139,13 +139,12 @@ def keys_register_cmd(
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Register a keystore signing key's public half with your registry account."""
+    """Register a keystore key's public half with your registry account: a signing key (what
+    publish trusts) or an X25519 key (what released content keys are wrapped to)."""
     from arfsec.security.keystore import Keystore
 
     with errors_handled(as_json):
-        info = Keystore().info(name)
-        if info.type == "x25519":
-            raise UsageError(f"{name} is an x25519 (encryption) key; register a signing key")
+        info = Keystore().info(name)  # a signing key (publish), or an X25519 key (released content keys)
         with _session(registry, passphrase_file) as s:
             answer = s.authenticated().register_key(name, info.public_key.to_pem().decode())
     if as_json:
@@ -212,7 +211,9 @@ def pull_cmd(
     if as_json:
         emit_json({"ok": True, **result.to_dict(), "grant": grant})
         return
-    if grant is not None:
+    if grant is not None and grant.get("error"):
+        err.print(f"note: no content keys fetched: {grant['error']}", markup=False)
+    elif grant is not None:
         _say(f"content keys: {len(grant['kids'])} released into {grant['grant']} (licence {grant['licence']}, "
              f"until {grant['expiresAt']})" + (f"; refused: {', '.join(r['kid'] for r in grant['refused'])}"
                                                if grant["refused"] else ""))
@@ -226,10 +227,15 @@ def pull_cmd(
 def _fetch_grant(s: Session, result: Any) -> dict[str, Any] | None:
     """The keys a pulled package's `keyUri` on this registry releases to the account (FILE.grant)."""
     from arfsec.client.keyrelease import fetch_grant
+    from arfsec.errors import ArfError
 
     if not s.has_token:
         return None
-    return fetch_grant(s.authenticated(), result.name, result.version, result.path, s.passphrase())
+    try:
+        return fetch_grant(s.authenticated(), result.name, result.version, result.path, s.passphrase())
+    except ArfError as e:  # the package is pulled and verified; only its keys are missing
+        return {"grant": None, "kids": [], "licence": None, "expiresAt": None, "refused": [],
+                "error": f"{e.message} (exit {e.exit_code})"}
 
 
 # --- search / info / yank ----------------------------------------------------------------------

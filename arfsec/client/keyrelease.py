@@ -52,12 +52,16 @@ def registry_recipient(api: RegistryClient) -> tuple[Any, str]:
 
 
 def _configs_for(package: Path, key_uri: str) -> tuple[str, list[str]]:
-    from arfsec import Package
+    """The avatar id and the kids released at `key_uri`, from the document's shape alone (a
+    partial package lacks entries its document names; the pull has verified it already)."""
+    from arfsec._internal import strictjson
+    from arfsec.container.reader import ZipReader
+    from arfsec.model import DOCUMENT_ENTRY, Document
 
-    with Package.open(package) as pkg:
-        doc = pkg.document
-        kids = [c.kid for c in (doc.structure.protectionConfigurations or []) if c.keyUri == key_uri]
-        return str(doc.metadata.id), kids
+    with open(package, "rb") as f:
+        doc = Document.model_validate(strictjson.loads(ZipReader(f).read(DOCUMENT_ENTRY)))
+    kids = [c.kid for c in (doc.structure.protectionConfigurations or []) if c.keyUri == key_uri]
+    return str(doc.metadata.id), kids
 
 
 def fetch_grant(api: RegistryClient, name: str, version: str, package: Path,

@@ -87,3 +87,33 @@ def test_token_commands(server, tmp_path):
         assert c.get("/api/v1/whoami").status_code == 401
     bad = _arf(home, "token", "create", "--scope", "write", "--json")
     assert bad.returncode != 0 and json.loads(bad.stdout)["ok"] is False
+
+
+def test_protect_for_the_registry_pull_gets_a_grant_and_it_opens_the_protected_lod(server, sample_package, tmp_path):
+    admin, alice_home, bob_home = tmp_path / "admin", tmp_path / "alice", tmp_path / "bob"
+    root = str(server.root_path)
+    _ok(_arf(admin, "login", server.url, "--token-stdin", "--root", root, "--json", stdin=server.token))
+    suffix = os.urandom(3).hex()
+    tokens = {who: _ok(_arf(admin, "user", "create", f"{who}{suffix}", "--json"))["token"] for who in ("alice", "bob")}
+    for home, who in ((alice_home, "alice"), (bob_home, "bob")):
+        _ok(_arf(home, "login", server.url, "--token-stdin", "--root", root, "--json", stdin=tokens[who]))
+    _ok(_arf(alice_home, "keys", "generate", "main", "--json"))
+    _ok(_arf(alice_home, "keys", "register", "main", "--json"))
+    pkg = tmp_path / "avatar.arf"
+    pkg.write_bytes(sample_package.read_bytes())
+    protected = _ok(_arf(alice_home, "protect", str(pkg), "--items", "lod:high_quality", "--registry", "--json"))
+    assert protected["keyUri"] == server.url + "/api/v1/key-release"
+    name = f"alice{suffix}/locked"
+    _ok(_arf(alice_home, "sign", str(pkg), "--key", "main", "--name", name, "--version", "1.0.0", "--json"))
+    _ok(_arf(alice_home, "publish", str(pkg), "--json"))
+    _ok(_arf(bob_home, "licence", "take", f"{name}@1.0.0", "--json"))
+    _ok(_arf(bob_home, "keys", "generate", "device", "--type", "x25519", "--json"))
+    _ok(_arf(bob_home, "keys", "register", "device", "--json"))
+    out = tmp_path / "got.arf"
+    pulled = _ok(_arf(bob_home, "pull", f"{name}@1.0.0", "-o", str(out), "--json"))
+    grant = Path(str(out) + ".grant")
+    assert pulled["grant"]["grant"] == str(grant) and grant.exists() and pulled["grant"]["refused"] == []
+    assert sorted(pulled["grant"]["kids"]) == sorted({c["kid"] for c in protected["configurations"]})
+    assert oct(grant.stat().st_mode & 0o777) == "0o600"
+    _ok(_arf(bob_home, "unprotect", str(out), "--grant", str(grant), "-o", str(tmp_path / "clear.arf"), "--json"))
+    assert _arf(bob_home, "validate", "--strict", str(tmp_path / "clear.arf")).returncode == 0
