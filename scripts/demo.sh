@@ -216,6 +216,7 @@ if [ "$rc" -ne 4 ] || [ -e "$out/tampered-pull.arf" ]; then echo "unexpected: th
 echo "(refused, exit $rc)"
 
 echo "== access control: the admin makes two accounts; each token is printed once"
+export ARFSEC_REGISTRY="$url"   # the real registry again (the last login was the mirror's)
 carol_home="$out/home-carol"; bob_home="$out/home-bob"
 $arf user create carol --json > "$out/carol-user.json"
 $arf user create bob --json > "$out/bob-user.json"
