@@ -229,7 +229,7 @@ echo "   protected, its content keys wrapped to the registry's key-release key (
 ARFSEC_HOME="$carol_home" $arf keys generate carol
 ARFSEC_HOME="$carol_home" $arf keys register carol
 cp "$out/repacked.arf" "$out/gated.arf"
-ARFSEC_HOME="$carol_home" $arf protect "$out/gated.arf" --items lod:high_quality --registry
+ARFSEC_HOME="$carol_home" $arf protect "$out/gated.arf" --items lod:high_quality --registry | tail -3
 ARFSEC_HOME="$carol_home" $arf sign "$out/gated.arf" --key carol --name carol/gated-avatar --version 1.0.0
 ARFSEC_HOME="$carol_home" $arf publish "$out/gated.arf" --visibility gated
 echo "== bob may see it, but the registry's policy refuses the download (exit 5, the rule named)"

@@ -62,10 +62,15 @@ OUTPUTS_ONLY: dict[str, list[str]] = {"sample": ["-o", "{out}"]}
 NO_PATHS = {"schema", "keys list", "keys export", "keys delete", "policy show-default"}
 # Commands added by entry-point plugins (registry/): their own paths; the boundary still catches
 # their failures by family (test_a_plugin_command_fails_through_the_boundary).
-PLUGINS = {"registry init", "registry serve", "registry gc"}
+PLUGINS = {"registry init", "registry serve", "registry gc", "registry audit verify"}
 # The registry client commands (merged last): caught by family like every command; their rows
 # of everyday mistakes are still to be added to the tables above.
-REGISTRY_CLIENT = {"info", "keys register", "login", "logout", "publish", "pull", "search", "whoami", "yank"}
+REGISTRY_CLIENT = {"info", "keys register", "login", "logout", "publish", "pull", "search", "whoami", "yank",
+                   # access control (issue 14; tests/registry/test_access_cli.py)
+                   "user create", "user list", "user verify-age", "user signup", "token create", "token list",
+                   "token revoke", "access request", "access list", "access approve", "access reject",
+                   "access visibility", "access grant", "access remove", "licence take", "licence list",
+                   "licence revoke", "keys unregister"}
 DIRECTORY_INPUTS = {"pack", "trust list", "trust remove"}
 # Every command that writes a file: {pkg} is a real package, {out} the output under test.
 WRITERS: dict[str, list[str]] = {

@@ -21,6 +21,8 @@ def test_security_all_is_pinned() -> None:
         "select_items", "unprotect_package", "write_grant",
         # verified use (issue 10)
         "VerifiedPackage", "open_verified", "PartialResult", "extract_partial",
+        # key release by the registry (issue 14)
+        "wrap_key", "unwrap_key", "unwrap_configuration",
     ])
     for name in security.__all__:
         assert hasattr(security, name), name
