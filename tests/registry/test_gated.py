@@ -189,3 +189,43 @@ def test_the_servers_answers_are_the_engines_decisions(server, alice, sample_pac
                     assert r.status_code == 403, (who, mode, action, r.text)
                     assert error(r)["detail"]["rule"] == expected.rule, (who, mode, action)
     assert rows == 36
+
+
+def _rated_copy(sample, out, rating: str):
+    """The sample with `metadata.contentRating` set (an unsigned package, to be signed)."""
+    import json
+
+    from arfsec.container import ZipReader, ZipWriter, canonical_order
+
+    with ZipReader(sample) as r, out.open("wb") as f:
+        w = ZipWriter(f)
+        for n in canonical_order(list(r.names())):
+            data = r.read(n)
+            if n == "arf.json":
+                doc = json.loads(data)
+                doc["metadata"]["contentRating"] = rating
+                data = json.dumps(doc).encode()
+            w.add(n, data, compress=False)
+        w.close()
+    return out
+
+
+def test_verified_age_comes_from_the_account_and_only_an_admin_sets_it(server, alice, sample_package, tmp_path):
+    rated = _rated_copy(sample_package, tmp_path / "rated.arf", "R18")
+    name = f"{alice.name}/rated"
+    data = helpers.signed_copy(rated, tmp_path / "rated-signed.arf", alice.key, name, "1.0.0").read_bytes()
+    assert alice.publish(data, name).status_code == 201
+    teen = Person.create(server, "teen", verified_age=16)
+    grown = Person.create(server, "grown", verified_age=30)
+    for person, status in ((teen, 403), (grown, 200)):
+        r = _download(person, server, name)
+        assert r.status_code == status, (person.name, r.text)
+    r = _download(teen, server, name)
+    assert error(r)["detail"]["rule"] == "adult-content-needs-verified-adult"
+    with teen.client() as c:  # the client cannot assert an age: no claim travels with a request
+        r = c.patch(f"/api/v1/users/{teen.name}", json={"verifiedAge": 40})
+        assert r.status_code == 403 and error(r)["code"] == "DENIED"
+    with server.client() as c:  # years later, an administrator verifies the new age
+        assert c.patch(f"/api/v1/users/{teen.name}", json={"verifiedAge": 18}).json()["verifiedAge"] == 18
+    assert helpers.audit_lines(server, action="user.verified-age", detail__user=teen.name, detail__verifiedAge=18)
+    assert _download(teen, server, name).status_code == 200
