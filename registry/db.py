@@ -160,6 +160,8 @@ versions = sa.Table(
     sa.UniqueConstraint("package_id", "version", name="uq_versions_package_version"),
 )
 sa.Index("ix_versions_sha256", versions.c.sha256)
+# consistent-snapshot target URLs are looked up by path (registry.service.blob_for_target)
+sa.Index("ix_versions_target_path", versions.c.target_path)
 
 uploads = sa.Table(
     "uploads", metadata,

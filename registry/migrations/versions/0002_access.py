@@ -22,6 +22,7 @@ def upgrade() -> None:
     op.add_column("tokens", sa.Column("expires_at", sa.String(32), nullable=True))
     op.add_column("packages", sa.Column("visibility", sa.String(16), nullable=False, server_default="public"))
     op.add_column("packages", sa.Column("private_role", sa.String(40), nullable=True))
+    op.create_index("ix_versions_target_path", "versions", ["target_path"])
     op.create_table(
         "package_acl",
         sa.Column("package_id", sa.Integer, sa.ForeignKey("packages.id"), primary_key=True),
@@ -77,6 +78,7 @@ def upgrade() -> None:
 def downgrade() -> None:
     for table in ("audit_head", "audit_log", "licences", "access_requests", "package_acl"):
         op.drop_table(table)
+    op.drop_index("ix_versions_target_path", "versions")
     op.drop_column("packages", "private_role")
     op.drop_column("packages", "visibility")
     op.drop_column("tokens", "expires_at")
