@@ -7,9 +7,9 @@ in `registry.accounts`, `registry.sharing` and `registry.audit`, this only maps 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Path, Query
 
 from registry import accounts, audit
 from registry import api_models as m
@@ -63,7 +63,7 @@ def access_router(registry: Registry) -> APIRouter:
         return {"tokens": accounts.list_tokens(database, who)}
 
     @r.delete("/api/v1/tokens/{token_id}", response_model=m.TokenInfo, responses=_errors(401, 404))
-    def revoke_token(token_id: int, who: Auth) -> dict[str, Any]:
+    def revoke_token(token_id: Annotated[int, Path(ge=1, le=2**31 - 1)], who: Auth) -> dict[str, Any]:
         accounts.revoke_token(database, who, token_id)
         for t in accounts.list_tokens(database, who):
             if t["id"] == token_id:

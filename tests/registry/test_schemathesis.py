@@ -5,6 +5,8 @@ schemathesis pytest plugin does not load under this pytest)."""
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 schemathesis = pytest.importorskip("schemathesis")
@@ -23,13 +25,26 @@ def test_no_server_errors_and_no_schema_violations(server, publisher):
     assert len(operations) >= 15
     failures: list[str] = []
     calls: list[str] = []
+    # routes that act on accounts and credentials by id run as a plain account: with the admin's
+    # token, generated ids would revoke the session's admin token or registered keys
+    with server.client() as c:
+        r = c.post("/api/v1/users", json={"name": f"fuzz{os.urandom(4).hex()}"})
+        assert r.status_code == 201, r.text
+        plain = r.json()["token"]
+
+    def token_for(op) -> str:
+        path = op.path
+        return plain if path.startswith(("/api/v1/tokens", "/api/v1/users")) or path.endswith("/revoke") \
+            else server.token
 
     def runner(op):
+        token = token_for(op)
+
         @given(case=op.as_strategy())
         @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), database=None)
         def run(case) -> None:
             calls.append(op.label)
-            case.call_and_validate(base_url=server.url, headers={"Authorization": f"Bearer {server.token}"},
+            case.call_and_validate(base_url=server.url, headers={"Authorization": f"Bearer {token}"},
                                    checks=CHECKS)
 
         return run
