@@ -27,6 +27,7 @@ key to that key. In this order:
 
 from __future__ import annotations
 
+import re
 from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
@@ -45,6 +46,7 @@ __all__ = ["ENDPOINT", "release_keys"]
 
 ENDPOINT = "/api/v1/key-release"
 MAX_KIDS = 64
+_KEYID = re.compile(r"[0-9a-f]{64}")
 
 
 def release_keys(registry: Registry, who: Principal, owner: str, name: str, version: str, kids: list[str],
@@ -55,7 +57,7 @@ def release_keys(registry: Registry, who: Principal, owner: str, name: str, vers
     k = db.signing_keys
     with registry.db.read() as conn:
         row = conn.execute(sa.select(k.c.public_key_pem, k.c.account_id, k.c.revoked)
-                           .where(k.c.keyid == recipient)).first() if recipient.isascii() else None
+                           .where(k.c.keyid == recipient)).first() if _KEYID.fullmatch(recipient) else None
     key = load_public_key(str(row.public_key_pem).encode("ascii")) if row is not None else None
     if row is None or int(row.account_id) != who.account_id or row.revoked or key is None or key.type != "x25519":
         audit.append_alone(registry.db, "access.denied", actor=who.user, package=f"{owner}/{name}", version=version,

@@ -135,11 +135,15 @@ def access_router(registry: Registry) -> APIRouter:
 
     # --- audit ---------------------------------------------------------------------------------
 
-    @r.get("/api/v1/audit", response_model=m.AuditOut, responses=_errors(401, 403))
+    @r.get("/api/v1/audit", response_model=m.AuditOut, responses=_errors(400, 401, 403))
     def audit_lines(who: Auth, package: str | None = Query(None, max_length=140),
                     limit: int = Query(1000, ge=1, le=1000)) -> dict[str, Any]:
         if not who.has_admin:
             raise RegistryError("DENIED", "reading the audit log needs the admin scope", scope="admin")
+        if package is not None:
+            from registry.names import split_name
+
+            split_name(package)  # OWNER/NAME or NAME_INVALID: nothing else (a NUL included) reaches SQL
         with database.read() as conn:
             return {"lines": audit.lines(conn, package=package, limit=limit)}
 

@@ -17,6 +17,7 @@ addressable), so hiding it now would be a promise the registry cannot keep.
 from __future__ import annotations
 
 import datetime as dt
+import re
 import secrets
 from typing import Any
 
@@ -31,6 +32,7 @@ from registry.names import check_name, check_part
 __all__ = ["MAX_LICENCE_DAYS", "Sharing"]
 
 MAX_LICENCE_DAYS = 365
+_LICENCE_ID = re.compile(r"lic_[0-9a-f]{24}")
 _MAX_MESSAGE = 1000
 
 
@@ -139,6 +141,8 @@ class Sharing:
     def request(self, who: Principal, owner: str, name: str, message: str | None) -> dict[str, Any]:
         if message is not None and len(message) > _MAX_MESSAGE:
             raise RegistryError("MANIFEST_INVALID", f"a message is at most {_MAX_MESSAGE} characters", field="message")
+        if message is not None and any((ord(c) < 0x20 and c not in "\n\t") or 0x7F <= ord(c) < 0xA0 for c in message):
+            raise RegistryError("MANIFEST_INVALID", "a message holds no control characters", field="message")
         r = db.access_requests
         with self.db.write() as conn:
             access = self._package(conn, who, owner, name, manage=False)
@@ -227,7 +231,7 @@ class Sharing:
 
     def revoke_licence(self, who: Principal, licence_id: str) -> dict[str, Any]:
         lic, v = db.licences, db.versions
-        if len(licence_id) > 40 or not licence_id.isascii():
+        if not _LICENCE_ID.fullmatch(licence_id):
             raise RegistryError("NAME_UNKNOWN", "no such licence", licence=licence_id[:40])
         with self.db.write() as conn:
             row = conn.execute(sa.select(lic, v.c.version, v.c.package_id, v.c.sha256)
