@@ -144,13 +144,12 @@ def keys_register_cmd(
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Register a keystore signing key's public half with your registry account."""
+    """Register a keystore key's public half with your registry account: a signing key (what
+    publish trusts) or an X25519 key (what released content keys are wrapped to)."""
     from arfsec.security import Keystore
 
     with errors_handled(as_json):
-        info = Keystore().info(name)
-        if info.type == "x25519":
-            raise UsageError(f"{name} is an x25519 (encryption) key; register a signing key")
+        info = Keystore().info(name)  # a signing key (publish), or an X25519 key (released content keys)
         with _session(registry, passphrase_file) as s:
             answer = s.authenticated().register_key(name, info.public_key.to_pem().decode())
     if as_json:
@@ -168,11 +167,16 @@ def publish_cmd(
     registry: str | None = REGISTRY_OPT,
     passphrase_file: Path | None = PASSPHRASE_OPT,
     as_json: bool = JSON_OPT,
+    visibility: str | None = cli.Option(None, "--visibility", help="public, private (owner, maintainers, allow "
+                                          "list) or gated (download with a licence after approval). Default: "
+                                          "the package's current one, public for a new package."),
 ) -> None:
     """Upload a signed package (resumable, chunked); the name and version are the signed ones."""
     from arfsec.security import check_package
 
     with errors_handled(as_json):
+        if visibility is not None and visibility not in ("public", "private", "gated"):
+            raise UsageError("--visibility is public, private or gated", field="visibility")
         result = check_package(package)  # refuse locally what the server would refuse
         if result.error is not None:
             raise result.error
@@ -181,7 +185,7 @@ def publish_cmd(
         with _session(registry, passphrase_file) as s:
             api = s.authenticated()
             with _transfer(f"publish {name}@{version}", not as_json) as progress:
-                answer = api.publish(package, name=name, version=version, progress=progress)
+                answer = api.publish(package, name=name, version=version, progress=progress, visibility=visibility)
     if as_json:
         emit_json({"ok": True, **answer})
     else:
@@ -207,14 +211,35 @@ def pull_cmd(
         with _session(registry, passphrase_file) as s, _transfer(f"pull {ref}", not as_json and lod is None) as bar:
             result = s.read(lambda api: pull_package(api, s.index, name, version, output, lod=lod, asset=asset,
                                                      progress=bar))
+            grant = _fetch_grant(s, result)
     if as_json:
-        emit_json({"ok": True, **result.to_dict()})
+        emit_json({"ok": True, **result.to_dict(), "grant": grant})
         return
+    if grant is not None and grant.get("error"):
+        err.print(f"note: no content keys fetched: {grant['error']}", markup=False)
+    elif grant is not None:
+        _say(f"content keys: {len(grant['kids'])} released into {grant['grant']} (licence {grant['licence']}, "
+             f"until {grant['expiresAt']})" + (f"; refused: {', '.join(r['kid'] for r in grant['refused'])}"
+                                               if grant["refused"] else ""))
     what = f"LOD {lod} ({len(result.entries)} entries, partial)" if result.partial else "whole package"
     _say(f"pulled [bold]{result.name}@{result.version}[/], {what}: {result.path} ({human_size(result.size)}; "
          f"{human_size(result.bytes_transferred)} transferred)")
     _say(f"  verified: TUF index, {'envelope hash and entries' if result.partial else 'length and sha256'}, "
          f"signatures by {len(result.signers)} trusted key(s)")
+
+
+def _fetch_grant(s: Session, result: Any) -> dict[str, Any] | None:
+    """The keys a pulled package's `keyUri` on this registry releases to the account (FILE.grant)."""
+    from arfsec.client import fetch_grant
+    from arfsec.errors import ArfError
+
+    if not s.has_token:
+        return None
+    try:
+        return fetch_grant(s.authenticated(), result.name, result.version, result.path, s.passphrase())
+    except ArfError as e:  # the package is pulled and verified; only its keys are missing
+        return {"grant": None, "kids": [], "licence": None, "expiresAt": None, "refused": [],
+                "error": f"{e.message} (exit {e.exit_code})"}
 
 
 # --- search / info / yank ----------------------------------------------------------------------
@@ -319,3 +344,6 @@ def register(app: cli.App) -> None:
     app.command("info")(info_cmd)
     app.command("yank")(yank_cmd)
     keys_app.command("register")(keys_register_cmd)
+    from arfsec.cli import access_cmds  # accounts, tokens, access, licences (issue 14)
+
+    access_cmds.register(app)

@@ -24,11 +24,15 @@ _EXPORTS: dict[str, str] = {
     "LoginStore": "arfsec.client.credentials",
     "PullResult": "arfsec.client.pull",
     "pull_package": "arfsec.client.pull",
+    "REGISTRY_ENV": "arfsec.client.session",
     "Session": "arfsec.client.session",
     "login": "arfsec.client.session",
+    "fetch_grant": "arfsec.client.keyrelease",
+    "registry_recipient": "arfsec.client.keyrelease",
 }
 
 __all__ = [
+    "REGISTRY_ENV",
     "HttpRangeFile",
     "HttpxFetcher",
     "Login",
@@ -37,9 +41,11 @@ __all__ = [
     "RegistryClient",
     "Session",
     "TrustedIndex",
+    "fetch_grant",
     "login",
     "parse_package_ref",
     "pull_package",
+    "registry_recipient",
     "validate_name",
 ]
 
@@ -47,9 +53,10 @@ __getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)
 
 if TYPE_CHECKING:
     from arfsec.client.credentials import Login, LoginStore
+    from arfsec.client.keyrelease import fetch_grant, registry_recipient
     from arfsec.client.pull import PullResult, pull_package
     from arfsec.client.range_file import HttpRangeFile
     from arfsec.client.registry import RegistryClient, parse_package_ref, validate_name
-    from arfsec.client.session import Session, login
+    from arfsec.client.session import REGISTRY_ENV, Session, login
     from arfsec.client.trusted_index import TrustedIndex
     from arfsec.client.tuf_fetcher import HttpxFetcher

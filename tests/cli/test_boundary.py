@@ -65,10 +65,28 @@ INPUTS: dict[str, list[str]] = {
     "search": ["avatar", "--passphrase-file", "{in}"],
     "info": ["alice/avatar", "--passphrase-file", "{in}"],
     "yank": ["alice/avatar@1.0.0", "--reason", "broken", "--passphrase-file", "{in}"],
+    # access control (issue 14; their server-side refusals: tests/registry/test_access_cli.py)
+    "user create": ["bob", "--passphrase-file", "{in}"],
+    "user list": ["--passphrase-file", "{in}"],
+    "user verify-age": ["bob", "30", "--passphrase-file", "{in}"],
+    "token create": ["--passphrase-file", "{in}"],
+    "token list": ["--passphrase-file", "{in}"],
+    "token revoke": ["1", "--passphrase-file", "{in}"],
+    "access request": ["alice/avatar", "--passphrase-file", "{in}"],
+    "access list": ["alice/avatar", "--passphrase-file", "{in}"],
+    "access approve": ["alice/avatar", "bob", "--passphrase-file", "{in}"],
+    "access reject": ["alice/avatar", "bob", "--passphrase-file", "{in}"],
+    "access visibility": ["alice/avatar", "gated", "--passphrase-file", "{in}"],
+    "access grant": ["alice/avatar", "bob", "--passphrase-file", "{in}"],
+    "access remove": ["alice/avatar", "bob", "--passphrase-file", "{in}"],
+    "licence take": ["alice/avatar@1.0.0", "--passphrase-file", "{in}"],
+    "licence list": ["--passphrase-file", "{in}"],
+    "licence revoke": ["lic_0", "--passphrase-file", "{in}"],
+    "keys unregister": ["0" * 64, "--passphrase-file", "{in}"],
 }
 # Commands whose only paths are outputs, or that take none.
 OUTPUTS_ONLY: dict[str, list[str]] = {"sample": ["-o", "{out}"]}
-NO_PATHS = {"schema", "keys list", "keys export", "keys delete", "policy show-default", "logout"}
+NO_PATHS = {"schema", "keys list", "keys export", "keys delete", "policy show-default", "logout", "user signup"}
 # Commands added by entry-point plugins (registry/): their own paths; the boundary still catches
 # their failures by family (test_a_plugin_command_fails_through_the_boundary).
 PLUGINS = {"registry"}  # a typer group, run by typer itself (its sub-commands are its own)

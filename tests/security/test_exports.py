@@ -24,6 +24,8 @@ def test_security_all_is_pinned() -> None:
         # what the CLI uses (it imports the public API only; docs/architecture.md)
         "NotLicensed", "grant_info", "public_key_file", "public_key_ref", "check_new_passphrase",
         "passphrase_from_sources",
+        # key release by the registry (issue 14)
+        "wrap_key", "unwrap_key", "unwrap_configuration",
     ])
     for name in security.__all__:
         assert hasattr(security, name), name
