@@ -570,8 +570,10 @@ class Registry:
     # --- downloads -------------------------------------------------------------------------
 
     def blob_for(self, owner: str, name: str, version: str, who: Principal | None = None,
-                 route: str = "download") -> tuple[str, int]:
-        row = self._readable_version(who, owner, name, version, "download", route)
+                 route: str = "download", action: str = "download") -> tuple[str, int]:
+        """The version's sound blob for `who`, after visibility and the policy for `action`
+        (`download`; the web pages read the stored document for `read-metadata`)."""
+        row = self._readable_version(who, owner, name, version, action, route)
         sha, size = str(row.sha256), int(row.size)
         self._check_blob(sha, size)
         return sha, size

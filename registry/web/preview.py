@@ -22,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from registry.errors import RegistryError
-from registry.service import Registry
+from registry.service import Principal, Registry
 from registry.web.stored import LodView, open_stored, stored_view
 
 __all__ = ["PNG_VIEWS", "glb", "png", "previewable"]
@@ -37,10 +37,11 @@ def previewable(lod: LodView) -> bool:
     return not lod.protected
 
 
-def _lod(registry: Registry, owner: str, name: str, version: str, index: int) -> tuple[str, LodView]:
+def _lod(registry: Registry, owner: str, name: str, version: str, index: int,
+         who: Principal | None) -> tuple[str, LodView]:
     """The blob and LOD number `index` (the order of the document's assets and their LODs)."""
-    sha, _size = registry.blob_for(owner, name, version)
-    view = stored_view(registry, owner, name, version)
+    sha, _size = registry.blob_for(owner, name, version, who, route="preview", action="read-metadata")
+    view = stored_view(registry, owner, name, version, who)
     if not 0 <= index < len(view.lods):
         raise RegistryError("NAME_UNKNOWN", "the package has no such LOD", lod=index)
     row = view.lods[index]
@@ -71,11 +72,11 @@ def _cached(registry: Registry, filename: str, make: Callable[[], bytes]) -> byt
         return data
 
 
-def glb(registry: Registry, owner: str, name: str, version: str, index: int) -> bytes:
+def glb(registry: Registry, owner: str, name: str, version: str, index: int, who: Principal | None) -> bytes:
     """The LOD as a GLB with the stored tracks as animations."""
     from arfsec.exchange import export_gltf
 
-    sha, row = _lod(registry, owner, name, version, index)
+    sha, row = _lod(registry, owner, name, version, index, who)
 
     def make() -> bytes:
         f, pkg = open_stored(registry, sha)
@@ -88,7 +89,8 @@ def glb(registry: Registry, owner: str, name: str, version: str, index: int) -> 
     return _cached(registry, f"{sha}-{index}.glb", make)
 
 
-def png(registry: Registry, owner: str, name: str, version: str, index: int, view: str) -> bytes:
+def png(registry: Registry, owner: str, name: str, version: str, index: int, view: str,
+        who: Principal | None) -> bytes:
     """A shaded render of the LOD at rest, from the front or the side (`arfsec.preview`)."""
     if view not in PNG_VIEWS:
         raise RegistryError("NAME_UNKNOWN", "no such view", view=view[:20])
@@ -96,7 +98,7 @@ def png(registry: Registry, owner: str, name: str, version: str, index: int, vie
 
     from arfsec import Avatar, render_png
 
-    sha, row = _lod(registry, owner, name, version, index)
+    sha, row = _lod(registry, owner, name, version, index, who)
 
     def make() -> bytes:
         f, pkg = open_stored(registry, sha)

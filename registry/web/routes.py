@@ -238,20 +238,22 @@ def mount(app: FastAPI, registry: Registry) -> None:
         return Response(data, media_type="text/javascript; charset=utf-8",
                         headers={"Cache-Control": "public, max-age=86400"})
 
-    def _preview(request: Request, owner: str, name: str, version: str) -> None:
+    def _preview(request: Request, owner: str, name: str, version: str) -> Principal | None:
         """A preview is of a version the viewer may see: the same lookup as the page's."""
-        Lookup(registry, pages.sessions.viewer(registry, request)).version(owner, name, version)
+        viewer = pages.sessions.viewer(registry, request)
+        Lookup(registry, viewer).version(owner, name, version)
+        return viewer
 
     @router.get("/-/preview/{owner}/{name}/{version}/{lod:int}.glb")
     def preview_glb(request: Request, owner: str, name: str, version: str, lod: int) -> Response:
-        _preview(request, owner, name, version)
-        data = preview.glb(registry, owner, name, version, lod)
+        viewer = _preview(request, owner, name, version)
+        data = preview.glb(registry, owner, name, version, lod, viewer)
         return Response(data, media_type="model/gltf-binary", headers={"Cache-Control": "private, max-age=3600"})
 
     @router.get("/-/preview/{owner}/{name}/{version}/{lod:int}-{view}.png")
     def preview_png(request: Request, owner: str, name: str, version: str, lod: int, view: str) -> Response:
-        _preview(request, owner, name, version)
-        data = preview.png(registry, owner, name, version, lod, view)
+        viewer = _preview(request, owner, name, version)
+        data = preview.png(registry, owner, name, version, lod, view, viewer)
         return Response(data, media_type="image/png", headers={"Cache-Control": "private, max-age=3600"})
 
     # --- owners and packages (last: they take any first path segment) --------------------------

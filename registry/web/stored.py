@@ -31,7 +31,7 @@ from arfsec import ArfError, Package
 from arfsec.model import Metadata
 from arfsec.security import TrustPolicy, check_package, load_public_key
 from registry.errors import RegistryError
-from registry.service import Registry
+from registry.service import Principal, Registry
 
 __all__ = ["LodView", "SequenceView", "SignerView", "StoredView", "Verification", "stored_view", "verification"]
 
@@ -93,9 +93,10 @@ class StoredView:
 _views: _Cache[str, StoredView] = _Cache(64)
 
 
-def stored_view(registry: Registry, owner: str, name: str, version: str) -> StoredView:
-    """The stored package's document facts (cached per blob sha256)."""
-    sha, _size = registry.blob_for(owner, name, version)
+def stored_view(registry: Registry, owner: str, name: str, version: str, who: Principal | None) -> StoredView:
+    """The stored package's document facts (cached per blob sha256), for a viewer who may read
+    the version's metadata (checked here, before the cache, on every call)."""
+    sha, _size = registry.blob_for(owner, name, version, who, route="page", action="read-metadata")
     return _views.get_or(sha, lambda: _read_view(registry, sha))
 
 
@@ -187,10 +188,10 @@ class Verification:
 _verifications: _Cache[tuple[str, frozenset[str]], Verification] = _Cache(256)
 
 
-def verification(registry: Registry, owner: str, name: str, version: str) -> Verification:
+def verification(registry: Registry, owner: str, name: str, version: str, who: Principal | None) -> Verification:
     """Verify the stored bytes against the keys of who may publish under `owner` (cached per
     blob and key set, so a key registered or revoked since is taken into account)."""
-    sha, _size = registry.blob_for(owner, name, version)
+    sha, _size = registry.blob_for(owner, name, version, who, route="page", action="read-metadata")
     admins = _admins(registry)
     rows = registry.list_keys(None)
     known = {r["keyid"]: r["user"] for r in rows}

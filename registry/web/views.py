@@ -3,8 +3,8 @@
 `Lookup` is the one way pages reach packages: `package`, `version`, `search` and `recent` call
 `Registry.package` / `.version` / `.search`, the same methods behind `GET /api/v1/packages/...`
 and `GET /api/v1/search`, and carry the viewer (`Principal | None`). A package the API would
-not show is a 404 page here, and a rule added to those methods (visibility, issue 14) applies to
-the pages without a second copy: that is where the viewer is to be passed down (`_as_viewer`).
+not show is a 404 page here, and every rule of those methods (visibility, the policy) applies to
+the pages without a second copy.
 """
 
 from __future__ import annotations
@@ -32,21 +32,14 @@ class Lookup:
         self.registry = registry
         self.viewer = viewer
 
-    def _as_viewer(self) -> None:
-        """Hook for access control (issue 14): the service decides what `self.viewer` may see;
-        on main every package is public, so there is nothing to pass yet."""
-
     def package(self, owner: str, name: str) -> dict[str, Any]:
-        self._as_viewer()
-        return self.registry.package(owner, name)
+        return self.registry.package(owner, name, self.viewer)
 
     def version(self, owner: str, name: str, version: str) -> dict[str, Any]:
-        self._as_viewer()
-        return self.registry.version(owner, name, version)
+        return self.registry.version(owner, name, version, self.viewer)
 
     def search(self, query: str) -> list[dict[str, Any]]:
-        self._as_viewer()
-        return self.registry.search(query)
+        return self.registry.search(query, self.viewer)
 
     def recent(self, limit: int = RECENT) -> list[dict[str, Any]]:
         """The newest published versions, each re-read through `version` (so it is what the API shows)."""
@@ -126,8 +119,8 @@ def package_page(lookup: Lookup, owner: str, name: str, version: str | None, bas
     pkg = lookup.package(owner, name)
     v = lookup.version(owner, name, version) if version is not None else default_version(pkg)
     registry = lookup.registry
-    stored = stored_view(registry, owner, name, v["version"])
-    checked = verification(registry, owner, name, v["version"])
+    stored = stored_view(registry, owner, name, v["version"], lookup.viewer)
+    checked = verification(registry, owner, name, v["version"], lookup.viewer)
     lods = [LodRow(i, row, preview.previewable(row)) for i, row in enumerate(stored.lods)]
     open_lods = [r for r in lods if r.previewable]
     shown = next((r for r in open_lods if r.index == lod), None) or min(open_lods, key=lambda r: r.lod.bytes,
