@@ -34,7 +34,7 @@ from arfsec.errors import UntrustedSigner
 from arfsec.security import ENVELOPE_PATH, PrivateKey, PublicKey, TrustPolicy, sign_package, verify_entry
 from registry.errors import RegistryError
 
-__all__ = ["Facts", "check_and_countersign"]
+__all__ = ["Facts", "LodEntries", "check_and_countersign", "lod_entries"]
 
 _MAX_PROBLEMS = 20
 DOCUMENT_ENTRY = "arf.json"
@@ -161,14 +161,31 @@ def _metadata(pkg: Package) -> tuple[dict[str, Any], str | None]:
     return out, description
 
 
-def _lods(pkg: Package) -> list[dict[str, Any]]:
+@dataclass(frozen=True)
+class LodEntries:
+    """One LOD of a package: the entries it reads (what a partial pull fetches), their bytes,
+    and which of them hold protected items."""
+
+    asset: str
+    lod: str
+    entries: tuple[str, ...]
+    bytes: int
+    protected: tuple[str, ...]
+
+
+def lod_entries(pkg: Package) -> list[LodEntries]:
+    """Every asset's LODs in document order (the index the pages and previews name LODs by)."""
     size_of = {e.name: e.size for e in pkg.reader.entries}
     ix = pkg.index
     rows = []
     for asset in pkg.document.structure.assets:
         for li, lod in enumerate(asset.lods):
             items = ix.lod_data_items(ix.select(asset.id, li))
-            entries = sorted({i.uri for i in items if i.uri in size_of})
-            rows.append({"asset": asset.name, "lod": lod.name, "entries": entries,
-                         "bytes": sum(size_of[e] for e in entries)})
+            entries = tuple(sorted({i.uri for i in items if i.uri in size_of}))
+            locked = tuple(sorted({i.uri for i in items if i.protection is not None}))
+            rows.append(LodEntries(asset.name, lod.name, entries, sum(size_of[e] for e in entries), locked))
     return rows
+
+
+def _lods(pkg: Package) -> list[dict[str, Any]]:
+    return [{"asset": r.asset, "lod": r.lod, "entries": list(r.entries), "bytes": r.bytes} for r in lod_entries(pkg)]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from arfsec.container import ZipReader
 from arfsec.errors import LimitExceeded, NotSigned
 from arfsec.limits import Limits
@@ -9,7 +11,10 @@ from arfsec.security._hashing import Digest
 from arfsec.security.dsse import ENVELOPE_PATH
 from arfsec.security.manifest import DOCUMENT_PATH
 
-__all__ = ["digest_bytes", "document_id", "read_document", "read_envelope", "signed_avatar_id"]
+if TYPE_CHECKING:
+    from arfsec.model import ParsedDocument
+
+__all__ = ["digest_bytes", "document_id", "read_document", "read_envelope", "read_for_rewrite", "signed_avatar_id"]
 
 
 def read_envelope(reader: ZipReader, limits: Limits) -> bytes:
@@ -26,6 +31,17 @@ def read_document(reader: ZipReader, limits: Limits) -> bytes:
     if size > limits.max_json_size:
         raise LimitExceeded("max_json_size", size, limits.max_json_size, DOCUMENT_PATH)
     return reader.read(DOCUMENT_PATH)
+
+
+def read_for_rewrite(reader: ZipReader, limits: Limits) -> tuple[bytes, list[str], ParsedDocument]:
+    """The container checked and the document parsed as every consumer reads them (lenient):
+    what protect and unprotect start from, so a package they rewrite is one anybody could load."""
+    from arfsec.model import parse_document
+
+    reader.verify_layout()
+    raw = read_document(reader, limits)
+    names = reader.names()
+    return raw, names, parse_document(raw, mode="lenient", entry_names=set(names), limits=limits)
 
 
 def signed_avatar_id(raw: bytes, limits: Limits) -> object:

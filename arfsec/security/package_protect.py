@@ -61,7 +61,7 @@ from arfsec.container.rewrite import EntryWriter
 from arfsec.errors import NotLicensed, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, DataItem, Document, parse_document
-from arfsec.security._package_io import read_document
+from arfsec.security._package_io import read_for_rewrite
 from arfsec.security.contentkeys import KeyRing
 from arfsec.security.keys import PublicKey
 from arfsec.security.package_unprotect import UnprotectResult, unprotect_package
@@ -189,10 +189,7 @@ def protect_package(
     with PackageRewrite(source, limits=limits) as rw:
         reader = rw.reader
         # Step 1: container and document, read as every consumer reads them.
-        reader.verify_layout()
-        raw = read_document(reader, limits)
-        names = reader.names()
-        parsed = parse_document(raw, mode="lenient", entry_names=set(names), limits=limits)
+        raw, names, parsed = read_for_rewrite(reader, limits)
         doc = parsed.document
         avatar_id = _avatar_id(doc)
         # Step 2: what to protect.

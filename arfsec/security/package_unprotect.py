@@ -34,7 +34,7 @@ from arfsec.errors import NotLicensed, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, parse_document
 from arfsec.package import Package
-from arfsec.security._package_io import read_document
+from arfsec.security._package_io import read_for_rewrite
 from arfsec.security.itemkeys import KeySource
 from arfsec.security.protected_entries import check_output, decrypting_entry
 from arfsec.security.protected_read import ProtectedItemReader, protection_configuration
@@ -80,10 +80,8 @@ def unprotect_package(
     with PackageRewrite(source, limits=limits) as rw:
         # Step 1: container and document.
         reader = rw.reader
-        reader.verify_layout()
-        raw = read_document(reader, limits)
-        names = reader.names()
-        doc = parse_document(raw, mode="lenient", entry_names=set(names), limits=limits).document
+        raw, names, parsed = read_for_rewrite(reader, limits)
+        doc = parsed.document
         pkg = Package(reader, doc, raw, [], "lenient")
         protected = [d for d in doc.data if d.protection is not None]
         if not protected:

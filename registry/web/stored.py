@@ -31,6 +31,7 @@ from arfsec import ArfError, Package
 from arfsec.model import Metadata
 from arfsec.security import TrustPolicy, check_package, load_public_key
 from registry.errors import RegistryError
+from registry.package_checks import lod_entries
 from registry.service import Principal, Registry
 
 __all__ = ["LodView", "SequenceView", "SignerView", "StoredView", "Verification", "stored_view", "verification"]
@@ -122,16 +123,7 @@ def _read_view(registry: Registry, sha: str) -> StoredView:
 
 
 def _lods(pkg: Package) -> list[LodView]:
-    size_of = {e.name: e.size for e in pkg.reader.entries}
-    ix = pkg.index
-    out = []
-    for asset in pkg.document.structure.assets:
-        for li, lod in enumerate(asset.lods):
-            items = ix.lod_data_items(ix.select(asset.id, li))
-            entries = tuple(sorted({i.uri for i in items if i.uri in size_of}))
-            locked = tuple(sorted({i.uri for i in items if i.protection is not None}))
-            out.append(LodView(asset.name, lod.name, entries, sum(size_of[e] for e in entries), bool(locked), locked))
-    return out
+    return [LodView(r.asset, r.lod, r.entries, r.bytes, bool(r.protected), r.protected) for r in lod_entries(pkg)]
 
 
 def _sequences(pkg: Package, registry: Registry) -> list[SequenceView]:

@@ -52,6 +52,10 @@ def browser() -> Iterator[Any]:
         _missing("playwright is not installed (pip install -e '.[dev]')")
     if not Path(CHROMIUM).exists():
         _missing(f"{CHROMIUM} is missing (apt-get install -y chromium)")
+    from registry.web import vendor
+
+    if vendor.three_dir() is None:  # the 3D checks need the viewer; the PNG fallback has HTTP tests
+        _missing("three.js is not installed (make tools installs it with npm)")
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         try:
