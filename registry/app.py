@@ -11,16 +11,13 @@ from __future__ import annotations
 
 import functools
 import gzip
-import hashlib
-import hmac
 import logging
 import re
-from collections.abc import Iterator
 from typing import Annotated, Any
 
 from fastapi import FastAPI, Query, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, RedirectResponse, Response, StreamingResponse
+from fastapi.responses import JSONResponse, Response, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
@@ -29,6 +26,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from registry import api_models as m
 from registry.accounts import Principal
 from registry.audit import client_address
+from registry.blobserve import blob_response
 from registry.deps import Auth, MaybeAuth
 from registry.errors import RegistryError
 from registry.ratelimit import RateLimiter
@@ -42,7 +40,6 @@ logger = logging.getLogger("registry")
 
 _CHUNK = 1 << 20  # bytes per read/write while streaming bodies
 _UPLOAD_PATCH = re.compile(r"/api/v1/uploads/[^/]+")
-_RANGE = re.compile(r"bytes=(\d{0,19})-(\d{0,19})")
 
 ERR = {"model": m.ErrorBody}
 
@@ -252,7 +249,7 @@ def create_app(registry: Registry) -> FastAPI:
                         **_errors(400, 401, 403, 404, 416, 503)})
     def download(owner: str, name: str, version: str, request: Request, who: MaybeAuth) -> Response:
         sha, size = registry.blob_for(owner, name, version, who)
-        return _blob_response(registry, sha, size, request, redirect=True)
+        return blob_response(registry, sha, size, request, redirect=True)
 
     @app.get("/api/v1/packages/{owner}/{name}/{version}/entries/{entry:path}", response_class=Response,
              responses={200: {"content": {"application/octet-stream": {}}}, **_errors(400, 401, 403, 404, 503)})
@@ -278,7 +275,7 @@ def create_app(registry: Registry) -> FastAPI:
                         **_errors(401, 403, 404, 416, 503)})
     def tuf_target(path: str, request: Request, who: MaybeAuth) -> Response:
         sha, size = registry.blob_for_target(path, who)
-        return _blob_response(registry, sha, size, request, redirect=False)
+        return blob_response(registry, sha, size, request, redirect=False)
 
     from registry.routes_access import access_router
 
@@ -342,63 +339,3 @@ async def _chunk(registry: Registry, who: Principal, upload_id: str, request: Re
 @functools.lru_cache(maxsize=256)
 def _gzip(data: bytes) -> bytes:
     return gzip.compress(data, compresslevel=6, mtime=0)
-
-
-def _parse_range(header: str | None, size: int) -> tuple[int, int] | None:
-    """One `bytes=` range -> (start, end inclusive); None for the whole body; 416 when unsatisfiable."""
-    if header is None:
-        return None
-    m = _RANGE.fullmatch(header.strip())
-    if not m or (not m.group(1) and not m.group(2)):
-        return None  # several ranges or another unit: RFC 9110 lets us send the whole body
-    if not m.group(1):
-        n = int(m.group(2))
-        if n == 0:
-            raise _unsatisfiable(size)
-        return max(0, size - n), size - 1
-    start = int(m.group(1))
-    end = int(m.group(2)) if m.group(2) else size - 1
-    if start >= size or end < start:
-        raise _unsatisfiable(size)
-    return start, min(end, size - 1)
-
-
-def _unsatisfiable(size: int) -> RegistryError:
-    return RegistryError("BLOB_UPLOAD_INVALID", "the range is outside the package", status=416,
-                         headers={"Content-Range": f"bytes */{size}"}, size=size)
-
-
-def _blob_response(registry: Registry, sha: str, size: int, request: Request, *, redirect: bool) -> Response:
-    etag = f'"sha256:{sha}"'
-    if redirect:
-        url = registry.blobs.presign(sha, registry.settings.presign_seconds)
-        if url is not None:
-            return RedirectResponse(url, status_code=307, headers={"ETag": etag, "Cache-Control": "no-store"})
-    rng = _parse_range(request.headers.get("range"), size)
-    headers = {"ETag": etag, "Accept-Ranges": "bytes"}
-    if rng is None:
-        headers["Content-Length"] = str(size)
-        body: Iterator[bytes] = registry.blobs.iter_range(sha, 0, size - 1, _CHUNK)
-        if registry.needs_verification(sha):
-            body = _verifying(registry, sha, size, body)
-        return StreamingResponse(body, media_type="application/octet-stream", headers=headers)
-    start, end = rng
-    headers["Content-Length"] = str(end - start + 1)
-    headers["Content-Range"] = f"bytes {start}-{end}/{size}"
-    return StreamingResponse(registry.blobs.iter_range(sha, start, end, _CHUNK), status_code=206,
-                             media_type="application/octet-stream", headers=headers)
-
-
-def _verifying(registry: Registry, sha: str, size: int, body: Iterator[bytes]) -> Iterator[bytes]:
-    """Hash the blob as it is sent; a mismatch cuts the response short (the client sees a short
-    body and its own length and hash checks fail) and marks the blob corrupt (SECURITY.md 10 E8)."""
-    h = hashlib.sha256()
-    sent = 0
-    for data in body:
-        h.update(data)
-        sent += len(data)
-        if sent >= size and not hmac.compare_digest(h.hexdigest(), sha):
-            registry.mark_corrupt(sha, "sha256 differs while serving")
-            raise RuntimeError(f"blob {sha} is corrupt; response aborted")
-        yield data
-    registry.verified(sha, size)

@@ -15,7 +15,7 @@ from fastapi import Depends, Request
 from registry.accounts import Principal
 from registry.errors import RegistryError
 
-__all__ = ["Auth", "MaybeAuth"]
+__all__ = ["Auth", "MaybeAuth", "authenticate_request"]
 
 
 def _bearer(request: Request) -> str | None:
@@ -26,7 +26,9 @@ def _bearer(request: Request) -> str | None:
     return token.strip() if scheme.lower() == "bearer" else ""
 
 
-def _authenticate(request: Request, token: str | None) -> Principal:
+def authenticate_request(request: Request, token: str | None) -> Principal:
+    """`token`'s account; a failure is counted against the source address and audited. The API's
+    dependencies and the pages' login form (`registry.web.routes`) both come here."""
     registry = request.app.state.registry
     try:
         principal: Principal = registry.authenticate(token)
@@ -42,13 +44,13 @@ def _authenticate(request: Request, token: str | None) -> Principal:
 
 
 def _principal(request: Request) -> Principal:
-    return _authenticate(request, _bearer(request))
+    return authenticate_request(request, _bearer(request))
 
 
 def _maybe_principal(request: Request) -> Principal | None:
     """Reads: anonymous without an Authorization header; with one, it must be valid."""
     token = _bearer(request)
-    return None if token is None else _authenticate(request, token)
+    return None if token is None else authenticate_request(request, token)
 
 
 Auth = Annotated[Principal, Depends(_principal)]

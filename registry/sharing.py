@@ -44,6 +44,16 @@ def _account_id(conn: Any, user: str) -> int:
     return int(row.id)
 
 
+def _may_license(conn: Any, who: Principal, access: PackageAccess) -> bool:
+    """A gated package licenses only its managers, its allow list and approved requesters."""
+    if access.visibility != "gated" or access.is_manager(who) or who.user in access.allowed:
+        return True
+    r = db.access_requests
+    return conn.execute(sa.select(r.c.id).where(r.c.package_id == access.package_id,
+                                                r.c.account_id == who.account_id,
+                                                r.c.status == "approved")).first() is not None
+
+
 def check_visibility_change(conn: Any, who: Principal, access: PackageAccess, visibility: str) -> None:
     """Refuse a change `who` may not make (module docstring), before anything is written."""
     if visibility == access.visibility:
@@ -91,6 +101,21 @@ class Sharing:
         return {"name": access.full, "visibility": access.visibility,
                 "maintainers": sorted(access.maintainers) if manager else [],
                 "allow": sorted(access.allowed) if manager else [], "requests": requests}
+
+    def standing(self, who: Principal | None, owner: str, name: str) -> dict[str, Any]:
+        """Where `who` stands with a package, for the pages: whether it manages the package, its
+        own access request's state (None: never asked) and whether a licence would be issued to
+        it (the rule of `take_licence`, `_may_license`, not a second copy)."""
+        r = db.access_requests
+        with self.db.read() as conn:
+            access = self._package(conn, who, owner, name, manage=False)
+            status = None
+            if who is not None:
+                status = conn.execute(sa.select(r.c.status).where(r.c.package_id == access.package_id,
+                                                                  r.c.account_id == who.account_id)).scalar()
+            may = who is not None and who.can_read and _may_license(conn, who, access)
+        return {"name": access.full, "visibility": access.visibility, "manager": access.is_manager(who),
+                "request": status, "mayLicense": may}
 
     def set_visibility(self, conn: Any, who: Principal, access: PackageAccess, visibility: str) -> str | None:
         """Inside the caller's transaction (publish or the visibility route); returns the private role."""
@@ -184,24 +209,20 @@ class Sharing:
             raise RegistryError("MANIFEST_INVALID", f"a licence lasts 1 to {MAX_LICENCE_DAYS} days", field="days")
         if not who.can_read:
             raise RegistryError("DENIED", "taking a licence needs a token with the read scope", scope="read")
-        v, r = db.versions, db.access_requests
+        v = db.versions
         with self.db.write() as conn:
             access = self._package(conn, who, owner, name, manage=False)
             row = conn.execute(sa.select(v.c.id, v.c.sha256).where(v.c.package_id == access.package_id,
                                                                    v.c.version == version)).first()
             if row is None:
                 raise hidden(f"{access.full}@{version}", name=access.full, version=version)
-            if access.visibility == "gated" and not (access.is_manager(who) or who.user in access.allowed):
-                approved = conn.execute(sa.select(r.c.id).where(
-                    r.c.package_id == access.package_id, r.c.account_id == who.account_id,
-                    r.c.status == "approved")).first()
-                if approved is None:
-                    audit.append(conn, "access.denied", actor=who.user, package=access.full, version=version,
-                                 digest=row.sha256, rule="gated-needs-approval", request="licence")
-                    raise RegistryError("DENIED", f"licence denied by rule 'gated-needs-approval': {access.full} is "
-                                        "gated and the owner has not approved your access request",
-                                        rule="gated-needs-approval", reason="the owner has not approved your "
-                                        "access request", action="licence")
+            if not _may_license(conn, who, access):
+                audit.append(conn, "access.denied", actor=who.user, package=access.full, version=version,
+                             digest=row.sha256, rule="gated-needs-approval", request="licence")
+                raise RegistryError("DENIED", f"licence denied by rule 'gated-needs-approval': {access.full} is "
+                                    "gated and the owner has not approved your access request",
+                                    rule="gated-needs-approval", reason="the owner has not approved your "
+                                    "access request", action="licence")
             now = dt.datetime.now(dt.UTC)
             lid = "lic_" + secrets.token_hex(12)
             issued = now.strftime("%Y-%m-%dT%H:%M:%S.%fZ")

@@ -17,7 +17,6 @@ POSTs with a CSRF token (`registry.web.session`).
 
 from __future__ import annotations
 
-import time
 import urllib.parse
 from collections.abc import Callable
 from pathlib import Path
@@ -29,12 +28,13 @@ from jinja2 import Environment, FileSystemLoader, select_autoescape
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from registry.deps import authenticate_request
 from registry.errors import RegistryError
 from registry.service import Principal, Registry
-from registry.web import preview, vendor
+from registry.web import flow, preview, standing, vendor
 from registry.web.headers import SecurityHeaders
 from registry.web.session import CSRF_COOKIE, SESSION_COOKIE, SESSION_SECONDS, Sessions
-from registry.web.views import Lookup, package_page
+from registry.web.views import Lookup, default_version, package_page
 
 __all__ = ["RESERVED", "mount"]
 
@@ -81,15 +81,41 @@ class Pages:
             self.sessions.set_cookie(response, request, CSRF_COOKIE, seed, max_age=SESSION_SECONDS, same_site="strict")
         return response
 
-    def error(self, request: Request, e: RegistryError, viewer: Principal | None) -> Response:
+    def error(self, request: Request, e: RegistryError, viewer: Principal | None, back: str | None = None) -> Response:
         """An error page for a browser; for a client that does not ask for HTML (the API's
-        clients, scripts), the API's OCI-shaped JSON body with the same status."""
+        clients, scripts), the API's OCI-shaped JSON body with the same status. A refusal shows
+        the service's message and, for a policy denial, its rule and reason (`detail.rule`,
+        `detail.reason`); a 404 says only "not found", as for an avatar never published."""
         if "text/html" not in request.headers.get("accept", ""):
             return JSONResponse(e.body(), status_code=e.status, headers=e.headers)
         status = 404 if e.oci_code in ("NAME_UNKNOWN", "NAME_INVALID", "BLOB_UNKNOWN") else e.status
         title = "Not found" if status == 404 else "Refused" if status in (401, 403) else "Error"
         message = "There is no such page or avatar here." if status == 404 else e.message
-        return self.render(request, "error.html", status=status, viewer=viewer, title=title, message=message)
+        rule = e.detail.get("rule") if status != 404 else None
+        reason = e.detail.get("reason") if status != 404 else None
+        return self.render(request, "error.html", status=status, viewer=viewer, title=title, message=message,
+                           rule=rule, reason=reason, back=back, login=status == 401)
+
+    def account(self, request: Request, viewer: Principal, status: int = 200, **context: Any) -> Response:
+        """The account page: keys, tokens, licences; `context` adds a problem, a new token, a key."""
+        context.setdefault("problem", None)
+        return self.render(request, "account.html", status=status, viewer=viewer,
+                           account=standing.account(self.registry, viewer), **context)
+
+    def package(self, request: Request, viewer: Principal | None, owner: str, name: str, version: str | None,
+                lod: int | None) -> Response:
+        page = package_page(Lookup(self.registry, viewer), owner, name, version, _base_url(request), lod)
+        panel = standing.access_panel(self.registry, viewer, owner, name, page.version)
+        return self.render(request, "package.html", viewer=viewer, page=page, access=panel)
+
+    def request_page(self, request: Request, viewer: Principal | None, owner: str, name: str,
+                     status: int = 200) -> Response:
+        """The access page of a package: the viewer's request, or (to a manager) every request."""
+        pkg = Lookup(self.registry, viewer).package(owner, name)
+        latest = default_version(pkg)
+        panel = standing.access_panel(self.registry, viewer, owner, name, latest)
+        return self.render(request, "request.html", status=status, viewer=viewer, owner=owner, name=name,
+                           package=pkg, latest=latest, access=panel)
 
     async def page(self, request: Request, make: Callable[[Principal | None], Response]) -> Response:
         """Run a page's blocking work in the thread pool; a registry refusal is an HTML error page."""
@@ -116,6 +142,33 @@ class Pages:
         out = {k: v[0] for k, v in fields.items() if v}
         self.sessions.check_csrf(request, out.get("csrf"))
         return out
+
+    async def act(self, request: Request, run: Callable[[Principal, dict[str, str]], Response], *,
+                  back: str | None = None,
+                  refused: Callable[[Principal, RegistryError], Response] | None = None) -> Response:
+        """A form's action, in order: the form is read and its CSRF token checked (a refusal is
+        an error page, nothing runs); the viewer is signed in (401 page otherwise); `run` does
+        the work through the service. A refusal by the service is `refused`'s page when given,
+        else an error page with its rule and reason and a link `back`."""
+        try:
+            fields = await self.form(request)
+            problem = None
+        except RegistryError as e:
+            fields, problem = {}, e
+
+        def work() -> Response:
+            viewer = self.sessions.viewer(self.registry, request)
+            if problem is not None:
+                return self.error(request, problem, viewer, back)
+            if viewer is None:
+                return self.error(request, RegistryError("UNAUTHORIZED", "log in first: this needs a signed-in "
+                                                         "account (your session ended or never began)"), None, back)
+            try:
+                return run(viewer, fields)
+            except RegistryError as e:
+                return refused(viewer, e) if refused is not None else self.error(request, e, viewer, back)
+
+        return await run_in_threadpool(work)
 
 
 def _not_api(*parts: str) -> None:
@@ -169,9 +222,8 @@ def mount(app: FastAPI, registry: Registry) -> None:
 
         def check() -> Response:
             try:
-                registry.authenticate(token)
+                authenticate_request(request, token)  # a failure counts towards the address's lockout
             except RegistryError as e:
-                time.sleep(0.2)  # a browser form is no token oracle (issue 14 adds rate limits)
                 return pages.render(request, "login.html", status=401, viewer=None, problem=e.message)
             response = RedirectResponse("/-/account", status_code=303)
             pages.sessions.set_cookie(response, request, SESSION_COOKIE, pages.sessions.seal(token),
@@ -195,30 +247,11 @@ def mount(app: FastAPI, registry: Registry) -> None:
         def make(viewer: Principal | None) -> Response:
             if viewer is None:
                 return RedirectResponse("/-/login", status_code=303)
-            return pages.render(request, "account.html", viewer=viewer, keys=registry.list_keys(viewer.user),
-                                problem=None, added=None)
+            return pages.account(request, viewer)
 
         return await pages.page(request, make)
 
-    @router.post("/-/account/keys", response_class=HTMLResponse)
-    async def add_key(request: Request) -> Response:
-        try:
-            fields = await pages.form(request)
-        except RegistryError as e:
-            return pages.error(request, e, None)
-
-        def make(viewer: Principal | None) -> Response:
-            if viewer is None:
-                return RedirectResponse("/-/login", status_code=303)
-            try:
-                added = registry.register_key(viewer, fields.get("name", "").strip(), fields.get("pem", ""))
-                problem = None
-            except RegistryError as e:
-                added, problem = None, e.message
-            return pages.render(request, "account.html", status=400 if problem else 200, viewer=viewer,
-                                keys=registry.list_keys(viewer.user), problem=problem, added=added)
-
-        return await pages.page(request, make)
+    flow.routes(router, pages, _not_api)
 
     # --- files ---------------------------------------------------------------------------------
 
@@ -273,26 +306,17 @@ def mount(app: FastAPI, registry: Registry) -> None:
     @router.get("/{owner}/{name}/-/request", response_class=HTMLResponse)
     async def request_page(request: Request, owner: str, name: str) -> Response:
         _not_api(owner)
-
-        def make(viewer: Principal | None) -> Response:
-            pkg = Lookup(registry, viewer).package(owner, name)
-            return pages.render(request, "request.html", viewer=viewer, owner=owner, name=name, package=pkg)
-
-        return await pages.page(request, make)
+        return await pages.page(request, lambda viewer: pages.request_page(request, viewer, owner, name))
 
     @router.get("/{owner}/{name}", response_class=HTMLResponse)
     async def package(request: Request, owner: str, name: str, lod: int | None = None) -> Response:
         _not_api(owner)
-        return await pages.page(request, lambda viewer: pages.render(
-            request, "package.html", viewer=viewer,
-            page=package_page(Lookup(registry, viewer), owner, name, None, _base_url(request), lod)))
+        return await pages.page(request, lambda viewer: pages.package(request, viewer, owner, name, None, lod))
 
     @router.get("/{owner}/{name}/{version}", response_class=HTMLResponse)
     async def version(request: Request, owner: str, name: str, version: str, lod: int | None = None) -> Response:
         _not_api(owner)
-        return await pages.page(request, lambda viewer: pages.render(
-            request, "package.html", viewer=viewer,
-            page=package_page(Lookup(registry, viewer), owner, name, version, _base_url(request), lod)))
+        return await pages.page(request, lambda viewer: pages.package(request, viewer, owner, name, version, lod))
 
     app.include_router(router)
     app.add_middleware(SecurityHeaders)

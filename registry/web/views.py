@@ -131,4 +131,4 @@ def package_page(lookup: Lookup, owner: str, name: str, version: str | None, bas
         owner, name, f"{owner}/{name}", pkg, v, version is None, stored, checked, licence_lines(stored.metadata),
         lods, shown, list(stored.sequences) if shown is not None else [],
         f"arf pull {owner}/{name}@{v['version']}", login,
-        f"/api/v1/packages/{owner}/{name}/{v['version']}/download")
+        f"/-/download/{owner}/{name}/{v['version']}")

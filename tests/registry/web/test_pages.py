@@ -74,7 +74,7 @@ def test_package_page_shows_signers_verification_licence_and_lods(server, publis
                      "No age rating: suitable for every age."):
         assert sentence in page
     assert f"arf pull {published.sample}@1.0.0" in page
-    assert f'href="/api/v1/packages/{published.sample}/1.0.0/download"' in page
+    assert f'href="/-/download/{published.sample}/1.0.0"' in page  # the session's download route
     assert "high_quality" in page and "low_quality" in page
     with server.client(None) as c:
         root = c.get("/tuf/metadata/1.root.json").content
