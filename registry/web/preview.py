@@ -9,8 +9,8 @@ blob never changes). Written atomically (temp file, rename).
 Checks, in order:
 1. the version exists and its blob is sound (`Registry.blob_for`, the API's path);
 2. the asset and LOD exist in the stored document;
-3. the LOD holds no protected item: protected LODs are never previewed (no viewer holds a
-   licence on this registry yet; with licences, this is where the viewer's would be checked);
+3. the LOD holds no protected item: protected LODs are never previewed, to a licence holder
+   either (the server would have to open the content keys it only ever releases wrapped);
 4. the cached file, else the export, bounded by the registry's `Limits`.
 """
 
@@ -33,7 +33,7 @@ _locks_guard = threading.Lock()
 
 
 def previewable(lod: LodView) -> bool:
-    """Whether a viewer may see this LOD rendered (protected items: never, until licences)."""
+    """Whether a viewer may see this LOD rendered (protected items: never, step 3)."""
     return not lod.protected
 
 

@@ -2,8 +2,9 @@
 
 Addresses: `/` (home: search box, recent avatars), `/search?q=TEXT`, `/OWNER` (owner page),
 `/OWNER/NAME` (latest version), `/OWNER/NAME/VERSION`, `/OWNER/NAME/-/request` (access
-requests: a hook until access control lands), and everything else of the site under `/-/`
-(`/-/login`, `/-/logout`, `/-/account`, `/-/static/...`, `/-/three/...`, `/-/preview/...`):
+requests and their approval; the forms are `registry.web.flow`'s), and everything else of the
+site under `/-/` (`/-/login`, `/-/logout`, `/-/account`, `/-/download/...`, `/-/licence/...`,
+`/-/static/...`, `/-/three/...`, `/-/preview/...`):
 `-` cannot begin an owner name, so no owner is shadowed. The API's own prefixes (`api`, `tuf`)
 and `search` are not owners here: `/api/...` and `/tuf/...` paths the API does not know get the
 API's JSON 404, never a page. The routes are mounted after the API's, so an API path always

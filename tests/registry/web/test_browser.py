@@ -14,6 +14,7 @@ With CI=true a missing chromium or Playwright fails; elsewhere the tests skip an
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Iterator
@@ -228,7 +229,7 @@ def test_a_name_with_script_renders_as_text(site, page):
     assert dialogs == [] and page.errors == []
 
 
-def test_login_in_the_browser_and_the_request_page(site, page, shots):
+def test_login_in_the_browser_and_the_request_page(site, page):
     page.goto(f"{site.url}/-/login")
     page.fill("#login input[name=token]", site.token)
     page.click("#login button")
@@ -238,12 +239,83 @@ def test_login_in_the_browser_and_the_request_page(site, page, shots):
     assert cookie["httpOnly"] and cookie["sameSite"] == "Lax" and not cookie["secure"]
     assert page.evaluate("() => document.cookie") == ""  # HttpOnly: no script reads either cookie
     page.goto(f"{site.url}/{SAMPLE}/-/request")
-    page.screenshot(path=str(shots / "request.png"), full_page=True)
     assert "no request is needed" in page.locator("main").text_content()
     page.click("header form.inline button")
     page.wait_for_url(site.url + "/")
     assert page.locator("nav.who a", has_text="Log in").count() == 1
     assert page.errors == []
+
+
+def _login(browser: Any, site: Server, token: str) -> tuple[Any, Any]:
+    """A fresh browser context signed in through /-/login with `token`: (context, page)."""
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    p = context.new_page()
+    p.errors = []
+    p.on("pageerror", lambda e: p.errors.append(str(e)))
+    p.goto(f"{site.url}/-/login")
+    p.fill("#login input[name=token]", token)
+    p.click("#login button")
+    p.wait_for_url("**/-/account")
+    return context, p
+
+
+def test_bobs_request_alices_approval_and_bobs_download_work_by_clicking(site, browser, shots, tmp_path):
+    from arfsec import SampleOptions, generate_sample
+    from tests.registry.people import Person
+
+    alice, bob = Person.create(site, "alice"), Person.create(site, "bob")
+    sample = tmp_path / "small.arf"
+    generate_sample(sample, SampleOptions(vertices=300, blendshapes=2, seed=11))
+    name, data = alice.package(sample, tmp_path, "gated")
+    published = alice.publish(data, name, visibility="gated")
+    assert published.status_code == 201, published.text
+    sha = published.json()["sha256"]
+    bob_context, b = _login(browser, site, bob.token)
+    alice_context, a = _login(browser, site, alice.token)
+    try:
+        # bob: the download is refused with the policy's rule; he asks, with a message
+        b.goto(f"{site.url}/{name}")
+        assert b.locator("#request-state .state").text_content() == "not sent"
+        b.click("#download")
+        b.wait_for_selector("#refusal-rule")
+        assert b.locator("#refusal-rule code.rule-id").text_content() == "gated-avatar"
+        b.goto(f"{site.url}/{name}")
+        b.fill("#request-form textarea[name=message]", "<b>hi</b> may I use it in my stream?")
+        b.click("#request-form button")
+        b.wait_for_selector("#request-state .state.pending")
+        assert b.locator("#licence-form").count() == 0
+        # alice: the request page lists it; she approves by clicking
+        a.goto(f"{site.url}/{name}")
+        a.click("#review-requests")
+        a.wait_for_url(f"**/{name}/-/request")
+        row = a.locator(f'tr.request[data-user="{bob.name}"]')
+        assert row.locator("td.message").text_content() == "<b>hi</b> may I use it in my stream?"
+        assert row.locator("td.message b").count() == 0
+        a.screenshot(path=str(shots / "request.png"), full_page=True)
+        row.locator("form.approve button").click()
+        a.wait_for_selector(f'tr.request.approved[data-user="{bob.name}"]')
+        # bob: approved; he takes a licence and downloads by clicking
+        b.goto(f"{site.url}/{name}")
+        assert b.locator("#request-state .state").text_content() == "approved"
+        b.fill("#licence-form input[name=days]", "3")
+        b.click("#licence-form button")
+        b.wait_for_selector("#my-licences li.licence.live")
+        with b.expect_download() as info:
+            b.click("#download")
+        path = info.value.path()
+        assert hashlib.sha256(Path(path).read_bytes()).hexdigest() == sha
+        # and revokes the licence on his account page: the next download is refused
+        b.goto(f"{site.url}/-/account")
+        b.locator("#licences tr.licence.live form.revoke-licence button").click()
+        b.wait_for_selector("#licences tr.licence.ended")
+        b.goto(f"{site.url}/{name}")
+        b.click("#download")
+        b.wait_for_selector("#refusal-rule")
+        assert b.locator("#refusal-rule code.rule-id").text_content() == "gated-avatar"
+        assert a.errors == [] and b.errors == []
+    finally:
+        bob_context.close()
+        alice_context.close()
 
 
 def test_screenshots_were_written(shots):
