@@ -122,6 +122,12 @@ def test_bob_requests_alice_approves_bob_takes_a_licence_downloads_and_revokes(s
         text = _refused(b.post(f"/-/licence{version}", {"days": "3"}), 403, "gated-needs-approval")
         assert "the owner has not approved your access request" in text
         assert _licences(bob) == []
+        # without the form's CSRF token, or from another site: refused, and nothing is asked
+        assert b.post(f"/{gated}/-/request", {"message": "x"}, csrf=False).status_code == 403
+        foreign = b.c.post(f"/{gated}/-/request", data={"message": "x", "csrf": b.csrf},
+                           headers={"Origin": "http://evil.example"})
+        assert foreign.status_code == 403 and "another site" in foreign.text
+        assert _requests(server, alice, gated) == []
         # the request, with an untrusted message
         r = b.post(f"/{gated}/-/request", {"message": MESSAGE})
         assert r.status_code == 303 and r.headers["location"] == f"/{gated}#access"
@@ -152,6 +158,8 @@ def test_bob_requests_alice_approves_bob_takes_a_licence_downloads_and_revokes(s
         assert '<span class="state approved">approved</span>' in page and 'id="licence-form"' in page
         # approved, no licence yet: still no download
         _refused(b.get(f"/-/download{version}"), 403, "gated-avatar")
+        assert b.post(f"/-/licence{version}", {"days": "2"}, csrf=False).status_code == 403
+        assert _licences(bob) == []
         r = b.post(f"/-/licence{version}", {"days": "2"})
         assert r.status_code == 303 and r.headers["location"] == f"{version}#access"
         [licence] = _licences(bob)

@@ -3,7 +3,7 @@ for Python with `executable_path`; never a downloaded browser), against a real `
 serve` with the demo's sample avatar (`arf sample --seed 7 --with-animation`) published as
 `admin/sample-avatar`.
 
-Screenshots of the home, package and request pages are written to `ARFSEC_SCREENSHOTS`
+Screenshots of the home, package and request pages (and `access.png`, bob's licence panel) are written to `ARFSEC_SCREENSHOTS`
 (default `build/screenshots/`; `make screenshots` names the folder), with `timings.json`: the
 package page's first render (cold: the server's first look at the blob, verification
 included; warm: the second visit) and the 3D preview's interactive time. They are measured and
@@ -300,6 +300,7 @@ def test_bobs_request_alices_approval_and_bobs_download_work_by_clicking(site, b
         b.fill("#licence-form input[name=days]", "3")
         b.click("#licence-form button")
         b.wait_for_selector("#my-licences li.licence.live")
+        b.locator("#get").screenshot(path=str(shots / "access.png"))  # bob's side: the licence he holds
         with b.expect_download() as info:
             b.click("#download")
         path = info.value.path()
