@@ -3,8 +3,9 @@ for Python with `executable_path`; never a downloaded browser), against a real `
 serve` with the demo's sample avatar (`arf sample --seed 7 --with-animation`) published as
 `admin/sample-avatar`.
 
-Screenshots of the home, package and request pages (and `access.png`, bob's licence panel) are written to `ARFSEC_SCREENSHOTS`
-(default `build/screenshots/`; `make screenshots` names the folder), with `timings.json`: the
+Screenshots of the home, package and request pages (and `access.png`, bob's licence panel) are
+written to `ARFSEC_SCREENSHOTS` (default `build/screenshots/`; `make screenshots` names the
+folder), with `timings.json`: the
 package page's first render (cold: the server's first look at the blob, verification
 included; warm: the second visit) and the 3D preview's interactive time. They are measured and
 reported, never asserted (no timed assertions in tests).
