@@ -216,21 +216,23 @@ class Sharing:
                                                                    v.c.version == version)).first()
             if row is None:
                 raise hidden(f"{access.full}@{version}", name=access.full, version=version)
-            if not _may_license(conn, who, access):
-                audit.append(conn, "access.denied", actor=who.user, package=access.full, version=version,
-                             digest=row.sha256, rule="gated-needs-approval", request="licence")
-                raise RegistryError("DENIED", f"licence denied by rule 'gated-needs-approval': {access.full} is "
-                                    "gated and the owner has not approved your access request",
-                                    rule="gated-needs-approval", reason="the owner has not approved your "
-                                    "access request", action="licence")
-            now = dt.datetime.now(dt.UTC)
-            lid = "lic_" + secrets.token_hex(12)
-            issued = now.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
-            expires = (now + dt.timedelta(days=days)).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
-            conn.execute(sa.insert(db.licences).values(id=lid, account_id=who.account_id, version_id=row.id,
-                                                       issued_at=issued, expires_at=expires))
-            audit.append(conn, "licence.issue", actor=who.user, package=access.full, version=version,
-                         digest=row.sha256, licence=lid, expiresAt=expires)
+            refused = not _may_license(conn, who, access)
+            if not refused:
+                now = dt.datetime.now(dt.UTC)
+                lid = "lic_" + secrets.token_hex(12)
+                issued = now.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+                expires = (now + dt.timedelta(days=days)).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+                conn.execute(sa.insert(db.licences).values(id=lid, account_id=who.account_id, version_id=row.id,
+                                                           issued_at=issued, expires_at=expires))
+                audit.append(conn, "licence.issue", actor=who.user, package=access.full, version=version,
+                             digest=row.sha256, licence=lid, expiresAt=expires)
+        if refused:  # audited outside the transaction: a refusal rolls nothing back, its line stays
+            audit.append_alone(self.db, "access.denied", actor=who.user, package=access.full, version=version,
+                               digest=row.sha256, rule="gated-needs-approval", request="licence")
+            raise RegistryError("DENIED", f"licence denied by rule 'gated-needs-approval': {access.full} is "
+                                "gated and the owner has not approved your access request",
+                                rule="gated-needs-approval", reason="the owner has not approved your "
+                                "access request", action="licence")
         return {"id": lid, "name": access.full, "version": version, "user": who.user, "issuedAt": issued,
                 "expiresAt": expires, "revoked": False, "live": True}
 

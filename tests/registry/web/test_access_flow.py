@@ -105,7 +105,7 @@ def _tokens(person: Person) -> list[dict]:
 def _audit(server, name: str, event: str) -> list[dict]:
     with server.client() as c:
         lines = c.get("/api/v1/audit", params={"package": name}).json()["lines"]
-    return [x for x in lines if x["action"] == event]  # newest first
+    return [x for x in lines if x["action"] == event]
 
 
 def test_bob_requests_alice_approves_bob_takes_a_licence_downloads_and_revokes(server, alice, bob, gated):
@@ -122,6 +122,9 @@ def test_bob_requests_alice_approves_bob_takes_a_licence_downloads_and_revokes(s
         text = _refused(b.post(f"/-/licence{version}", {"days": "3"}), 403, "gated-needs-approval")
         assert "the owner has not approved your access request" in text
         assert _licences(bob) == []
+        denied = _audit(server, gated, "access.denied")
+        assert sorted((x["actor"], x["detail"]["rule"]) for x in denied) == [
+            (bob.name, "gated-avatar"), (bob.name, "gated-needs-approval")]  # both refusals are audited
         # without the form's CSRF token, or from another site: refused, and nothing is asked
         assert b.post(f"/{gated}/-/request", {"message": "x"}, csrf=False).status_code == 403
         foreign = b.c.post(f"/{gated}/-/request", data={"message": "x", "csrf": b.csrf},
@@ -151,7 +154,7 @@ def test_bob_requests_alice_approves_bob_takes_a_licence_downloads_and_revokes(s
         assert r.status_code == 303 and r.headers["location"] == f"/{gated}/-/request"
         assert '<tr class="request approved"' in a.get(f"/{gated}/-/request").text
     assert _requests(server, alice, gated)[0]["status"] == "approved"
-    assert _audit(server, gated, "access.approve")[0]["actor"] == alice.name
+    assert [x["actor"] for x in _audit(server, gated, "access.approve")] == [alice.name]
 
     with browser(server, bob.token) as b:
         page = b.get(f"/{gated}").text
@@ -184,7 +187,7 @@ def test_bob_requests_alice_approves_bob_takes_a_licence_downloads_and_revokes(s
         assert not _licences(bob)[0]["live"] and _licences(bob)[0]["revoked"]
         assert re.search(rf'<tr class="licence ended" data-licence="{licence["id"]}">', b.get("/-/account").text)
         _refused(b.get(f"/-/download{version}"), 403, "gated-avatar")
-    assert _audit(server, gated, "licence.revoke")[0]["actor"] == bob.name
+    assert [x["actor"] for x in _audit(server, gated, "licence.revoke")] == [bob.name]
 
 
 def test_a_rejected_request_gets_no_licence_and_may_be_sent_again(server, alice, bob, gated):
