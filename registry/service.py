@@ -135,6 +135,40 @@ class Registry:
         from arfsec.policy import default_policy, load_policy
 
         self.policy = load_policy(settings.policy_file) if settings.policy_file else default_policy()
+        self.publish_keyrelease()
+
+    def publish_keyrelease(self) -> dict[str, int]:
+        """Put the key-release public key and its endpoint in the signed index (target
+        `_registry/keyrelease.pem`, custom field `arfsec.keyRelease`; decision A7), so
+        `arf protect --registry` takes it through TUF from the root it logged in with, never
+        from an unsigned API answer. Runs at every start: a replaced `keys/keyrelease.pem`
+        (rotation) is published as a new target version; an unchanged one writes nothing.
+        Under the repository lock, so two processes starting together write it once."""
+        from registry.keyrelease import ENDPOINT
+        from registry.tufrepo import KEYRELEASE_TARGET
+
+        public = self.keys.ensure_keyrelease(self.settings.keys_dir).public_key
+        pem = public.to_pem()
+        custom = {"arfsec": {"keyRelease": {"keyid": public.keyid, "type": public.type, "endpoint": ENDPOINT,
+                                            "publicKeyPem": pem.decode("ascii")}}}
+        target = TargetFile(len(pem), {"sha256": hashlib.sha256(pem).hexdigest()}, KEYRELEASE_TARGET,
+                            unrecognized_fields={"custom": custom})
+        written: dict[str, int] = {}
+        try:
+            with self.db.read() as conn:
+                if self.tuf.find_target(conn, KEYRELEASE_TARGET) == target:
+                    return written
+            with self.db.write() as conn:
+                db.lock_repository(conn)
+                if self.tuf.find_target(conn, KEYRELEASE_TARGET) != target:
+                    written = self.tuf.add_targets(conn, [(KEYRELEASE_TARGET, target)])
+        except RegistryError as e:  # METADATA_ROLLBACK: serve, but clients refuse to protect to it
+            logger.error("the key-release key is not in the signed index: %s", e.message)
+            return written
+        self.tuf.after_commit(written)
+        if written:
+            logger.info("published the key-release key %s in the signed index", public.keyid)
+        return written
 
     def close(self) -> None:
         self._stop.set()

@@ -57,11 +57,14 @@ from registry._fs import write_durable
 from registry.errors import RegistryError
 from registry.keys import RepoKeys
 
-__all__ = ["DEFAULT_BIN_BITS", "Expiry", "TufRepository", "target_path"]
+__all__ = ["DEFAULT_BIN_BITS", "KEYRELEASE_TARGET", "Expiry", "TufRepository", "target_path"]
 
 BIN_PREFIX = "bins"
 #: `arf registry init --bin-bits` default: 2,048 bins (docs/registry.md, "Choosing --bin-bits").
 DEFAULT_BIN_BITS = 11
+#: the registry's key-release public key as a target (no owner name starts with `_`; A7 in
+#: docs/format-decisions.md): its custom field `arfsec.keyRelease` is what `arf protect --registry` trusts
+KEYRELEASE_TARGET = "_registry/keyrelease.pem"
 PRIVATE_PREFIX = "p-"  # a private package's delegated role (registry.access; docs/format-decisions.md)
 logger = logging.getLogger("registry")
 _SERIALIZER = JSONSerializer(compact=True)
@@ -161,6 +164,12 @@ class TufRepository:
         md = Metadata[Targets].from_bytes(latest[1])
         assert md.signed.delegations is not None and md.signed.delegations.succinct_roles is not None
         return md.signed.delegations.succinct_roles
+
+    def find_target(self, conn: Connection, path: str) -> TargetFile | None:
+        """The newest signed target `path` in the bin it hashes to (public targets only)."""
+        md = self._load(conn, self.succinct(conn).get_role_for_target(path), Targets)
+        target: TargetFile | None = md.signed.targets.get(path)
+        return target
 
     # --- updates (inside the caller's transaction, after lock_repository) -----------------
 

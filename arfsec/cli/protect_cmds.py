@@ -15,7 +15,6 @@ that does not decrypt, 5 no key held for a protected item (`NotLicensed`).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -118,11 +117,11 @@ def protect(
         raise UsageError(f"{grant_out} exists; choose another name (a grant is never overwritten)")
     keys = [_recipient(r) for r in recipient]
     if registry:
-        from arfsec.client import REGISTRY_ENV, LoginStore, RegistryClient, registry_recipient
+        from arfsec.client import Session, registry_recipient
 
-        login = LoginStore().load(os.environ.get(REGISTRY_ENV) or None)
-        with RegistryClient(login.url) as api:
-            release_key, release_uri = registry_recipient(api)
+        # the key comes through TUF only (decision A7); the token is never unsealed here
+        with Session.open(None, lambda: b"") as session:
+            release_key, release_uri = registry_recipient(session.index, session.login.url)
         keys.append(release_key)
         key_uri = key_uri or release_uri
     grant_pass = new_passphrase(f"grant {str(grant_out)!r}", passphrase_file) if grant_out else None

@@ -1,8 +1,9 @@
 """The client side of key release (registry.keyrelease; docs/protection.md section 2).
 
 - `registry_recipient`: the logged-in registry's X25519 key-release key and endpoint, for
-  `arf protect --registry`. The key is checked against the registry's countersignature over
-  it (the countersign key is the one every pulled package's TUF-signed `registryKeyid` names).
+  `arf protect --registry`, taken only from its TUF-signed index (`TrustedIndex.keyrelease`,
+  from the root `arf login` was given): what `GET /api/v1/registry` says is never consulted,
+  so a server or a party in the middle cannot substitute its own key (decision A7).
 - `fetch_grant`: after a pull, the content keys the account is entitled to, in this order:
   1. the package's protection configurations whose `keyUri` is this registry's endpoint (none:
      nothing to fetch);
@@ -16,39 +17,30 @@
 
 from __future__ import annotations
 
-import base64
 import hmac
 from pathlib import Path
 from typing import Any
 
 from arfsec.client.registry import RegistryClient
+from arfsec.client.trusted_index import TrustedIndex
 from arfsec.errors import KeyPinMismatch, UsageError
 
 __all__ = ["fetch_grant", "registry_recipient"]
 
 
-def registry_recipient(api: RegistryClient) -> tuple[Any, str]:
-    """(the key-release public key, the keyUri to record)."""
+def registry_recipient(index: TrustedIndex, url: str) -> tuple[Any, str]:
+    """(the key-release public key, the keyUri to record), from the signed index only."""
     from arfsec.security import load_public_key
 
-    info = api.registry_info()
-    release = info.get("keyRelease")
-    if not isinstance(release, dict):
-        raise UsageError(f"{api.url} offers no key release (an older registry)")
-    pem = str(release.get("publicKeyPem", "")).encode()[: 1 << 14]
-    key = load_public_key(pem)
-    counter = load_public_key(str(info.get("countersignKey", {}).get("publicKeyPem", "")).encode()[: 1 << 14])
-    try:
-        signature = base64.b64decode(str(release.get("signature", "")), validate=True)
-    except ValueError:
-        signature = b""
-    if key.type != "x25519" or not hmac.compare_digest(key.keyid, str(release.get("keyid", ""))) or \
-            not counter.verify(signature, key.to_pem()):
-        raise KeyPinMismatch("the registry's key-release key is not countersigned by its countersign key")
-    endpoint = str(release.get("endpoint", ""))
-    if not endpoint.startswith("/api/"):
+    release = index.keyrelease()
+    key = load_public_key(release["publicKeyPem"].encode("utf-8"))
+    if key.type != "x25519" or not hmac.compare_digest(key.keyid, release["keyid"]):
+        raise KeyPinMismatch(f"the signed key-release key is {key.type} {key.keyid}, not the X25519 key "
+                             f"{release['keyid'][:64]!r} it names", uri=url)
+    endpoint = release["endpoint"]
+    if not endpoint.startswith("/api/") or ".." in endpoint or len(endpoint) > 200:
         raise UsageError(f"the registry names a key-release endpoint {endpoint[:80]!r} outside its API")
-    return key, api.url.rstrip("/") + endpoint
+    return key, url.rstrip("/") + endpoint
 
 
 def _configs_for(package: Path, key_uri: str) -> tuple[str, list[str]]:

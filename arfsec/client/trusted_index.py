@@ -17,10 +17,16 @@ expiry against one start time), then the delegations to the hashed bins. This mo
    (slow retrieval), `FetchFailed` (HTTP status) or `TransportError`.
 4. **The arfsec custom field** of a target (`custom.arfsec`: signers, registry key id,
    envelope name and sha256, LOD entries) is shape-checked before anything uses it.
+5. **The key-release key** (`keyrelease`): the target `_registry/keyrelease.pem` whose custom
+   field `arfsec.keyRelease` names the registry's X25519 key and endpoint; the PEM must hash to
+   the target's signed length and sha256. Absent or malformed: `RepositoryRefused` (exit 4),
+   reason `KeyReleaseNotSigned` / `CustomFieldInvalid` (docs/format-decisions.md A7).
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import os
 import re
 import shutil
@@ -48,9 +54,12 @@ from arfsec.errors import (
 )
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
-__all__ = ["ArfTarget", "TrustedIndex", "target_path", "tuf_errors"]
+__all__ = ["KEYRELEASE_TARGET", "ArfTarget", "TrustedIndex", "target_path", "tuf_errors"]
 
 _HEX64 = re.compile(r"[0-9a-f]{64}")
+#: where the registry's key-release key is in its signed index (registry.tufrepo; decision A7)
+KEYRELEASE_TARGET = "_registry/keyrelease.pem"
+_MAX_PEM = 1 << 12
 
 
 def target_path(name: str, version: str) -> str:
@@ -174,6 +183,31 @@ class TrustedIndex:
             # "signed index" in this message is what Session.read looks for (retry as the account)
             raise UsageError(f"{name}@{version} is not in the registry's signed index", package=f"{name}@{version}")
         return _arf_target(info, name, version)
+
+    def keyrelease(self) -> dict[str, str]:
+        """The key-release key as the signed index lists it: {keyid, publicKeyPem, endpoint}
+        (module docstring, point 5). Nothing from outside the signed metadata is consulted."""
+        self.refresh()
+        with tuf_errors(KEYRELEASE_TARGET):
+            info = self._updater.get_targetinfo(KEYRELEASE_TARGET)
+        if info is None:
+            raise RepositoryRefused("the registry's signed index lists no key-release key (target "
+                                    f"{KEYRELEASE_TARGET}): an older registry, or one not to be trusted with keys",
+                                    reason="KeyReleaseNotSigned")
+        custom = info.custom
+        arf = custom.get("arfsec") if isinstance(custom, dict) else None
+        release = arf.get("keyRelease") if isinstance(arf, dict) else None
+        fields = ("keyid", "publicKeyPem", "endpoint")
+        if not isinstance(release, dict) or not all(isinstance(release.get(f), str) for f in fields):
+            raise RepositoryRefused(f"target {KEYRELEASE_TARGET}: custom.arfsec.keyRelease must name "
+                                    "keyid, publicKeyPem and endpoint", reason="CustomFieldInvalid")
+        pem = release["publicKeyPem"].encode("utf-8")
+        digest = hashlib.sha256(pem[:_MAX_PEM]).hexdigest()
+        if len(pem) > _MAX_PEM or len(pem) != info.length or \
+                not hmac.compare_digest(digest, str(info.hashes.get("sha256", ""))):
+            raise RepositoryRefused(f"target {KEYRELEASE_TARGET}: the key does not match the signed length and "
+                                    "sha256", reason="CustomFieldInvalid")
+        return {f: str(release[f]) for f in fields}
 
     def target_url(self, target: ArfTarget) -> str:
         """Where the target's bytes are (consistent snapshot: `DIR/SHA256.BASENAME`)."""
