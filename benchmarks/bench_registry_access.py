@@ -5,10 +5,12 @@
    token, as a ratio of medians (interleaved, so a loaded machine slows both alike);
 2. the key-release round trip (policy `get-key`, licence, unwrap, HPKE re-wrap, audit line):
    median and p99 on loopback;
-3. licence checks under concurrency: `--threads` clients asking for the gated version object
-   for `--seconds` seconds: requests per second, errors, p99.
+3. licence checks at a fixed rate (the issue's "200 concurrent licence checks per second held for
+   30 s with no error"): `--rate` requests/s spread over `--clients` concurrent clients for
+   `--seconds`; achieved rate, errors, p50/p99 from each request's due time (`_fixed_rate`).
 
-    .venv/bin/python benchmarks/bench_registry_access.py [--requests 200] [--seconds 30] [--threads 16]
+    .venv/bin/python benchmarks/bench_registry_access.py [--requests 200] [--rate 200] [--seconds 30]
+        [--clients 32]
 """
 
 from __future__ import annotations
@@ -70,7 +72,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--requests", type=int, default=200)
     ap.add_argument("--seconds", type=float, default=30.0)
-    ap.add_argument("--threads", type=int, default=16)
+    ap.add_argument("--rate", type=float, default=200.0, help="licence checks per second")
+    ap.add_argument("--clients", type=int, default=32, help="concurrent clients sharing the rate")
     args = ap.parse_args()
     from arfsec.security import PrivateKey
 
@@ -117,7 +120,7 @@ def main() -> None:
                 assert r.status_code == 200 and len(r.json()["keys"]) == len(kids), r.text[:200]
             print(f"key release ({len(kids)} kids): median {statistics.median(times) * 1e3:.2f} ms, "
                   f"p99 {_p(times, 0.99) * 1e3:.2f} ms")
-            _concurrent(reg.url, bob, args.seconds, args.threads)
+            _fixed_rate(reg.url, bob, args.rate, args.seconds, args.clients)
         finally:
             reg.stop()
     print("(machine shared with other jobs: compare ratios, not absolute times)")
@@ -130,32 +133,62 @@ def _kids(path: Path) -> list[str]:
         return [c.kid for c in (pkg.document.structure.protectionConfigurations or [])]
 
 
-def _concurrent(url: str, token: str, seconds: float, threads: int) -> None:
-    stop = time.monotonic() + seconds
+def _fixed_rate(url: str, token: str, rate: float, seconds: float, clients: int) -> bool:
+    """Licence checks at a fixed rate: request i is due at start + i/rate, handed round-robin to
+    `clients` threads each with its own keep-alive connection. Each is the licensed account's
+    `GET .../download` with `Range: bytes=0-0` (token, visibility, policy `download`, live-licence
+    look-up, then one byte: 206). Latency runs from when a request was due, not when it was sent,
+    so a server that falls behind shows it in p99 instead of hiding it (coordinated omission).
+    Held = the achieved rate within 1% of `rate`, no error, and no request sent over 1 s late."""
+    total = int(rate * seconds)
+    path = "/api/v1/packages/bench/gated/1.0.0/download"
     lat: list[float] = []
-    errors = [0]
+    late: list[float] = []
+    errors: dict[str, int] = {}
     lock = threading.Lock()
+    start = time.perf_counter() + 0.5
+    done_at = [start]
 
-    def worker() -> None:
-        with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=30) as c:
-            while time.monotonic() < stop:
-                t0 = time.perf_counter()
+    def worker(k: int) -> None:
+        mine_lat, mine_late, mine_err = [], [], {}
+        with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}", "Range": "bytes=0-0"},
+                          timeout=30) as c:
+            for i in range(k, total, clients):
+                due = start + i / rate
+                wait = due - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                sent = time.perf_counter()
                 try:
-                    ok = c.get("/api/v1/packages/bench/gated/1.0.0").status_code == 200
-                except httpx.HTTPError:
-                    ok = False
-                dt = time.perf_counter() - t0
-                with lock:
-                    lat.append(dt)
-                    errors[0] += 0 if ok else 1
+                    r = c.get(path)
+                    what = None if r.status_code == 206 and r.content else f"HTTP {r.status_code}"
+                except httpx.HTTPError as e:
+                    what = type(e).__name__
+                end = time.perf_counter()
+                mine_lat.append(end - due)
+                mine_late.append(sent - due)
+                if what:
+                    mine_err[what] = mine_err.get(what, 0) + 1
+        with lock:
+            lat.extend(mine_lat)
+            late.extend(mine_late)
+            for k2, v in mine_err.items():
+                errors[k2] = errors.get(k2, 0) + v
+            done_at[0] = max(done_at[0], time.perf_counter())
 
-    ts = [threading.Thread(target=worker) for _ in range(threads)]
+    ts = [threading.Thread(target=worker, args=(k,)) for k in range(clients)]
     for t in ts:
         t.start()
     for t in ts:
         t.join()
-    print(f"licence checks: {threads} clients for {seconds:.0f} s: {len(lat) / seconds:.0f} requests/s, "
-          f"{errors[0]} errors, p99 {_p(lat, 0.99) * 1e3:.1f} ms")
+    achieved = len(lat) / (done_at[0] - start)
+    n_err = sum(errors.values())
+    held = achieved >= 0.99 * rate and n_err == 0 and max(late) < 1.0
+    print(f"licence checks at {rate:.0f}/s for {seconds:.0f} s over {clients} clients: {len(lat)} requests, "
+          f"achieved {achieved:.1f}/s, {n_err} errors {errors or ''}, p50 {_p(lat, 0.5) * 1e3:.1f} ms, "
+          f"p99 {_p(lat, 0.99) * 1e3:.1f} ms, max {max(lat) * 1e3:.1f} ms (from due time), latest send "
+          f"{max(late) * 1e3:.1f} ms behind: {'held' if held else 'NOT held'}")
+    return held
 
 
 if __name__ == "__main__":
