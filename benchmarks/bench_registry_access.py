@@ -120,7 +120,8 @@ def main() -> None:
                 assert r.status_code == 200 and len(r.json()["keys"]) == len(kids), r.text[:200]
             print(f"key release ({len(kids)} kids): median {statistics.median(times) * 1e3:.2f} ms, "
                   f"p99 {_p(times, 0.99) * 1e3:.2f} ms")
-            _fixed_rate(reg.url, bob, args.rate, args.seconds, args.clients)
+            assert reg.proc is not None
+            _fixed_rate(reg.url, bob, args.rate, args.seconds, args.clients, reg.proc.pid)
         finally:
             reg.stop()
     print("(machine shared with other jobs: compare ratios, not absolute times)")
@@ -133,7 +134,16 @@ def _kids(path: Path) -> list[str]:
         return [c.kid for c in (pkg.document.structure.protectionConfigurations or [])]
 
 
-def _fixed_rate(url: str, token: str, rate: float, seconds: float, clients: int) -> bool:
+def _cpu_seconds(pid: int) -> float | None:
+    """utime + stime of a process (Linux /proc), to say where a missed rate went."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _fixed_rate(url: str, token: str, rate: float, seconds: float, clients: int, server_pid: int) -> bool:
     """Licence checks at a fixed rate: request i is due at start + i/rate, handed round-robin to
     `clients` threads each with its own keep-alive connection. Each is the licensed account's
     `GET .../download` with `Range: bytes=0-0` (token, visibility, policy `download`, live-licence
@@ -177,10 +187,12 @@ def _fixed_rate(url: str, token: str, rate: float, seconds: float, clients: int)
             done_at[0] = max(done_at[0], time.perf_counter())
 
     ts = [threading.Thread(target=worker, args=(k,)) for k in range(clients)]
+    server0, client0 = _cpu_seconds(server_pid), time.process_time()
     for t in ts:
         t.start()
     for t in ts:
         t.join()
+    server1, client1 = _cpu_seconds(server_pid), time.process_time()
     achieved = len(lat) / (done_at[0] - start)
     n_err = sum(errors.values())
     held = achieved >= 0.99 * rate and n_err == 0 and max(late) < 1.0
@@ -188,6 +200,9 @@ def _fixed_rate(url: str, token: str, rate: float, seconds: float, clients: int)
           f"achieved {achieved:.1f}/s, {n_err} errors {errors or ''}, p50 {_p(lat, 0.5) * 1e3:.1f} ms, "
           f"p99 {_p(lat, 0.99) * 1e3:.1f} ms, max {max(lat) * 1e3:.1f} ms (from due time), latest send "
           f"{max(late) * 1e3:.1f} ms behind: {'held' if held else 'NOT held'}")
+    if server0 is not None and server1 is not None and lat:
+        print(f"  CPU per check: server {(server1 - server0) / len(lat) * 1e3:.2f} ms, load generator "
+              f"{(client1 - client0) / len(lat) * 1e3:.2f} ms (one uvicorn process; {os.cpu_count()} cores)")
     return held
 
 

@@ -237,7 +237,7 @@ token_of() { .venv/bin/python -c 'import json, sys; print(json.load(open(sys.arg
 token_of "$out/carol-user.json" | ARFSEC_HOME="$carol_home" $arf login "$url" --token-stdin --root "$root"
 token_of "$out/bob-user.json" | ARFSEC_HOME="$bob_home" $arf login "$url" --token-stdin --root "$root"
 echo "== carol registers her own signing key and publishes a gated avatar under carol/ whose high LOD is"
-echo "   protected, its content keys wrapped to the registry's key-release key (keyUri = the registry)"
+echo "   protected, its content keys wrapped to the registry's key-release key, taken from its TUF-signed index (keyUri = the registry)"
 ARFSEC_HOME="$carol_home" $arf keys generate carol
 ARFSEC_HOME="$carol_home" $arf keys register carol
 cp "$out/repacked.arf" "$out/gated.arf"
