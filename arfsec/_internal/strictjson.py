@@ -26,6 +26,7 @@ encodes the string to UTF-8 would fail with an untyped error.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import re
@@ -161,22 +162,35 @@ def _skip_value(text: str, pos: int, limit_at: int | None) -> int | None:
     return int(end)
 
 
+_NON_BRACKET_BYTES = bytes(b for b in range(256) if b not in b"[]{}")
+_STEP = {ord("["): 1, ord("{"): 1, ord("]"): -1, ord("}"): -1}
+_CHUNK = 1 << 16
+
+
 def _depth_overflow(text: str, max_depth: int) -> int | None:
     """Offset of the first bracket nested deeper than `max_depth`, counting outside strings.
 
     Until the reference scan meets its first problem it agrees with this count, so a container
-    that ends before this offset cannot break the depth limit.
+    that ends before this offset cannot break the depth limit. Strings are blanked to spaces of
+    the same length (offsets hold; the string matches are those of `_BRACKET_OR_STRING`, as a
+    bracket holds no quote); the brackets' running depth is then computed in C (bytes.translate,
+    accumulate, list.index), and the offending bracket found again by its ordinal, chunk by chunk:
+    no Python work per token of a large document (an attack's document is large by design).
     """
-    depth = 0
-    for m in _BRACKET_OR_STRING.finditer(text):
-        ch = m.group()
-        if ch in "[{":
-            depth += 1
-            if depth > max_depth:
-                return m.start()
-        elif ch in "]}":
-            depth -= 1
-    return None
+    blanked = _ANY_STRING.sub(lambda m: " " * (m.end() - m.start()), text)
+    brackets = blanked.encode("utf-8", "surrogatepass").translate(None, _NON_BRACKET_BYTES)
+    try:
+        k = list(itertools.accumulate(map(_STEP.__getitem__, brackets))).index(max_depth + 1)
+    except ValueError:
+        return None
+    start = 0
+    while True:  # skip whole chunks by counting their brackets, then find the k-th in its chunk
+        chunk = blanked[start:start + _CHUNK]
+        count = chunk.count("[") + chunk.count("]") + chunk.count("{") + chunk.count("}")
+        if k < count:
+            return start + next(itertools.islice(_BRACKET.finditer(chunk), k, None)).start()
+        k -= count
+        start += _CHUNK
 
 
 def _scan(text: str, max_depth: int, skip: bool = False, limit_at: int | None = None) -> None:
