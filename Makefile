@@ -57,7 +57,7 @@ tools:
 	fi
 
 test: lint tools
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2
 
 # The inner loop: tests over ~2 s are marked slow and skipped, properties run a sixth of their
 # examples (tests/_hypothesis.py), two workers (pytest-xdist). `make test` still runs everything.

@@ -160,6 +160,9 @@ class Limits:
     # a planted larger file is refused before it is parsed.
     registry_login_file: int = 16 * KiB
     registry_token_file: int = 64 * KiB
+    # The registry's key-release public key as its signed index lists it (an X25519 PEM is
+    # 113 bytes): a larger one is refused before it is hashed.
+    registry_key_release_pem: int = 4 * KiB
 
     # ISOBMFF container (arfsec.container.isobmff; issue 17). Nesting: a real file nests
     # moov/trak/mdia/minf/stbl/stsd/entry/box = 8 deep, meta/iprp/ipco/prop = 4; 16 leaves

@@ -59,7 +59,6 @@ __all__ = ["KEYRELEASE_TARGET", "ArfTarget", "TrustedIndex", "target_path", "tuf
 _HEX64 = re.compile(r"[0-9a-f]{64}")
 #: where the registry's key-release key is in its signed index (registry.tufrepo; decision A7)
 KEYRELEASE_TARGET = "_registry/keyrelease.pem"
-_MAX_PEM = 1 << 12
 
 
 def target_path(name: str, version: str) -> str:
@@ -119,6 +118,7 @@ class TrustedIndex:
         self.directory = Path(directory)
         self.metadata_url = metadata_url
         self.targets_url = targets_url
+        self.limits = limits
         self.fetcher = fetcher or HttpxFetcher(limits=limits)
         if not (self.directory / "root.json").exists():
             raise NotLoggedIn(f"no trusted TUF root in {self.directory}: run `arf login URL --root ROOT.json` "
@@ -202,8 +202,9 @@ class TrustedIndex:
             raise RepositoryRefused(f"target {KEYRELEASE_TARGET}: custom.arfsec.keyRelease must name "
                                     "keyid, publicKeyPem and endpoint", reason="CustomFieldInvalid")
         pem = release["publicKeyPem"].encode("utf-8")
-        digest = hashlib.sha256(pem[:_MAX_PEM]).hexdigest()
-        if len(pem) > _MAX_PEM or len(pem) != info.length or \
+        cap = self.limits.registry_key_release_pem
+        digest = hashlib.sha256(pem[:cap]).hexdigest()
+        if len(pem) > cap or len(pem) != info.length or \
                 not hmac.compare_digest(digest, str(info.hashes.get("sha256", ""))):
             raise RepositoryRefused(f"target {KEYRELEASE_TARGET}: the key does not match the signed length and "
                                     "sha256", reason="CustomFieldInvalid")
