@@ -29,7 +29,7 @@ json.dump(units, open(sys.argv[1], "w"), indent=1)
 PY
 $arf stream encode "$out/smile.json" -o "$out/smile.aau"
 $arf stream validate "$out/smile.aau" --avatar "$out/avatar.arf"
-$arf stream dump "$out/smile.aau" | head -8
+$arf stream dump "$out/smile.aau" | sed -n 1,8p
 
 echo "== arf animate: the encoded stream, then the stored wave, with PNG previews"
 $arf animate "$out/avatar.arf" "$out/smile.aau" -o "$out/smile.npz" --preview "$out/preview-smile" --preview-frames 2
@@ -46,7 +46,7 @@ else
 fi
 
 echo "== arf cat: one entry, read without touching the rest"
-$arf cat "$out/avatar.arf" arf.json | head -c 200; echo " ..."
+$arf cat "$out/avatar.arf" arf.json > "$out/arf.json"; head -c 200 "$out/arf.json"; echo " ..."
 echo "== arf unpack, then pack again: the same bytes"
 $arf unpack "$out/avatar.arf" -o "$out/unpacked"
 $arf pack "$out/unpacked" -o "$out/repacked.arf"
@@ -245,7 +245,7 @@ ARFSEC_HOME="$carol_home" $arf protect "$out/gated.arf" --items lod:high_quality
 ARFSEC_HOME="$carol_home" $arf sign "$out/gated.arf" --key carol --name carol/gated-avatar --version 1.0.0
 ARFSEC_HOME="$carol_home" $arf publish "$out/gated.arf" --visibility gated
 echo "== bob may see it, but the registry's policy refuses the download (exit 5, the rule named)"
-ARFSEC_HOME="$bob_home" $arf info carol/gated-avatar | head -3
+ARFSEC_HOME="$bob_home" $arf info carol/gated-avatar | sed -n 1,3p
 set +e
 ARFSEC_HOME="$bob_home" $arf pull carol/gated-avatar@1.0.0 -o "$out/bob-gated.arf"; rc=$?
 set -e
