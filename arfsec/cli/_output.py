@@ -192,9 +192,3 @@ def human_size(n: int) -> str:
     return f"{n} B"
 
 
-@contextmanager
-def errors_handled(as_json: bool) -> Iterator[None]:
-    """A no-op kept for command modules written before the boundary (`_boundary.ArfGroup`),
-    which now reports every error itself: new commands need no block of their own."""
-    del as_json
-    yield

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from arfsec.cli import _typed as cli
-from arfsec.cli._output import emit_json, err, errors_handled, human_size, out
+from arfsec.cli._output import emit_json, err, human_size, out
 from arfsec.cli._paths import input_file, output_file
 from arfsec.errors import UsageError
 
@@ -91,21 +91,23 @@ def login_cmd(
     """Log in: check the token and the TUF root against the registry, then store both (sealed)."""
     from arfsec.client import login
 
-    with errors_handled(as_json):
-        if not token_stdin:
-            raise UsageError("give the token on stdin with --token-stdin (e.g. `arf login URL --token-stdin "
-                             "--root root.json < token.txt`)")
-        token = sys.stdin.readline(8193).strip()
-        if not token:
-            raise UsageError("no token on stdin")
-        root_bytes = None
-        if root is not None:
-            try:
-                root_bytes = root.read_bytes()[:512_001]
-            except OSError as e:
-                raise UsageError(f"cannot read {root}: {e.strerror}") from None
-        record, who = login(url, token, _passphrase_source(passphrase_file)(), root=root_bytes,
-                            root_sha256_hex=root_sha256)
+    if not token_stdin:
+        raise UsageError("give the token on stdin with --token-stdin (e.g. `arf login URL --token-stdin "
+                         "--root root.json < token.txt`)")
+    token = sys.stdin.readline(8193).strip()
+    if not token:
+        raise UsageError("no token on stdin")
+    root_bytes = None
+    if root is not None:
+        from arfsec.limits import DEFAULT_LIMITS
+
+        try:  # read only up to the cap: login refuses a larger root with the limit's name
+            with root.open("rb") as f:
+                root_bytes = f.read(DEFAULT_LIMITS.tuf_max_root_bytes + 1)
+        except OSError as e:
+            raise UsageError(f"cannot read {root}: {e.strerror}") from None
+    record, who = login(url, token, _passphrase_source(passphrase_file)(), root=root_bytes,
+                        root_sha256_hex=root_sha256)
     if as_json:
         emit_json({"ok": True, **record.to_dict(), "scopes": who.get("scopes", [])})
     else:
@@ -119,8 +121,7 @@ def logout_cmd(
     """Forget the stored token and trusted metadata of a registry."""
     from arfsec.client import LoginStore
 
-    with errors_handled(as_json):
-        record = LoginStore().remove(registry)
+    record = LoginStore().remove(registry)
     if as_json:
         emit_json({"ok": True, "registry": record.url})
     else:
@@ -130,7 +131,7 @@ def logout_cmd(
 def whoami_cmd(registry: str | None = REGISTRY_OPT, passphrase_file: Path | None = PASSPHRASE_OPT,
                as_json: bool = JSON_OPT) -> None:
     """Show the account the stored token belongs to."""
-    with errors_handled(as_json), _session(registry, passphrase_file) as s:
+    with _session(registry, passphrase_file) as s:
         who = s.authenticated().whoami()
     if as_json:
         emit_json({"ok": True, "registry": s.login.url, **who})
@@ -148,10 +149,9 @@ def keys_register_cmd(
     publish trusts) or an X25519 key (what released content keys are wrapped to)."""
     from arfsec.security import Keystore
 
-    with errors_handled(as_json):
-        info = Keystore().info(name)  # a signing key (publish), or an X25519 key (released content keys)
-        with _session(registry, passphrase_file) as s:
-            answer = s.authenticated().register_key(name, info.public_key.to_pem().decode())
+    info = Keystore().info(name)  # a signing key (publish), or an X25519 key (released content keys)
+    with _session(registry, passphrase_file) as s:
+        answer = s.authenticated().register_key(name, info.public_key.to_pem().decode())
     if as_json:
         emit_json({"ok": True, **answer})
     else:
@@ -174,18 +174,17 @@ def publish_cmd(
     """Upload a signed package (resumable, chunked); the name and version are the signed ones."""
     from arfsec.security import check_package
 
-    with errors_handled(as_json):
-        if visibility is not None and visibility not in ("public", "private", "gated"):
-            raise UsageError("--visibility is public, private or gated", field="visibility")
-        result = check_package(package)  # refuse locally what the server would refuse
-        if result.error is not None:
-            raise result.error
-        assert result.manifest is not None
-        name, version = result.manifest.name, result.manifest.version
-        with _session(registry, passphrase_file) as s:
-            api = s.authenticated()
-            with _transfer(f"publish {name}@{version}", not as_json) as progress:
-                answer = api.publish(package, name=name, version=version, progress=progress, visibility=visibility)
+    if visibility is not None and visibility not in ("public", "private", "gated"):
+        raise UsageError("--visibility is public, private or gated", field="visibility")
+    result = check_package(package)  # refuse locally what the server would refuse
+    if result.error is not None:
+        raise result.error
+    assert result.manifest is not None
+    name, version = result.manifest.name, result.manifest.version
+    with _session(registry, passphrase_file) as s:
+        api = s.authenticated()
+        with _transfer(f"publish {name}@{version}", not as_json) as progress:
+            answer = api.publish(package, name=name, version=version, progress=progress, visibility=visibility)
     if as_json:
         emit_json({"ok": True, **answer})
     else:
@@ -206,12 +205,11 @@ def pull_cmd(
     """Download through the TUF-signed index, check length and hash, verify the signatures."""
     from arfsec.client import parse_package_ref, pull_package
 
-    with errors_handled(as_json):
-        name, version = parse_package_ref(ref)
-        with _session(registry, passphrase_file) as s, _transfer(f"pull {ref}", not as_json and lod is None) as bar:
-            result = s.read(lambda api: pull_package(api, s.index, name, version, output, lod=lod, asset=asset,
-                                                     progress=bar))
-            grant = _fetch_grant(s, result)
+    name, version = parse_package_ref(ref)
+    with _session(registry, passphrase_file) as s, _transfer(f"pull {ref}", not as_json and lod is None) as bar:
+        result = s.read(lambda api: pull_package(api, s.index, name, version, output, lod=lod, asset=asset,
+                                                 progress=bar))
+        grant = _fetch_grant(s, result)
     if as_json:
         emit_json({"ok": True, **result.to_dict(), "grant": grant})
         return
@@ -248,7 +246,7 @@ def _fetch_grant(s: Session, result: Any) -> dict[str, Any] | None:
 def search_cmd(query: str = cli.Argument(..., help="Text to look for."), registry: str | None = REGISTRY_OPT,
                passphrase_file: Path | None = PASSPHRASE_OPT, as_json: bool = JSON_OPT) -> None:
     """Search package names and descriptions."""
-    with errors_handled(as_json), _session(registry, passphrase_file) as s:
+    with _session(registry, passphrase_file) as s:
         answer = s.read(lambda api: api.search(query))
     results = answer.get("results", [])
     if as_json:
@@ -265,10 +263,9 @@ def info_cmd(name: str = cli.Argument(..., help="OWNER/NAME"), registry: str | N
     """Versions (yanked ones marked), signers and their trust, licence summary, LODs and sizes."""
     from arfsec.client import validate_name
 
-    with errors_handled(as_json):
-        validate_name(name)
-        with _session(registry, passphrase_file) as s:
-            pkg = s.read(lambda api: api.package(name))
+    validate_name(name)
+    with _session(registry, passphrase_file) as s:
+        pkg = s.read(lambda api: api.package(name))
     if as_json:
         emit_json({"ok": True, **pkg})
         return
@@ -318,14 +315,13 @@ def yank_cmd(ref: str = cli.Argument(..., help="OWNER/NAME@VERSION"),
     """Yank a version (PEP 592): still downloadable by exact version, skipped otherwise."""
     from arfsec.client import parse_package_ref
 
-    with errors_handled(as_json):
-        name, version = parse_package_ref(ref)
-        if version is None:
-            raise UsageError("yank needs an exact version: OWNER/NAME@VERSION")
-        if not reason.strip():
-            raise UsageError("--reason must not be empty", field="reason")
-        with _session(registry, passphrase_file) as s:
-            answer = s.authenticated().yank(name, version, reason)
+    name, version = parse_package_ref(ref)
+    if version is None:
+        raise UsageError("yank needs an exact version: OWNER/NAME@VERSION")
+    if not reason.strip():
+        raise UsageError("--reason must not be empty", field="reason")
+    with _session(registry, passphrase_file) as s:
+        answer = s.authenticated().yank(name, version, reason)
     if as_json:
         emit_json({"ok": True, **answer})
     else:
