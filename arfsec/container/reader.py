@@ -139,6 +139,29 @@ class _Span(NamedTuple):
     end: int  # one past the last byte of the entry, data descriptor included
 
 
+def read_exactly(fp: BinaryIO, offset: int, n: int, size: int, *, entry: str | None = None) -> bytes:
+    """Exactly `n` bytes at `offset` of a `size`-byte file, or `ContainerError` naming the entry
+    and offset if the file is shorter (or got shorter while open). Short reads are legal for raw
+    files and network streams, so they are continued; shared by the zip and ISOBMFF readers."""
+    if offset < 0 or offset + n > size:
+        raise ContainerError(f"truncated: needs {n} bytes at offset {offset} of a {size}-byte file",
+                             entry=entry, offset=offset)
+    fp.seek(offset)
+    data = fp.read(n)
+    if len(data) != n:
+        parts = [data]
+        got = len(data)
+        while got < n:
+            more = fp.read(n - got)
+            if not more:
+                raise ContainerError(f"file ended after {got} of {n} bytes (changed while open?)",
+                                     entry=entry, offset=offset + got)
+            parts.append(more)
+            got += len(more)
+        data = b"".join(parts)
+    return data
+
+
 class ZipReader:
     """Validated, lazy view of a zip archive; see the module docstring for what is checked when.
 
@@ -413,30 +436,7 @@ class ZipReader:
     # ------------------------------------------------------------------ I/O
 
     def _read_at(self, offset: int, n: int, *, entry: str | None = None) -> bytes:
-        """Exactly `n` bytes at `offset`, or `ContainerError` if the file is shorter."""
-        if offset < 0 or offset + n > self._size:
-            raise ContainerError(
-                f"truncated: needs {n} bytes at offset {offset} of a {self._size}-byte file",
-                entry=entry,
-                offset=offset,
-            )
-        self._fp.seek(offset)
-        data = self._fp.read(n)
-        if len(data) != n:  # short reads are legal for raw files and network streams
-            parts = [data]
-            got = len(data)
-            while got < n:
-                more = self._fp.read(n - got)
-                if not more:
-                    raise ContainerError(
-                        f"file ended after {got} of {n} bytes (changed while open?)",
-                        entry=entry,
-                        offset=offset + got,
-                    )
-                parts.append(more)
-                got += len(more)
-            data = b"".join(parts)
-        return data
+        return read_exactly(self._fp, offset, n, self._size, entry=entry)
 
     # ------------------------------------------------------------------ open-time checks
 

@@ -60,9 +60,8 @@ from arfsec.container.isobmff.boxes import (
     walk,
 )
 from arfsec.container.isobmff.track import TrackInfo, parse_moov
-from arfsec.container.reader import EntryInfo
+from arfsec.container.reader import EntryInfo, read_exactly
 from arfsec.errors import (
-    ContainerError,
     DuplicateBox,
     EntryNotFound,
     ExtentOutOfBounds,
@@ -311,20 +310,7 @@ class IsobmffReader:
         lo = offset - self._meta_at
         if lo >= 0 and lo + n <= len(self._meta_bytes):  # idat items: no second read of meta
             return self._meta_bytes[lo:lo + n]
-        if offset < 0 or offset + n > self._size:
-            raise ContainerError(f"truncated: needs {n} bytes at offset {offset} of a {self._size}-byte file",
-                                 entry=entry, offset=offset)
-        self._fp.seek(offset)
-        parts = []
-        got = 0
-        while got < n:
-            more = self._fp.read(n - got)
-            if not more:
-                raise ContainerError(f"file ended after {got} of {n} bytes (changed while open?)",
-                                     entry=entry, offset=offset + got)
-            parts.append(more)
-            got += len(more)
-        return b"".join(parts)
+        return read_exactly(self._fp, offset, n, self._size, entry=entry)
 
     # ------------------------------------------------------------------ open-time checks
 
