@@ -62,7 +62,7 @@ def _invoke(cmd: str, args: list[str], env: dict[str, str | None], stdin: str | 
     return res.exit_code, res.stdout, res.stderr
 
 
-def _one_failure(cmd: str, args: list[str], env: dict[str, str | None], *, code: int, error: str,
+def _assert_one_failure(cmd: str, args: list[str], env: dict[str, str | None], *, code: int, error: str,
                  names: list[str], stdin: str | None = None) -> dict[str, Any]:
     """Run `cmd` as text and as --json; check the contract of the boundary; return the JSON."""
     got, out, err = _invoke(cmd, args, env, stdin)
@@ -116,7 +116,7 @@ def test_no_passphrase_and_no_terminal(cmd: str, world: dict[str, Any]) -> None:
     env: dict[str, str | None] = {"ARFSEC_HOME": str(home), "ARFSEC_PASSPHRASE": None, "ARFSEC_REGISTRY": None}
     before = sorted(p.relative_to(home) for p in home.rglob("*"))
     stdin = world["server"].token + "\n" if cmd == "login" else None
-    report = _one_failure(cmd, _fill(NEEDS_PASSPHRASE[cmd], world), env, code=6, error="passphrase_required",
+    report = _assert_one_failure(cmd, _fill(NEEDS_PASSPHRASE[cmd], world), env, code=6, error="passphrase_required",
                           names=["--passphrase-file", "ARFSEC_PASSPHRASE"], stdin=stdin)
     assert report["variable"] == "ARFSEC_PASSPHRASE"
     assert sorted(p.relative_to(home) for p in home.rglob("*")) == before  # nothing stored or replaced
@@ -126,14 +126,14 @@ def test_no_passphrase_and_no_terminal(cmd: str, world: dict[str, Any]) -> None:
 def test_not_logged_in(cmd: str, world: dict[str, Any]) -> None:
     env: dict[str, str | None] = {"ARFSEC_HOME": str(world["fresh"]), "ARFSEC_PASSPHRASE": PASS,
                                   "ARFSEC_REGISTRY": None}
-    _one_failure(cmd, _fill(NOT_LOGGED_IN[cmd], world), env, code=2, error="not_logged_in",
+    _assert_one_failure(cmd, _fill(NOT_LOGGED_IN[cmd], world), env, code=2, error="not_logged_in",
                  names=["not logged in", "arf login"])
 
 
 def test_unknown_key(world: dict[str, Any]) -> None:
     env: dict[str, str | None] = {"ARFSEC_HOME": str(world["home"]), "ARFSEC_PASSPHRASE": PASS,
                                   "ARFSEC_REGISTRY": None}
-    report = _one_failure("keys register", ["bob"], env, code=6, error="key_not_found", names=["bob"])
+    report = _assert_one_failure("keys register", ["bob"], env, code=6, error="key_not_found", names=["bob"])
     assert "bob" in report["message"]
 
 
@@ -141,7 +141,7 @@ def test_a_bad_token_is_a_credentials_failure(world: dict[str, Any], tmp_path: P
     srv: Server = world["server"]
     home = tmp_path / "home"
     env: dict[str, str | None] = {"ARFSEC_HOME": str(home), "ARFSEC_PASSPHRASE": PASS, "ARFSEC_REGISTRY": None}
-    report = _one_failure("login", [srv.url, "--token-stdin", "--root", str(srv.root_path)], env, code=6,
+    report = _assert_one_failure("login", [srv.url, "--token-stdin", "--root", str(srv.root_path)], env, code=6,
                           error="bad_token", names=["401", "arf login"], stdin="arfreg_not-a-token\n")
     assert report["ociCode"] == "UNAUTHORIZED" and report["status"] == 401
     assert not home.exists() or not any(home.rglob("*.json"))  # nothing stored

@@ -126,7 +126,7 @@ def test_unpack_to_a_parent_relative_folder(signed: Path, tmp_path: Path) -> Non
     assert (tmp_path / "elsewhere" / "x" / "arf.json").is_file()
 
 
-def _flip_each(signed: Path, tmp_path: Path, offsets: list[int]) -> None:
+def _assert_flips_exit_4(signed: Path, tmp_path: Path, offsets: list[int]) -> None:
     data = signed.read_bytes()
     bad = tmp_path / "bad.arf"
     for offset in offsets:
@@ -142,12 +142,13 @@ def test_a_flipped_bit_in_a_signed_package_exits_4(signed: Path, tmp_path: Path)
     """Every region: first header, entry data (a CRC mismatch), the envelope, the central
     directory and the end records."""
     size = signed.stat().st_size
-    _flip_each(signed, tmp_path, sorted({0, 7, 30, size // 3, size // 2, size - 3000, size - 1500, size - 600,
-                                         size - 200, size - 60, size - 22, size - 10, size - 1}))
+    _assert_flips_exit_4(signed, tmp_path, sorted({0, 7, 30, size // 3, size // 2, size - 3000, size - 1500,
+                                                   size - 600, size - 200, size - 60, size - 22, size - 10, size - 1}))
 
 
 @pytest.mark.slow
 def test_a_flipped_bit_anywhere_in_a_signed_package_exits_4(signed: Path, tmp_path: Path) -> None:
     size = signed.stat().st_size
     tail = size - 4096  # the envelope, central directory and end records are dense: test them closely
-    _flip_each(signed, tmp_path, sorted({*range(0, size, max(1, size // 100)), *range(max(0, tail), size, 13)}))
+    offsets = {*range(0, size, max(1, size // 100)), *range(max(0, tail), size, 13)}
+    _assert_flips_exit_4(signed, tmp_path, sorted(offsets))

@@ -51,7 +51,7 @@ class Env:
         finally:
             ix.fetcher.close()
 
-    def refused(self, reason: str | None, *, limits: Limits = DEFAULT_LIMITS,
+    def assert_refused(self, reason: str | None, *, limits: Limits = DEFAULT_LIMITS,
                 error: type[Exception] = RepositoryRefused, earlier: tuple[str, ...] = ()) -> Exception:
         """Refresh must fail with `error` (and python-tuf's `reason`); nothing trusted moves.
 
@@ -174,7 +174,7 @@ def test_f2_timestamp_rollback(env: Env) -> None:
     env.repo.publish()
     env.refresh()
     env.repo.files["/tuf/metadata/timestamp.json"] = old
-    env.refused("BadVersionNumberError")
+    env.assert_refused("BadVersionNumberError")
 
 
 def test_f2_snapshot_rollback(env: Env) -> None:
@@ -184,7 +184,7 @@ def test_f2_snapshot_rollback(env: Env) -> None:
     ts.snapshot_meta = MetaFile(ts.snapshot_meta.version - 1)
     ts.version += 1
     env.repo.files["/tuf/metadata/timestamp.json"] = env.repo.sign(env.repo.timestamp, "timestamp")
-    env.refused("BadVersionNumberError")
+    env.assert_refused("BadVersionNumberError")
 
 
 def test_f2_targets_rollback(env: Env) -> None:
@@ -192,7 +192,7 @@ def test_f2_targets_rollback(env: Env) -> None:
     env.refresh()
     env.repo.targets.signed.version -= 2  # the next publish serves an older targets version
     env.repo.publish()
-    env.refused("BadVersionNumberError", earlier=("timestamp",))
+    env.assert_refused("BadVersionNumberError", earlier=("timestamp",))
 
 
 @pytest.mark.slow
@@ -203,7 +203,7 @@ def test_f3_rollback_is_refused_even_when_the_local_timestamp_has_expired(env: E
     env.refresh()
     time.sleep(2.2)  # the trusted timestamp is now expired
     env.repo.files["/tuf/metadata/timestamp.json"] = old  # older version, still valid for a day
-    env.refused("BadVersionNumberError")
+    env.assert_refused("BadVersionNumberError")
 
 
 # --- F4: freeze -----------------------------------------------------------------------------------
@@ -214,7 +214,7 @@ def test_f4_expired_metadata_is_refused(env: Env, role: str) -> None:
     getattr(env.repo, role).signed.expires = _past()
     env.repo.publish()
     earlier = {"timestamp": (), "snapshot": ("timestamp",), "targets": ("timestamp", "snapshot")}[role]
-    env.refused("ExpiredMetadataError", earlier=earlier)
+    env.assert_refused("ExpiredMetadataError", earlier=earlier)
 
 
 def test_f4_expired_final_root_is_refused(env: Env) -> None:
@@ -223,7 +223,7 @@ def test_f4_expired_final_root_is_refused(env: Env) -> None:
     env.repo.publish_root()
     # Root 2 is correctly signed, so python-tuf stores it; the expiry of the *final* root then
     # stops the update before timestamp, snapshot or targets are looked at.
-    env.refused("ExpiredMetadataError", earlier=("root",))
+    env.assert_refused("ExpiredMetadataError", earlier=("root",))
 
 
 def test_f4_expired_intermediate_root_is_fine(env: Env) -> None:
@@ -254,7 +254,7 @@ def test_f5_metadata_over_its_cap_is_cut_off(env: Env) -> None:
             pass
 
     env.repo.hooks["/tuf/metadata/timestamp.json"] = endless
-    env.refused("DownloadLengthMismatchError")
+    env.assert_refused("DownloadLengthMismatchError")
 
 
 def test_f5_a_declared_length_over_the_cap_is_refused_before_the_body(env: Env) -> None:
@@ -265,7 +265,7 @@ def test_f5_a_declared_length_over_the_cap_is_refused_before_the_body(env: Env) 
         h.wfile.write(b"{")
 
     env.repo.hooks["/tuf/metadata/timestamp.json"] = big
-    env.refused("DownloadLengthMismatchError")
+    env.assert_refused("DownloadLengthMismatchError")
     assert env.index().fetcher.bytes_received == 0
 
 
@@ -287,7 +287,7 @@ def test_f6_a_dripping_server_times_out_within_the_deadline(env: Env) -> None:
     env.repo.hooks["/tuf/metadata/timestamp.json"] = drip
     limits = DEFAULT_LIMITS.with_(tuf_fetch_timeout=5.0, tuf_fetch_deadline=1.0)
     start = time.monotonic()
-    env.refused(None, limits=limits, error=FetchTimeout)
+    env.assert_refused(None, limits=limits, error=FetchTimeout)
     assert time.monotonic() - start < 10  # bounded by the deadline, not by the file's length
 
 
@@ -299,7 +299,7 @@ def test_f7_snapshot_not_matching_the_timestamp_hash(env: Env) -> None:
     v = env.repo.snapshot.signed.version
     env.repo.snapshot.signed.expires += dt.timedelta(seconds=1)  # same version, other bytes
     env.repo.files[f"/tuf/metadata/{v}.snapshot.json"] = env.repo.sign(env.repo.snapshot, "snapshot")
-    env.refused("LengthOrHashMismatchError", earlier=("timestamp",))
+    env.assert_refused("LengthOrHashMismatchError", earlier=("timestamp",))
 
 
 def test_f7_targets_version_not_the_one_snapshot_lists(env: Env) -> None:
@@ -309,7 +309,7 @@ def test_f7_targets_version_not_the_one_snapshot_lists(env: Env) -> None:
     env.repo.targets.signed.version = v
     env.repo.publish()  # snapshot lists targets v+1 ...
     env.repo.files[f"/tuf/metadata/{v + 1}.targets.json"] = data  # ... the file says v+5
-    env.refused("BadVersionNumberError", earlier=("timestamp", "snapshot"))
+    env.assert_refused("BadVersionNumberError", earlier=("timestamp", "snapshot"))
 
 
 def test_f7_a_bin_vanishing_from_the_snapshot(env: Env) -> None:
@@ -326,7 +326,7 @@ def test_f7_a_bin_vanishing_from_the_snapshot(env: Env) -> None:
                                                        {"sha256": hashlib.sha256(data).hexdigest()})
     env.repo.timestamp.signed.version += 1
     env.repo.files["/tuf/metadata/timestamp.json"] = env.repo.sign(env.repo.timestamp, "timestamp")
-    env.refused("RepositoryError", earlier=("timestamp",))
+    env.assert_refused("RepositoryError", earlier=("timestamp",))
 
 
 # --- F8, F12: targets only where the delegation allows them ---------------------------------------
@@ -391,7 +391,7 @@ def _pull_named(env: Env, name: str, out: Path, **kw):  # type: ignore[no-untype
         ix.fetcher.close()
 
 
-def _refused_reference(env: Env, name: str, component_path: str, **kw: object) -> None:
+def _assert_reference_refused(env: Env, name: str, component_path: str, **kw: object) -> None:
     out = env.tmp / "out"
     out.mkdir(exist_ok=True)
     _pull_named(env, env.pub.name, out / "warm.arf")  # the client is up to date before the attack
@@ -415,7 +415,7 @@ def test_f8_an_avatar_referencing_a_component_not_in_targets_is_refused(env: Env
         ix.target(COMPONENT, "1.0.0")  # the component really is not in targets
     ix.fetcher.close()
     _with_reference(env, "alice/with-dependency", f"{env.server.url}/tuf/targets/{path}")
-    _refused_reference(env, "alice/with-dependency", path, **kw)
+    _assert_reference_refused(env, "alice/with-dependency", path, **kw)
 
 
 def test_f8_an_avatar_referencing_a_component_in_an_undelegated_bin_is_refused(env: Env) -> None:
@@ -423,7 +423,7 @@ def test_f8_an_avatar_referencing_a_component_in_an_undelegated_bin_is_refused(e
     _misplace(env, path)  # listed, but by a bin the delegation does not give this path
     _with_reference(env, "alice/with-dependency",
                     f"{env.server.url}/api/v1/packages/{COMPONENT}/1.0.0/download")
-    _refused_reference(env, "alice/with-dependency", path)
+    _assert_reference_refused(env, "alice/with-dependency", path)
 
 
 def test_f8_a_reference_is_never_followed_when_the_package_is_read(env: Env) -> None:
@@ -460,7 +460,7 @@ def test_f9_fast_forward_timestamp_then_recovery_by_key_rotation(env: Env) -> No
     assert env.local_version("timestamp") == 99_999
     env.repo.timestamp.signed.version = 1
     env.repo.publish()  # honest version 2: looks like a rollback to the client
-    env.refused("BadVersionNumberError")
+    env.assert_refused("BadVersionNumberError")
     _rotate_root(env.repo, "timestamp", [CryptoSigner.generate_ed25519()])
     env.repo.timestamp.signed.version = 0
     env.repo.publish()
@@ -481,7 +481,7 @@ def test_f10_one_of_three_root_keys_cannot_sign_a_new_root(env: Env) -> None:
     env.repo.root.signatures.clear()
     env.repo.root.sign(three[0])
     env.repo.files["/tuf/metadata/3.root.json"] = env.repo.root.to_bytes()
-    env.refused("UnsignedMetadataError")
+    env.assert_refused("UnsignedMetadataError")
 
 
 @pytest.mark.parametrize(("keys", "threshold", "sign_old", "sign_new", "ok"), [
@@ -497,7 +497,7 @@ def test_f11_root_rotations(env: Env, keys: int, threshold: int, sign_old: bool,
         env.refresh()
         assert env.local_version("root") == 2
     else:
-        env.refused("UnsignedMetadataError")
+        env.assert_refused("UnsignedMetadataError")
 
 
 # python-tuf's root rotation table (tests/test_updater_key_rotations.py, `root_rotation_cases`):
@@ -568,7 +568,7 @@ def test_f11_root_rotation_table(env: Env, case: str) -> None:
         env.refresh()
         assert env.local_version("root") == len(chain)
     else:
-        env.refused("UnsignedMetadataError")
+        env.assert_refused("UnsignedMetadataError")
         assert env.local_version("root") == len(chain) - 1
 
 
@@ -577,18 +577,18 @@ def test_f11_threshold_up_with_too_few_new_signatures(env: Env) -> None:
     _rotate_root(env.repo, "root", new, 2, sign_new=False)
     env.repo.root.sign(new[0], append=True)  # 1 of the 2 the new root asks for
     env.repo.files["/tuf/metadata/2.root.json"] = env.repo.root.to_bytes()
-    env.refused("UnsignedMetadataError")
+    env.assert_refused("UnsignedMetadataError")
 
 
 def test_f11_same_version_root_is_refused(env: Env) -> None:
     env.repo.files["/tuf/metadata/2.root.json"] = env.repo.root_bytes(1)
-    env.refused("BadVersionNumberError")
+    env.assert_refused("BadVersionNumberError")
 
 
 def test_f11_skipped_version_root_is_refused(env: Env) -> None:
     env.repo.root.signed.version = 3
     env.repo.files["/tuf/metadata/2.root.json"] = env.repo.sign(env.repo.root, "root")
-    env.refused("BadVersionNumberError")
+    env.assert_refused("BadVersionNumberError")
 
 
 def test_f11_root_rotations_stop_at_the_cap(env: Env) -> None:

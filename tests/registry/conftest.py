@@ -26,6 +26,7 @@ import httpx
 import pytest
 
 from tests.registry import helpers
+from tests.registry.people import Person
 from tests.registry.services import Postgres, SeaweedFS, postgres_service, seaweedfs_service
 
 ENGINES = ["sqlite-files", "postgresql-s3"]
@@ -183,6 +184,17 @@ def server(engine_kind: str, tmp_path_factory: pytest.TempPathFactory) -> Iterat
 def publisher(server: Server) -> helpers.Publisher:
     """A signing key registered to the admin account of the session's server."""
     return helpers.Publisher.register(server)
+
+
+@pytest.fixture
+def alice(server: Server) -> Person:
+    """An account the admin created, with its first token and a registered signing key."""
+    return Person.create(server, "alice")
+
+
+@pytest.fixture
+def bob(server: Server) -> Person:
+    return Person.create(server, "bob")
 
 
 @pytest.fixture

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import json
 import os
 import shutil
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,6 +44,20 @@ def signed_copy(sample: Path, out: Path, key: PrivateKey, name: str, version: st
     shutil.copyfile(sample, out)
     sign_package(out, key, name=name, version=version, now=now)
     return out
+
+
+def arf(home: Path, *args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
+    """`arf ARGS` in a child process with its own ARFSEC_HOME and passphrase (no registry default)."""
+    env = {**os.environ, "ARFSEC_HOME": str(home), "ARFSEC_PASSPHRASE": "correct horse battery staple"}
+    env.pop("ARFSEC_REGISTRY", None)
+    return subprocess.run([sys.executable, "-m", "arfsec", *args], capture_output=True, text=True, timeout=180,
+                          env=env, input=stdin)
+
+
+def json_ok(out: subprocess.CompletedProcess[str]) -> dict[str, Any]:
+    """The `--json` answer of a command that must have succeeded."""
+    assert out.returncode == 0, (out.args, out.stdout, out.stderr)
+    return dict(json.loads(out.stdout))
 
 
 def sha256(data: bytes) -> str:

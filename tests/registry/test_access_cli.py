@@ -7,23 +7,11 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 from tests.registry import helpers
-
-
-def _arf(home: Path, *args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "ARFSEC_HOME": str(home), "ARFSEC_PASSPHRASE": "correct horse battery staple"}
-    env.pop("ARFSEC_REGISTRY", None)
-    return subprocess.run([sys.executable, "-m", "arfsec", *args], capture_output=True, text=True, timeout=180,
-                          env=env, input=stdin)
-
-
-def _ok(out: subprocess.CompletedProcess[str]) -> dict:
-    assert out.returncode == 0, (out.args, out.stdout, out.stderr)
-    return json.loads(out.stdout)
+from tests.registry.helpers import arf as _arf
+from tests.registry.helpers import json_ok as _ok
 
 
 def test_gated_flow_through_the_cli(server, sample_package, tmp_path):

@@ -5,21 +5,9 @@ from __future__ import annotations
 
 import hashlib
 
-import pytest
-
 from registry import db as regdb
 from tests.registry import helpers
-from tests.registry.people import Person, error, upload
-
-
-@pytest.fixture
-def alice(server):
-    return Person.create(server, "alice")
-
-
-@pytest.fixture
-def bob(server):
-    return Person.create(server, "bob")
+from tests.registry.people import error, upload
 
 
 def test_user_create_prints_a_first_token_stored_only_as_its_hash(server, alice):

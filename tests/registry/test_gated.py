@@ -13,16 +13,6 @@ from tests.registry.people import Person, error
 
 
 @pytest.fixture
-def alice(server):
-    return Person.create(server, "alice")
-
-
-@pytest.fixture
-def bob(server):
-    return Person.create(server, "bob")
-
-
-@pytest.fixture
 def gated(server, alice, sample_package, tmp_path):
     name, data = alice.package(sample_package, tmp_path, "gated")
     r = alice.publish(data, name, visibility="gated")

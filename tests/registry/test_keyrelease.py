@@ -16,16 +16,6 @@ from tests.registry.people import Person, error
 
 
 @pytest.fixture
-def alice(server):
-    return Person.create(server, "alice")
-
-
-@pytest.fixture
-def bob(server):
-    return Person.create(server, "bob")
-
-
-@pytest.fixture
 def protected(server, alice, sample_package, tmp_path):
     """alice's public package whose high LOD is protected, its keys deposited with the registry."""
     with server.client(None) as c:

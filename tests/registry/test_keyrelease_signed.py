@@ -14,9 +14,6 @@ from __future__ import annotations
 
 import base64
 import json
-import os
-import subprocess
-import sys
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -28,18 +25,8 @@ import httpx
 from arfsec.security import PrivateKey
 from registry._fs import write_durable
 from tests.registry import helpers
-
-
-def _arf(home: Path, *args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "ARFSEC_HOME": str(home), "ARFSEC_PASSPHRASE": "correct horse battery staple"}
-    env.pop("ARFSEC_REGISTRY", None)
-    return subprocess.run([sys.executable, "-m", "arfsec", *args], capture_output=True, text=True, timeout=180,
-                          env=env, input=stdin)
-
-
-def _ok(out: subprocess.CompletedProcess[str]) -> dict:
-    assert out.returncode == 0, (out.args, out.stdout, out.stderr)
-    return json.loads(out.stdout)
+from tests.registry.helpers import arf as _arf
+from tests.registry.helpers import json_ok as _ok
 
 
 @contextmanager

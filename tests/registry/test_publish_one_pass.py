@@ -58,14 +58,31 @@ def _check_stored(c: httpx.Client, name: str, key: PrivateKey, tmp: Path) -> Non
     verify_package(out, policy=TrustPolicy([key.public_key, load_public_key(registry_key.encode())], threshold=2))
 
 
+def _signed(c: httpx.Client, sample_package: Path, tmp: Path, reads: list[str]) -> tuple[PrivateKey, str, bytes]:
+    """A key registered to the account and a package signed by it under a new name; `reads`
+    cleared (signing here hashed its entries: from now on only the server runs)."""
+    key = _register(c)
+    name = unique()
+    data = helpers.signed_copy(sample_package, tmp / "p.arf", key, name, "1.0.0").read_bytes()
+    reads.clear()
+    return key, name, data
+
+
+def _first_half(c: httpx.Client, name: str, data: bytes) -> tuple[str, int]:
+    """An upload started and its first half sent: (its location, the half's length)."""
+    location = c.post("/api/v1/uploads", json={"name": name, "version": "1.0.0", "size": len(data)}).json()[
+        "location"]
+    half = len(data) // 2
+    assert c.patch(location, content=data[:half],
+                   headers={"Content-Range": f"bytes 0-{half - 1}/{len(data)}"}).status_code == 202
+    return location, half
+
+
 @pytest.mark.slow
 def test_finalise_reads_no_entry_again(engine, tmp_path, sample_package, reads):
     token, _root = helpers.init_registry(tmp_path / "reg", engine.database)
     with inprocess_server(tmp_path / "reg", engine) as (url, _registry), _client(url, token) as c:
-        key = _register(c)
-        name = unique()
-        data = helpers.signed_copy(sample_package, tmp_path / "p.arf", key, name, "1.0.0").read_bytes()
-        reads.clear()  # signing it here hashed its entries; from now on only the server runs
+        key, name, data = _signed(c, sample_package, tmp_path, reads)
         r = helpers.upload(c, data, name, "1.0.0", chunk=7919)  # local headers split across chunks
         assert r.status_code == 201, r.text
         assert reads == []  # every entry was checked against its digest from receipt
@@ -76,15 +93,8 @@ def test_finalise_reads_no_entry_again(engine, tmp_path, sample_package, reads):
 def test_a_rolled_back_chunk_leaves_the_receipt_hashes_right(engine, tmp_path, sample_package, reads):
     token, _root = helpers.init_registry(tmp_path / "reg", engine.database)
     with inprocess_server(tmp_path / "reg", engine) as (url, _registry), _client(url, token) as c:
-        key = _register(c)
-        name = unique()
-        data = helpers.signed_copy(sample_package, tmp_path / "p.arf", key, name, "1.0.0").read_bytes()
-        reads.clear()  # signing it here hashed its entries; from now on only the server runs
-        location = c.post("/api/v1/uploads", json={"name": name, "version": "1.0.0", "size": len(data)}).json()[
-            "location"]
-        half = len(data) // 2
-        assert c.patch(location, content=data[:half],
-                       headers={"Content-Range": f"bytes 0-{half - 1}/{len(data)}"}).status_code == 202
+        key, name, data = _signed(c, sample_package, tmp_path, reads)
+        location, half = _first_half(c, name, data)
 
         def too_long():  # streamed without a Content-Length: the excess shows only after writes
             yield data[half:half + (3 << 20)]
@@ -109,15 +119,8 @@ def test_a_restart_mid_upload_rebuilds_the_receipt_hashes(engine, tmp_path, samp
     rebuilds them from the staging file once, in one read, and finalising still reads no entry."""
     token, _root = helpers.init_registry(tmp_path / "reg", engine.database)
     with inprocess_server(tmp_path / "reg", engine) as (url, _registry), _client(url, token) as c:
-        key = _register(c)
-        name = unique()
-        data = helpers.signed_copy(sample_package, tmp_path / "p.arf", key, name, "1.0.0").read_bytes()
-        reads.clear()  # signing it here hashed its entries; from now on only the server runs
-        location = c.post("/api/v1/uploads", json={"name": name, "version": "1.0.0", "size": len(data)}).json()[
-            "location"]
-        half = len(data) // 2
-        assert c.patch(location, content=data[:half],
-                       headers={"Content-Range": f"bytes 0-{half - 1}/{len(data)}"}).status_code == 202
+        key, name, data = _signed(c, sample_package, tmp_path, reads)
+        location, half = _first_half(c, name, data)
     with inprocess_server(tmp_path / "reg", engine) as (url, registry), _client(url, token) as c:
         upload_id = location.rsplit("/", 1)[1]
         assert upload_id not in registry.staging._scanners  # nothing carried over in memory

@@ -17,16 +17,6 @@ from tests.registry.people import Person, error
 
 
 @pytest.fixture
-def alice(server):
-    return Person.create(server, "alice")
-
-
-@pytest.fixture
-def bob(server):
-    return Person.create(server, "bob")
-
-
-@pytest.fixture
 def secret(server, alice, sample_package, tmp_path):
     """alice's private package: (name, version, version object)."""
     short = f"hidden{os.urandom(4).hex()}"

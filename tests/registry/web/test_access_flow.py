@@ -56,16 +56,6 @@ def browser(server, token: str | None) -> Iterator[Browser]:
 
 
 @pytest.fixture
-def alice(server):
-    return Person.create(server, "alice")
-
-
-@pytest.fixture
-def bob(server):
-    return Person.create(server, "bob")
-
-
-@pytest.fixture
 def gated(server, alice, sample_package, tmp_path) -> str:
     name, data = alice.package(sample_package, tmp_path, f"gated{os.urandom(4).hex()}")
     r = alice.publish(data, name, visibility="gated")

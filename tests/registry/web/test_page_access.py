@@ -11,7 +11,6 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import httpx
-import pytest
 
 from tests.registry.people import Person
 
@@ -32,16 +31,6 @@ def _browser(server, token: str | None) -> Iterator[httpx.Client]:
             r = c.post("/-/login", data={"token": token, "csrf": _csrf(c.get("/-/login").text)})
             assert r.status_code == 303, r.text[:300]
         yield c
-
-
-@pytest.fixture
-def alice(server):
-    return Person.create(server, "alice")
-
-
-@pytest.fixture
-def bob(server):
-    return Person.create(server, "bob")
 
 
 def _publish(alice: Person, sample_package, tmp_path, visibility: str) -> str:
