@@ -10,6 +10,8 @@ from __future__ import annotations
 import errno
 import json
 import os
+import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
@@ -212,11 +214,28 @@ def test_output_that_is_a_directory(cmd: str, inputs: dict[str, Path], tmp_path:
     assert code == 2 and json.loads(out)["error"] == "path_is_directory"
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into a read-only (0555) folder")
-@pytest.mark.parametrize("cmd", sorted(WRITERS))
-def test_read_only_output_folder(cmd: str, inputs: dict[str, Path], tmp_path: Path) -> None:
+@pytest.fixture
+def read_only_folder(tmp_path: Path) -> Iterator[Path]:
+    """A folder nobody may write into: mode 0555, and for root (whom modes do not stop) a
+    read-only tmpfs mounted on it (a real EROFS, as on a read-only volume)."""
     folder = tmp_path / "ro"
     folder.mkdir(mode=0o555)
+    if os.geteuid() != 0:
+        yield folder
+        return
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(folder)],
+                             capture_output=True, text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"running as root and cannot mount a read-only tmpfs: {mounted.stderr.strip()[:200]}")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], check=False)
+
+
+@pytest.mark.parametrize("cmd", sorted(WRITERS))
+def test_read_only_output_folder(cmd: str, inputs: dict[str, Path], read_only_folder: Path) -> None:
+    folder = read_only_folder
     args = _fill(WRITERS[cmd], **inputs, out=folder / "out.arf")
     code, out, err = _run(cmd, [*args, "--json"], env={"ARFSEC_PASSPHRASE": "unused-passphrase"})
     _no_traceback(out, err)
