@@ -72,14 +72,23 @@ class PackageAccess:
         return AccessSettings(mode=self.visibility, owner=self.owner, allow=allow)  # type: ignore[arg-type]
 
 
+_p, _acl, _a = db.packages, db.package_acl, db.accounts
+# built once: the hot read path (every download) then skips SQLAlchemy's expression building
+_PACKAGE = sa.select(_p.c.id, _p.c.visibility, _p.c.private_role).where(
+    _p.c.owner == sa.bindparam("owner"), _p.c.name == sa.bindparam("name"))
+_ACL = sa.select(_acl.c.role, _a.c.name).join(_a, _a.c.id == _acl.c.account_id).where(
+    _acl.c.package_id == sa.bindparam("package_id"))
+_LIVE_LICENCE = sa.select(db.licences.c.id).where(
+    db.licences.c.account_id == sa.bindparam("account_id"), db.licences.c.version_id == sa.bindparam("version_id"),
+    db.licences.c.revoked_at.is_(None), db.licences.c.expires_at > sa.bindparam("now")
+).order_by(db.licences.c.expires_at.desc()).limit(1)
+
+
 def load_access(conn: Connection, owner: str, name: str) -> PackageAccess | None:
-    p, acl, a = db.packages, db.package_acl, db.accounts
-    pkg = conn.execute(sa.select(p.c.id, p.c.visibility, p.c.private_role)
-                       .where(p.c.owner == owner, p.c.name == name)).first()
+    pkg = conn.execute(_PACKAGE, {"owner": owner, "name": name}).first()
     if pkg is None:
         return None
-    rows = conn.execute(sa.select(acl.c.role, a.c.name).join(a, a.c.id == acl.c.account_id)
-                        .where(acl.c.package_id == pkg.id)).all()
+    rows = conn.execute(_ACL, {"package_id": pkg.id}).all()
     return PackageAccess(int(pkg.id), owner, name, str(pkg.visibility),
                          frozenset(str(r.name) for r in rows if r.role == "maintainer"),
                          frozenset(str(r.name) for r in rows if r.role == "allow"), pkg.private_role)
@@ -116,11 +125,8 @@ def document_metadata(info: dict[str, Any], name: str) -> Metadata:
 
 
 def live_licence(conn: Connection, account_id: int, version_id: int) -> str | None:
-    lic = db.licences
-    now = db.utcnow()
-    row = conn.execute(sa.select(lic.c.id).where(lic.c.account_id == account_id, lic.c.version_id == version_id,
-                                                 lic.c.revoked_at.is_(None), lic.c.expires_at > now)
-                       .order_by(lic.c.expires_at.desc()).limit(1)).first()
+    row = conn.execute(_LIVE_LICENCE, {"account_id": account_id, "version_id": version_id,
+                                       "now": db.utcnow()}).first()
     return None if row is None else str(row.id)
 
 

@@ -83,15 +83,19 @@ def unauthorized(message: str) -> RegistryError:
     return RegistryError("UNAUTHORIZED", message, headers={"WWW-Authenticate": 'Bearer realm="arfsec"'})
 
 
+_a, _t = db.accounts, db.tokens
+# built once: every authenticated request runs it
+_TOKEN_ROW = sa.select(_a.c.id, _a.c.name, _a.c.admin, _a.c.verified_age, _t.c.id.label("token_id"), _t.c.token_sha256,
+                       _t.c.scopes, _t.c.revoked, _t.c.expires_at).join(_a, _a.c.id == _t.c.account_id).where(
+    _t.c.token_sha256 == sa.bindparam("digest"))
+
+
 def authenticate(conn: Connection, token: str | None) -> Principal:
     """Steps 1-3 of the module docstring."""
     if not token or len(token) > 512 or not token.isascii():
         raise unauthorized("a bearer token is required")
-    a, t = db.accounts, db.tokens
     digest = token_hash(token)
-    row = conn.execute(sa.select(a.c.id, a.c.name, a.c.admin, a.c.verified_age, t.c.id.label("token_id"),
-                                 t.c.token_sha256, t.c.scopes, t.c.revoked, t.c.expires_at)
-                       .join(a, a.c.id == t.c.account_id).where(t.c.token_sha256 == digest)).first()
+    row = conn.execute(_TOKEN_ROW, {"digest": digest}).first()
     if row is None or not hmac.compare_digest(str(row.token_sha256), digest):
         raise unauthorized("the token is not valid")
     if row.revoked or (row.expires_at is not None and str(row.expires_at) <= db.utcnow()):

@@ -27,7 +27,7 @@ from registry import api_models as m
 from registry.accounts import Principal
 from registry.audit import client_address
 from registry.blobserve import blob_response
-from registry.deps import Auth, MaybeAuth
+from registry.deps import Auth, MaybeAuth, maybe_principal
 from registry.errors import RegistryError
 from registry.ratelimit import RateLimiter
 from registry.service import Registry, crash_point
@@ -247,9 +247,12 @@ def create_app(registry: Registry) -> FastAPI:
              responses={200: {"content": {"application/octet-stream": {}}}, 206: {"description": "a range"},
                         307: {"description": "redirect to a short-lived presigned URL"},
                         **_errors(400, 401, 403, 404, 416, 503)})
-    def download(owner: str, name: str, version: str, request: Request, who: MaybeAuth) -> Response:
-        sha, size = registry.blob_for(owner, name, version, who)
-        return blob_response(registry, sha, size, request, redirect=True)
+    async def download(owner: str, name: str, version: str, request: Request) -> Response:
+        def run() -> Response:
+            sha, size = registry.blob_for(owner, name, version, maybe_principal(request))
+            return blob_response(registry, sha, size, request, redirect=True)
+
+        return await run_in_threadpool(run)  # one worker-thread hop for the token, the checks and the bytes
 
     @app.get("/api/v1/packages/{owner}/{name}/{version}/entries/{entry:path}", response_class=Response,
              responses={200: {"content": {"application/octet-stream": {}}}, **_errors(400, 401, 403, 404, 503)})
@@ -273,9 +276,12 @@ def create_app(registry: Registry) -> FastAPI:
     @app.get("/tuf/targets/{path:path}", response_class=Response,
              responses={200: {"content": {"application/octet-stream": {}}}, 206: {"description": "a range"},
                         **_errors(401, 403, 404, 416, 503)})
-    def tuf_target(path: str, request: Request, who: MaybeAuth) -> Response:
-        sha, size = registry.blob_for_target(path, who)
-        return blob_response(registry, sha, size, request, redirect=False)
+    async def tuf_target(path: str, request: Request) -> Response:
+        def run() -> Response:
+            sha, size = registry.blob_for_target(path, maybe_principal(request))
+            return blob_response(registry, sha, size, request, redirect=False)
+
+        return await run_in_threadpool(run)
 
     from registry.routes_access import access_router
 

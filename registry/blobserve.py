@@ -58,16 +58,35 @@ def blob_response(registry: Registry, sha: str, size: int, request: Request, *, 
     rng = parse_range(request.headers.get("range"), size)
     headers = {"ETag": etag, "Accept-Ranges": "bytes"}
     if rng is None:
+        if size <= CHUNK:
+            return Response(_whole_small(registry, sha, size), media_type="application/octet-stream", headers=headers)
         headers["Content-Length"] = str(size)
         body: Iterator[bytes] = registry.blobs.iter_range(sha, 0, size - 1, CHUNK)
         if registry.needs_verification(sha):
             body = verifying(registry, sha, size, body)
         return StreamingResponse(body, media_type="application/octet-stream", headers=headers)
     start, end = rng
-    headers["Content-Length"] = str(end - start + 1)
     headers["Content-Range"] = f"bytes {start}-{end}/{size}"
+    if end - start < CHUNK:  # read here, in the route's worker thread: a stream costs two more thread hops
+        return Response(b"".join(registry.blobs.iter_range(sha, start, end, CHUNK)), status_code=206,
+                        media_type="application/octet-stream", headers=headers)
+    headers["Content-Length"] = str(end - start + 1)
     return StreamingResponse(registry.blobs.iter_range(sha, start, end, CHUNK), status_code=206,
                              media_type="application/octet-stream", headers=headers)
+
+
+def _whole_small(registry: Registry, sha: str, size: int) -> bytes:
+    """A blob of at most one chunk, read at once; the first time in a process its sha256 is
+    checked before a byte is sent, so a corrupt one is refused with `BLOB_CORRUPT` instead of
+    cut short."""
+    data = b"".join(registry.blobs.iter_range(sha, 0, size - 1, CHUNK))
+    if registry.needs_verification(sha):
+        if len(data) != size or not hmac.compare_digest(hashlib.sha256(data).hexdigest(), sha):
+            registry.mark_corrupt(sha, "sha256 differs while serving")
+            raise RegistryError("BLOB_CORRUPT", "the stored package failed its integrity check and is not served "
+                                "(an operator must restore it)", sha256=sha)
+        registry.verified(sha, size)
+    return data
 
 
 def verifying(registry: Registry, sha: str, size: int, body: Iterator[bytes]) -> Iterator[bytes]:

@@ -15,7 +15,7 @@ from fastapi import Depends, Request
 from registry.accounts import Principal
 from registry.errors import RegistryError
 
-__all__ = ["Auth", "MaybeAuth", "authenticate_request"]
+__all__ = ["Auth", "MaybeAuth", "authenticate_request", "maybe_principal"]
 
 
 def _bearer(request: Request) -> str | None:
@@ -47,11 +47,13 @@ def _principal(request: Request) -> Principal:
     return authenticate_request(request, _bearer(request))
 
 
-def _maybe_principal(request: Request) -> Principal | None:
-    """Reads: anonymous without an Authorization header; with one, it must be valid."""
+def maybe_principal(request: Request) -> Principal | None:
+    """Reads: anonymous without an Authorization header; with one, it must be valid. The
+    download routes call it inside their one worker-thread call, instead of as a dependency
+    (which FastAPI runs in a thread hop of its own)."""
     token = _bearer(request)
     return None if token is None else authenticate_request(request, token)
 
 
 Auth = Annotated[Principal, Depends(_principal)]
-MaybeAuth = Annotated[Principal | None, Depends(_maybe_principal)]
+MaybeAuth = Annotated[Principal | None, Depends(maybe_principal)]

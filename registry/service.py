@@ -57,6 +57,15 @@ ADMIN_SCOPES = ("admin", "publish", "pull")
 _CRASH_AT = frozenset(filter(None, os.environ.get("ARFSEC_REGISTRY_CRASH_AT", "").split(",")))
 
 
+# built once: every download and entry read runs them (registry.access holds the others)
+_VERSION_ROW = sa.select(db.versions, db.packages.c.owner, db.packages.c.name.label("package_name"),
+                         db.corrupt_blobs.c.detail.label("corrupt")).join(
+    db.packages, db.packages.c.id == db.versions.c.package_id).outerjoin(
+    db.corrupt_blobs, db.corrupt_blobs.c.sha256 == db.versions.c.sha256).where(
+    db.packages.c.owner == sa.bindparam("owner"), db.packages.c.name == sa.bindparam("name"),
+    db.versions.c.version == sa.bindparam("version"))
+
+
 def crash_point(name: str) -> None:
     """Fault injection for the durability tests (SECURITY.md 10 E1-E3): with
     `ARFSEC_REGISTRY_CRASH_AT=name` in the server's environment, the process kills itself with
@@ -503,10 +512,7 @@ class Registry:
 
     @staticmethod
     def _version_row(conn: Connection, owner: str, name: str, version: str) -> Any:
-        p, v = db.packages, db.versions
-        return conn.execute(sa.select(v, p.c.owner, p.c.name.label("package_name"))
-                            .join(p, p.c.id == v.c.package_id)
-                            .where(p.c.owner == owner, p.c.name == name, v.c.version == version)).first()
+        return conn.execute(_VERSION_ROW, {"owner": owner, "name": name, "version": version}).first()
 
     @staticmethod
     def _version_object(row: Any) -> dict[str, Any]:
@@ -609,7 +615,7 @@ class Registry:
         (`download`; the web pages read the stored document for `read-metadata`)."""
         row = self._readable_version(who, owner, name, version, action, route)
         sha, size = str(row.sha256), int(row.size)
-        self._check_blob(sha, size)
+        self._check_blob(sha, size, row.corrupt)
         return sha, size
 
     def blob_for_target(self, path: str, who: Principal | None = None) -> tuple[str, int]:
@@ -636,10 +642,8 @@ class Registry:
             raise unknown
         return blob_sha, size
 
-    def _check_blob(self, sha: str, size: int) -> None:
-        with self.db.read() as conn:
-            corrupt = conn.execute(sa.select(db.corrupt_blobs.c.detail)
-                                   .where(db.corrupt_blobs.c.sha256 == sha)).first()
+    def _check_blob(self, sha: str, size: int, corrupt: str | None) -> None:
+        """`corrupt`: the blob's `corrupt_blobs` entry, read with the version row."""
         if corrupt is not None:
             raise RegistryError("BLOB_CORRUPT", "the stored package failed its integrity check and is not served "
                                 "(an operator must restore it)", sha256=sha)

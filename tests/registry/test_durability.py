@@ -22,6 +22,7 @@ from tuf.api.exceptions import BadVersionNumberError
 from tuf.ngclient import Updater
 
 from arfsec.security import PrivateKey
+from registry.blobserve import CHUNK
 from tests.registry import helpers
 from tests.registry.conftest import Server, inprocess_server
 from tests.registry.helpers import Publisher, sha256, state, unique
@@ -403,16 +404,34 @@ def _corrupt(srv: Server, sha: str) -> None:
     s3.put_object(Bucket=bucket, Key=key, Body=bytes(data))
 
 
-def test_e8_a_corrupted_blob_is_detected_and_never_served_again(server, publisher, sample_package, tmp_path):
+@pytest.fixture(scope="module")
+def one_chunk_sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A sample small enough to be served in one read (under `registry.blobserve.CHUNK`)."""
+    from arfsec import SampleOptions, generate_sample
+
+    path = tmp_path_factory.mktemp("one-chunk") / "avatar.arf"
+    generate_sample(path, SampleOptions(vertices=200, joints=10, blendshapes=1, seed=5))
+    return path
+
+
+@pytest.mark.parametrize("size", ["small", "big"])
+def test_e8_a_corrupted_blob_is_detected_and_never_served_again(server, publisher, one_chunk_sample, big_sample,
+                                                                 tmp_path, size):
     name = unique()
-    v = publisher.publish(publisher.package(sample_package, tmp_path, name), name).json()
+    data = publisher.package(one_chunk_sample if size == "small" else big_sample, tmp_path, name)
+    assert (len(data) <= CHUNK) == (size == "small")
+    v = publisher.publish(data, name).json()
     _corrupt(server, v["sha256"])
     url = f"/api/v1/packages/{name}/1.0.0/download"
     with server.client(None) as c:
-        if server.blobs is None:
+        if server.blobs is None and size == "big":
             # the first whole download hashes as it streams: the corrupt body is cut short
             with pytest.raises(httpx.HTTPError):
                 c.get(url).read()
+        elif server.blobs is None:
+            # a blob of one chunk is read and hashed before a byte is sent: refused outright
+            r = c.get(url)
+            assert r.status_code == 503 and r.json()["errors"][0]["code"] == "BLOB_CORRUPT"
         else:
             # S3 serves by presigned redirect: the TUF client's hash check refuses it; the scrub finds it
             body = c.get(url, follow_redirects=True).content
