@@ -24,6 +24,7 @@ from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from registry import api_models as m
+from registry import audit
 from registry.accounts import Principal
 from registry.audit import client_address
 from registry.blobserve import blob_response
@@ -113,6 +114,29 @@ def _error_response(error: RegistryError) -> JSONResponse:
     return JSONResponse(error.body(), status_code=error.status, headers=error.headers)
 
 
+#: refusals with a line of their own where they are decided (`auth.failed`, `access.denied`,
+#: `access.hidden`) or that change nothing an account asked for (rate limits, not found)
+_AUDITED_ELSEWHERE = frozenset({"UNAUTHORIZED", "DENIED", "TOOMANYREQUESTS"})
+
+
+async def _audit_refusal(registry: Registry, request: Request, error: RegistryError) -> None:
+    """A state-changing request an account made and the registry refused (a bad name, a size
+    or digest over its limit, an immutable version: SECURITY.md 10 D5, D9, D10) gets one
+    `request.refused` line: actor, token id, route, code and reason. Anonymous requests are
+    refused at authentication (`auth.failed`); the rate limits bound how fast lines come."""
+    who = getattr(request.state, "principal", None)
+    if (who is None or request.method in ("GET", "HEAD", "OPTIONS") or error.oci_code in _AUDITED_ELSEWHERE
+            or error.status == 404 or error.status >= 500):
+        return
+    name, version = error.detail.get("name"), error.detail.get("version")
+    await run_in_threadpool(
+        audit.append_alone, registry.db, "request.refused", actor=who.user,
+        package=name[:200] if isinstance(name, str) else None,
+        version=version[:64] if isinstance(version, str) else None,
+        route=request.url.path[:200], method=request.method, code=error.oci_code, status=error.status,
+        reason=error.message[:300], tokenId=who.token_id)
+
+
 class AbuseLimit:
     """Rate limits and lockout before any route (registry.ratelimit); also records the source
     address for the audit log."""
@@ -153,17 +177,19 @@ def create_app(registry: Registry) -> FastAPI:
     app.add_middleware(AbuseLimit, limiter=app.state.limiter)
 
     @app.exception_handler(RegistryError)
-    async def _registry_error(_request: Request, exc: RegistryError) -> JSONResponse:
+    async def _registry_error(request: Request, exc: RegistryError) -> JSONResponse:
+        await _audit_refusal(registry, request, exc)
         return _error_response(exc)
 
     @app.exception_handler(RequestValidationError)
-    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
         first = exc.errors()[0] if exc.errors() else {}
         where = ".".join(str(p) for p in first.get("loc", ()))
         code = "NAME_INVALID" if any(p in ("name", "version", "owner") for p in first.get("loc", ())) \
             else "MANIFEST_INVALID"
-        return _error_response(RegistryError(code, f"invalid request: {where}: {first.get('msg', 'invalid')}",
-                                             field=where))
+        error = RegistryError(code, f"invalid request: {where}: {first.get('msg', 'invalid')}", field=where)
+        await _audit_refusal(registry, request, error)
+        return _error_response(error)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:

@@ -32,6 +32,7 @@ def authenticate_request(request: Request, token: str | None) -> Principal:
     registry = request.app.state.registry
     try:
         principal: Principal = registry.authenticate(token)
+        request.state.principal = principal  # for the audit line of a refusal (registry.app)
         return principal
     except RegistryError:
         from registry import audit

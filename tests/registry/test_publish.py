@@ -24,6 +24,12 @@ def error(r, code: str, status: int) -> dict:
     return body["errors"][0]
 
 
+def refusals(server, code: str) -> list[dict]:
+    """The `request.refused` audit lines with `code` so far (the session's server serves this
+    test worker alone, so a test's before/after difference is its own)."""
+    return helpers.audit_lines(server, action="request.refused", detail__code=code)
+
+
 # --- D1: no credentials --------------------------------------------------------------------
 
 
@@ -61,7 +67,7 @@ BAD_VERSIONS = ["../1", "1.0.0/../x", "", "1" * 65, ".1", "1..0", "1.0\u0660", "
 
 
 def test_d5_bad_names_are_400_name_invalid(server, publisher):
-    before = state(server)
+    before, audited = state(server), len(refusals(server, "NAME_INVALID"))
     with server.client() as c:
         for name in BAD_NAMES:
             r = c.post("/api/v1/uploads", json={"name": name, "version": "1.0.0", "size": 10})
@@ -77,30 +83,39 @@ def test_d5_bad_names_are_400_name_invalid(server, publisher):
         # an encoded slash becomes another path segment: no route, nothing served
         error(c.get("/api/v1/packages/alice/avatar/..%2f..%2fetc/download"), "NAME_UNKNOWN", 404)
     assert state(server) == before
+    # each refused upload (not the reads) is one audit line naming the account, route and reason
+    lines = refusals(server, "NAME_INVALID")[audited:]
+    assert len(lines) == len(BAD_NAMES) + len(BAD_VERSIONS)
+    assert {(x["actor"], x["detail"]["route"], x["detail"]["status"]) for x in lines} == {
+        ("admin", "/api/v1/uploads", 400)}
 
 
 def test_d5_mixed_case_cannot_duplicate_a_published_name(server, publisher, sample_package, tmp_path):
     name = unique()
     assert publisher.publish(publisher.package(sample_package, tmp_path, name), name).status_code == 201
-    before = state(server)
+    before, audited = state(server), len(refusals(server, "NAME_INVALID"))
     with server.client() as c:
         r = c.post("/api/v1/uploads", json={"name": name.upper(), "version": "1.0.0", "size": 10})
         error(r, "NAME_INVALID", 400)
     assert state(server) == before
+    assert len(refusals(server, "NAME_INVALID")) == audited + 1
 
 
 # --- D9: limits, sizes and digests -----------------------------------------------------------
 
 
 def test_d9_package_over_the_per_file_limit_is_refused_before_any_body(server, publisher):
-    before = state(server)
+    before, audited = state(server), len(refusals(server, "SIZE_INVALID"))
+    name = unique()
     with server.client() as c:
-        r = c.post("/api/v1/uploads", json={"name": unique(), "version": "1.0.0", "size": SHARED_MAX_PACKAGE + 1})
+        r = c.post("/api/v1/uploads", json={"name": name, "version": "1.0.0", "size": SHARED_MAX_PACKAGE + 1})
         err = error(r, "SIZE_INVALID", 400)
         assert err["detail"]["limit"] == "registry_max_package_bytes"
         assert err["detail"]["maximum"] == SHARED_MAX_PACKAGE
         assert str(SHARED_MAX_PACKAGE) in err["message"]
     assert state(server) == before
+    (line,) = refusals(server, "SIZE_INVALID")[audited:]
+    assert line["actor"] == "admin" and str(SHARED_MAX_PACKAGE) in line["detail"]["reason"]
 
 
 def test_d9_owner_over_the_per_owner_limit_is_refused(server, publisher, sample_package, tmp_path):
@@ -108,7 +123,7 @@ def test_d9_owner_over_the_per_owner_limit_is_refused(server, publisher, sample_
     r = publisher.publish(publisher.package(sample_package, tmp_path, name), name)
     assert r.status_code == 201
     used = r.json()["size"]
-    before = state(server)
+    before, audited = state(server), len(refusals(server, "SIZE_INVALID"))
     with server.client() as c:
         r = c.post("/api/v1/uploads", json={"name": name, "version": "2.0.0", "size": SHARED_MAX_OWNER - used + 1})
         err = error(r, "SIZE_INVALID", 400)
@@ -118,6 +133,7 @@ def test_d9_owner_over_the_per_owner_limit_is_refused(server, publisher, sample_
         assert ok.status_code == 202
         assert c.delete(ok.json()["location"]).status_code == 204
     assert state(server) == before
+    assert len(refusals(server, "SIZE_INVALID")) == audited + 1
 
 
 def test_d9_chunk_over_its_bound_is_refused_before_the_body_is_read(server, publisher):
@@ -149,7 +165,7 @@ def test_d9_chunk_over_its_bound_is_refused_before_the_body_is_read(server, publ
 def test_d9_body_longer_than_its_content_range_is_refused_and_undone(server, publisher, sample_package, tmp_path):
     name = unique()
     data = publisher.package(sample_package, tmp_path, name)
-    before = state(server)
+    before, audited = state(server), len(refusals(server, "SIZE_INVALID"))
     with server.client() as c:
         location = c.post("/api/v1/uploads", json={"name": name, "version": "1.0.0", "size": len(data)}).json()[
             "location"]
@@ -166,12 +182,14 @@ def test_d9_body_longer_than_its_content_range_is_refused_and_undone(server, pub
         assert c.get(location).json()["offset"] == 0 and staged.stat().st_size == 0
         c.delete(location)
     assert state(server) == before
+    lines = refusals(server, "SIZE_INVALID")[audited:]
+    assert [(x["detail"]["method"], x["detail"]["route"]) for x in lines] == [("PATCH", location)] * 3
 
 
 def test_d9_digest_mismatch_is_400_digest_invalid(server, publisher, sample_package, tmp_path):
     name = unique()
     data = publisher.package(sample_package, tmp_path, name)
-    before = state(server)
+    before, audited = state(server), len(refusals(server, "DIGEST_INVALID"))
     with server.client() as c:
         r = helpers.upload(c, data, name, "1.0.0", digest=f"sha256:{sha256(data + b'x')}")
         error(r, "DIGEST_INVALID", 400)
@@ -181,6 +199,7 @@ def test_d9_digest_mismatch_is_400_digest_invalid(server, publisher, sample_pack
         assert c.get(location).json()["offset"] == len(data)
         c.delete(location)
     assert state(server) == before
+    assert len(refusals(server, "DIGEST_INVALID")) == audited + 2
 
 
 def test_out_of_order_chunk_is_416_with_the_offset(server, publisher, sample_package, tmp_path):
@@ -219,6 +238,8 @@ def test_d10_other_bytes_for_a_published_version_are_409_and_identical_is_a_no_o
     err = error(publisher.publish(other, name), "VERSION_EXISTS", 409)
     assert err["detail"] == {"name": name, "version": "1.0.0"}
     assert state(server) == before
+    (line,) = helpers.audit_lines(server, action="request.refused", package=name)
+    assert (line["version"], line["detail"]["code"], line["detail"]["status"]) == ("1.0.0", "VERSION_EXISTS", 409)
     again = publisher.publish(first, name)
     assert again.status_code == 201 and again.json() == published.json()
     assert state(server) == before
