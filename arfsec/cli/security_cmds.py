@@ -355,20 +355,23 @@ def verify(
 
 
 def _claims_signature(path: Path) -> bool:
-    """Does the file name a signature envelope in its tail (central directory or envelope header)?
+    """Does the file name a signature envelope in its tail (the zip form's central directory or
+    envelope header) or its head (the ISOBMFF form's `meta` box, format decision I3)?
 
     Read directly, not through the container reader: the container may be the broken part.
     """
     from arfsec.security import ENVELOPE_PATH
 
+    window = 1 << 20
     try:
         with path.open("rb") as f:
+            head = f.read(window)
             size = f.seek(0, 2)
-            f.seek(max(0, size - (1 << 20)))
+            f.seek(max(0, size - window))
             tail = f.read()
     except OSError:
         return False
-    return ENVELOPE_PATH.encode() in tail
+    return ENVELOPE_PATH.encode() in head or ENVELOPE_PATH.encode() in tail
 
 
 def _trust_sources(trust: list[str], trust_store: Path | None) -> list[str]:

@@ -60,6 +60,8 @@ Producer = Callable[[Callable[[bytes | bytearray | memoryview], None]], object]
 
 DOCUMENT_NAME = "arf.json"
 SECURITY_PREFIX = "META-INF/arfsec/"  # arfsec's own entries (ARF.md section 4)
+#: The DSSE envelope of a signed package (`arfsec.security.dsse.ENVELOPE_PATH`)
+SIGNATURE_ENTRY = SECURITY_PREFIX + "signature.dsse.json"
 _DOS_TIME = 0  # 00:00:00
 _DOS_DATE = (0 << 9) | (1 << 5) | 1  # 1980-01-01
 _VERSION = 20  # 2.0: DEFLATE and directories

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from arfsec._internal import strictjson
+from arfsec.container.writer import SIGNATURE_ENTRY
 from arfsec.errors import ArfError, DuplicateSignature, EnvelopeMalformed, LimitExceeded, UnknownAlgorithm
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.security.keys import PublicKey
@@ -41,7 +42,7 @@ __all__ = [
     "parse_envelope",
 ]
 
-ENVELOPE_PATH = "META-INF/arfsec/signature.dsse.json"
+ENVELOPE_PATH = SIGNATURE_ENTRY
 PAYLOAD_TYPE = "application/vnd.arfsec.manifest+json"
 KEY_HINT_KIND = "application/vnd.arfsec.publickey+jwk"
 _KEYID = re.compile(r"[0-9a-f]{64}")

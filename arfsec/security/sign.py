@@ -37,11 +37,13 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import errno
 import io
 import logging
 import os
+import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +51,7 @@ from typing import BinaryIO
 
 from arfsec.container import ZipReader, ZipWriter
 from arfsec.container.inplace import IN_PLACE_SUPPORTED, MAX_TAIL, locked, replace_tail
+from arfsec.container.isobmff.magic import is_isobmff_source
 from arfsec.container.received import RangeDigest
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import ContainerNotCanonical, UsageError
@@ -129,9 +132,37 @@ def sign_package(
     in_place = IN_PLACE_SUPPORTED and not rewrite and (output is None or _same_file(src, dst))
     f = _open_source(src, writable=in_place)
     in_place = in_place and f.writable()
-    with f, locked(f, src), ZipReader(f, limits=limits) as reader:  # (locked refuses a journal)
-        return _sign_open(reader, src, dst, f, key, name, version, replace, in_place, now, limits, workers,
-                          received)
+    with f, locked(f, src):  # (locked refuses a journal)
+        if is_isobmff_source(f):
+            return _sign_isobmff(f, dst, key, name, version, replace, now, limits, workers)
+        with ZipReader(f, limits=limits) as reader:
+            return _sign_open(reader, src, dst, f, key, name, version, replace, in_place, now, limits, workers,
+                              received)
+
+
+def _sign_isobmff(f: BinaryIO, dst: Path, key: PrivateKey, name: str | None, version: str | None, replace: bool,
+                  now: dt.datetime | None, limits: Limits, workers: int | None) -> SignResult:
+    """The ISOBMFF form (format decisions I13, I14): its zip form is rebuilt beside `dst`, signed
+    there as any zip package, and converted back over `dst`, so the envelope is an item and the
+    signature covers the zip form a verifier rebuilds. The source must be the same file when
+    the result is written, or nothing is."""
+    from arfsec.container.isobmff.convert import convert_package
+
+    before = FileIdentity.of(f)
+    fd, tmp_name = tempfile.mkstemp(prefix=".arfsec-sign-", suffix=".arf", dir=dst.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        convert_package(f, tmp, to="zip", limits=limits)
+        signed = sign_package(tmp, key, name=name, version=version, replace=replace, now=now, limits=limits,
+                              workers=workers)
+        if FileIdentity.of(f) != before:
+            raise UsageError("the package changed while it was being signed; nothing was written")
+        convert_package(tmp, dst, to="isobmff", limits=limits)
+    finally:
+        tmp.unlink(missing_ok=True)
+    logger.info("signed %s (ISOBMFF, through its zip form)", dst)
+    return dataclasses.replace(signed, path=dst, in_place=False)
 
 
 def _sign_open(reader: ZipReader, src: Path, dst: Path, f: BinaryIO, key: PrivateKey, name: str | None,

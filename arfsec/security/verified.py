@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from arfsec.container import ZipReader
+from arfsec.container.isobmff.magic import is_isobmff_source
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import EntryNotFound, NotSigned, SizeMismatch, UnsupportedEntry, UntrustedSigner, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -295,6 +296,15 @@ class VerifiedPackage(Package):
         if isinstance(source, str | os.PathLike):
             own = _open_once(Path(source))
             source = own
+        if is_isobmff_source(source):  # the zip form is what was signed (format decision I14)
+            from arfsec.container.isobmff.convert import rebuild_zip
+
+            try:
+                rebuilt = rebuild_zip(source, limits=limits)
+            finally:
+                if own is not None:
+                    own.close()
+            own = source = rebuilt
         try:
             reader = VerifyingReader(source, limits=limits)
         except BaseException:

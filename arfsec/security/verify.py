@@ -58,9 +58,10 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, cast
 
 from arfsec.container import ZipReader
+from arfsec.container.isobmff.magic import zip_form
 from arfsec.container.received import RangeDigest
 from arfsec.container.writer import check_canonical_layout
 from arfsec.errors import (
@@ -240,10 +241,10 @@ def open_source(source: Source, limits: Limits) -> Iterator[tuple[ZipReader, Bin
             raise UsageError(f"{path} is a directory, not a package") from None
         except OSError as e:
             raise UsageError(f"cannot open {path}: {e.strerror}") from None
-        with f, ZipReader(f, limits=limits) as reader:
-            yield reader, f
+        with f, zip_form(f, limits=limits) as z, ZipReader(z, limits=limits) as reader:
+            yield reader, cast(BinaryIO, z)
     else:
-        with ZipReader(source, limits=limits) as reader:
+        with zip_form(source, limits=limits) as z, ZipReader(z, limits=limits) as reader:
             yield reader, None
 
 

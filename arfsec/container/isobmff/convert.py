@@ -9,10 +9,14 @@ zip -> ISOBMFF -> zip byte for byte. Zip directory entries hold no bytes and are
 
 from __future__ import annotations
 
+import io
 import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import BinaryIO, Literal
 
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
@@ -21,11 +25,11 @@ from arfsec.container.isobmff.reader import IsobmffReader
 from arfsec.container.isobmff.track import TrackPlan, plan_track
 from arfsec.container.isobmff.writer import ItemSource, SizedChunks, write_isobmff
 from arfsec.container.reader import ZipReader
-from arfsec.container.writer import ZipWriter, canonical_order
-from arfsec.errors import MalformedError, UsageError
+from arfsec.container.writer import SIGNATURE_ENTRY, ZipWriter, canonical_order
+from arfsec.errors import ContainerNotCanonical, MalformedError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
-__all__ = ["ContainerKind", "ConvertResult", "container_kind", "convert_package"]
+__all__ = ["ContainerKind", "ConvertResult", "container_kind", "convert_package", "rebuild_zip"]
 
 ContainerKind = Literal["zip", "isobmff"]
 #: Named sequences of stored tracks (ARF.md section 4; `arfsec.package.STREAM_INDEX`).
@@ -67,14 +71,84 @@ def convert_package(source: Source, output: str | os.PathLike[str], *, to: Conta
             items: dict[str, ItemSource] = {e.name: _entry(reader, e.name, e.size) for e in infos}
             write_isobmff(output, items, limits=limits, tracks=_plans(reader, limits))
         else:
+            assert isinstance(reader, IsobmffReader)
             with atomic_write(output, mode=0o644) as out:
-                writer = ZipWriter(out, limits=limits)
-                for name in canonical_order(e.name for e in infos):
-                    with reader.open(name) as stream:
-                        writer.add(name, stream)
-                writer.close()
+                _write_zip(reader, out, limits)
     return ConvertResult(kind, target, os.fspath(output), len(infos), sum(e.size for e in infos),
                          Path(output).stat().st_size)
+
+
+def _write_zip(reader: IsobmffReader, out: BinaryIO, limits: Limits) -> None:
+    """The zip form in the canonical order; a signed package (one holding the envelope item)
+    STORED throughout, which is the signed form (format decision I13), else `.json` DEFLATEd."""
+    compress = False if SIGNATURE_ENTRY in reader else None
+    writer = ZipWriter(out, limits=limits)
+    for name in canonical_order(e.name for e in reader.entries if not e.is_dir):
+        with reader.open(name) as stream:
+            writer.add(name, stream, compress=compress)
+    writer.close()
+
+
+def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> BinaryIO:
+    """The zip form of the ISOBMFF package `source` in an anonymous temporary file, positioned
+    at 0 (the caller closes it), after checking that `source` is byte for byte the ISOBMFF form
+    this converter writes from that zip form (`ContainerNotCanonical` at the first differing
+    offset otherwise): the twin of the zip form's canonical-layout rule (S1), so no byte of a
+    signed ISOBMFF file (a box, a sample table, padding) can differ from what the signature
+    pins, and no other reader of the file can be shown other tracks or items.
+    `magic.zip_form` says when this runs."""
+    out: BinaryIO = tempfile.TemporaryFile()  # noqa: SIM115 (the caller closes it)
+    try:
+        # the reader bounds the items' total by `max_total_size` at open, before a byte is copied
+        with IsobmffReader(source, limits=limits) as reader:
+            _write_zip(reader, out, limits)
+        out.seek(0)
+        _check_canonical(source, out, limits)
+        out.seek(0)
+        return out
+    except BaseException:
+        out.close()
+        raise
+
+
+def _check_canonical(source: Source, zip_file: BinaryIO, limits: Limits) -> None:
+    fd, name = tempfile.mkstemp(prefix="arfsec-canonical-", suffix=".mp4")
+    os.close(fd)
+    again = Path(name)
+    try:
+        convert_package(zip_file, again, to="isobmff", limits=limits)
+        with again.open("rb", buffering=0) as b, _reopen(source) as a:
+            offset = 0
+            while True:
+                x, y = a.read(_COMPARE_CHUNK), b.read(_COMPARE_CHUNK)
+                if x != y:
+                    first = next((i for i, (p, q) in enumerate(zip(x, y, strict=False)) if p != q), None)
+                    at = offset + (min(len(x), len(y)) if first is None else first)
+                    raise ContainerNotCanonical("the ISOBMFF file is not the form arfsec writes from its items (a "
+                                                "box, sample table or padding differs, or bytes were appended)",
+                                                offset=at)
+                if not x:
+                    return
+                offset += len(x)
+    finally:
+        again.unlink(missing_ok=True)
+
+
+_COMPARE_CHUNK = 1 << 20
+
+
+@contextmanager
+def _reopen(source: Source) -> Iterator[BinaryIO]:
+    """`source` from its first byte, as a file: a path is opened, bytes wrapped, a file object
+    rewound (callers of `rebuild_zip` hand it nothing they still read from)."""
+    if isinstance(source, str | os.PathLike):
+        with open(source, "rb", buffering=0) as f:
+            yield f
+    elif isinstance(source, bytes | bytearray | memoryview):
+        yield io.BytesIO(source)
+    else:
+        source.seek(0)
+        yield source
 
 
 def _entry(reader: ZipReader, name: str, size: int) -> SizedChunks:

@@ -59,6 +59,7 @@ from arfsec.container.isobmff.boxes import (
     read_header,
     walk,
 )
+from arfsec.container.isobmff.magic import is_isobmff
 from arfsec.container.isobmff.track import TrackInfo, parse_moov
 from arfsec.container.reader import EntryInfo, read_exactly
 from arfsec.errors import (
@@ -81,11 +82,6 @@ _CHUNK = 1 << 20
 _TOP_SINGLETONS = frozenset({"ftyp", "meta", "moov"})
 _META_SINGLETONS = frozenset({"hdlr", "pitm", "iinf", "iloc", "idat", "dinf", "iref", "iprp"})
 _INFE_MIN = 12 + 2 + 2 + 4 + 1  # v2 header, id, protection index, type, empty name
-
-
-def is_isobmff(head: bytes) -> bool:
-    """Whether the first bytes of a file are an ISOBMFF `ftyp` box (8+ bytes needed)."""
-    return len(head) >= 8 and head[lay.MAGIC_OFFSET:lay.MAGIC_OFFSET + 4] == b"ftyp"
 
 
 @dataclass(frozen=True, slots=True)
