@@ -57,7 +57,8 @@ class _LazyConsole:
         if self.plain() and set(options) <= {"emoji", "markup", "highlight"} \
                 and all(type(o) is str for o in objects):
             text = " ".join(objects)
-            if not _RICH_SYNTAX.search(text):
+            if not (_CONTROL.search(text) or (options.get("markup", True) and "[" in text)
+                    or (options.get("emoji", True) and _EMOJI_CODE.search(text))):
                 stream = sys.stderr if self._options.get("stderr") else sys.stdout
                 stream.write(text + "\n")
                 return
@@ -66,8 +67,10 @@ class _LazyConsole:
 
 # Variables that make rich treat a stream as a terminal (or not) whatever isatty says.
 _RICH_TERMINAL_ENV = ("FORCE_COLOR", "FORCE_TERMINAL", "TTY_COMPATIBLE", "TTY_INTERACTIVE", "JUPYTER_COLUMNS")
-# What rich would change in a plain string: markup, :emoji: codes, tabs and control characters.
-_RICH_SYNTAX = re.compile(r"\[|:[a-z0-9_+-]+:|[\x00-\x09\x0b-\x1f\x7f]")
+# What rich would change in a plain string: markup (`[`, unless markup=False), :emoji: codes
+# (unless emoji=False: a time such as 14:17:05 looks like one), tabs and control characters.
+_EMOJI_CODE = re.compile(r":[a-z0-9_+-]+:")
+_CONTROL = re.compile(r"[\x00-\x09\x0b-\x1f\x7f]")
 
 
 # Piped output is for reading later: do not crop it to 80 columns.

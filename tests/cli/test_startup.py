@@ -133,3 +133,21 @@ def test_completion_install_show_and_complete(tmp_path: Path) -> None:
     bad = subprocess.run([arf, "--install-completion", "--json"], env={**env, "SHELL": "/bin/tcsh"},
                          capture_output=True, text=True, check=False)
     assert bad.returncode == 2 and json.loads(bad.stdout)["error"] == "usage"
+
+
+def test_listing_keys_prints_plain_lines_without_rich(tmp_path: Path) -> None:
+    """A key's line holds its creation time (14:17:05 looks like an :emoji: code to rich): with
+    emoji off, it is still plain text, written without importing rich."""
+    import datetime as dt
+
+    from arfsec.security import Keystore, TrustStore
+    from keys_test.generate import test_key
+
+    home = tmp_path / "home"
+    Keystore(home, scrypt_n=2**10).add("alice", test_key("alice-ed25519"), passphrase=b"correct horse battery",
+                                       now=dt.datetime(2026, 12, 17, 14, 17, 5, tzinfo=dt.UTC))
+    TrustStore(home / "trust").add(test_key("bob-p256").public_key, name="bob")
+    assert [k.name for k in Keystore(home).list()] == ["alice"] and len(TrustStore(home / "trust").entries()) == 1
+    for argv in (("keys", "list"), ("trust", "list")):
+        got = _run(argv, tmp_path)
+        assert "rich" not in got["heavy"], f"arf {' '.join(argv)} imports rich for plain lines"
