@@ -46,6 +46,10 @@ _EXPORTS: dict[str, str] = {
     "extract_partial": "arfsec.security.partial",
     "LibarfExport": "arfsec.exchange.libarf",
     "export_libarf": "arfsec.exchange.libarf",
+    "SceneAvatar": "arfsec.exchange.scene",
+    "SceneExport": "arfsec.exchange.scene",
+    "export_scene": "arfsec.exchange.scene",
+    "load_scene": "arfsec.exchange.scene",
     "open_frame_writer": "arfsec.framesink",
     "ConvertResult": "arfsec.container.isobmff.convert",
     "convert_package": "arfsec.container.isobmff.convert",
@@ -79,6 +83,8 @@ __all__ = [
     "PolicyCheck",
     "Problem",
     "SampleOptions",
+    "SceneAvatar",
+    "SceneExport",
     "UsageError",
     "ValidationReport",
     "VerifiedPackage",
@@ -88,8 +94,10 @@ __all__ = [
     "choose_skinning_backend",
     "convert_package",
     "export_libarf",
+    "export_scene",
     "extract_partial",
     "generate_sample",
+    "load_scene",
     "open_frame_writer",
     "open_verified",
     "pack_directory",
@@ -116,6 +124,7 @@ if TYPE_CHECKING:
     from arfsec.container.isobmff.writer import write_isobmff
     from arfsec.errors import ArfError, DocumentInvalid, LimitExceeded, MalformedError, Problem, UsageError
     from arfsec.exchange.libarf import LibarfExport, export_libarf
+    from arfsec.exchange.scene import SceneAvatar, SceneExport, export_scene, load_scene
     from arfsec.framesink import open_frame_writer
     from arfsec.limits import DEFAULT_LIMITS, Limits
     from arfsec.model import Document, DocumentIndex, parse_document, serialize_document

@@ -211,6 +211,7 @@ __all__ = [
     "RegistryError",
     "RepositoryRefused",
     "ResponseTooLarge",
+    "SceneError",
     "SignatureInvalid",
     "SizeMismatch",
     "StrayBytes",
@@ -497,6 +498,13 @@ class GltfError(MalformedError):
     """A glTF/GLB document or one of its accessors is malformed."""
 
     code = "gltf"
+
+
+class SceneError(MalformedError):
+    """A glTF scene's `MPEG_node_avatar` (the avatar node, its mappings or its reference to the
+    package) is missing, ambiguous or unsafe (`arfsec.exchange.scene`)."""
+
+    code = "scene"
 
 
 class StreamError(MalformedError):

@@ -44,7 +44,7 @@ _EPILOG = ("Exit codes: 0 ok; 1 invalid or malformed input; 2 usage (or a path t
 # client's `keys register`. tests/cli/test_startup.py checks this against what the modules register.
 COMMANDS: dict[str, tuple[str, ...]] = {
     **dict.fromkeys(("inspect", "validate", "pack", "unpack", "cat", "recover", "schema"), ("package_cmds",)),
-    **dict.fromkeys(("import", "export"), ("exchange_cmds",)),
+    **dict.fromkeys(("import", "export", "scene"), ("exchange_cmds",)),
     "sample": ("sample_cmd",),
     "animate": ("animate_cmds",),
     **dict.fromkeys(("stream", "tracks"), ("stream_cmds",)),

@@ -1,13 +1,19 @@
-"""Exchange commands: `arf import` (glTF/GLB/VRM -> ARF) and `arf export` (ARF -> GLB)."""
+"""Exchange commands: `arf import` (glTF/GLB/VRM -> ARF), `arf export` (ARF -> GLB) and
+`arf scene export|import` (an avatar placed in a glTF scene with `MPEG_node_avatar`)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from arfsec.cli import _typed as cli
 from arfsec.cli._output import emit_json, err, human_size, out, progress, size_of
 from arfsec.cli._paths import input_file, output_file
 from arfsec.errors import UsageError
+
+if TYPE_CHECKING:
+    from arfsec import Avatar
 
 JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
 
@@ -115,6 +121,77 @@ def _export_libarf(package: Path, output: Path, asset: str | int | None, lod: st
               + (f" of track {result.track!r}" if result.track else " (rest pose)"))
 
 
+scene_app = cli.App(name="scene", help="Place an avatar in a glTF scene (MPEG_node_avatar) and find it again.",
+                    no_args_is_help=True)
+
+
+@scene_app.command("export")
+def scene_export(
+    package: Path = cli.Argument(..., callback=input_file, help="ARF package to place."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Scene to write: .glb, or .gltf "
+                                "(its buffer goes to NAME.bin beside it). In the package's directory or above."),
+    asset: str | None = cli.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
+    lod: str | None = cli.Option(None, "--lod", help="LOD name or position (default: the first)."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Write a glTF scene whose avatar node carries MPEG_node_avatar: the LOD's meshes, skin and
+    tracks, the skeleton's avatar paths, and a reference (path, size, SHA-256) to the package."""
+    from arfsec import export_scene
+
+    with progress("exporting the scene", not as_json, total=size_of(package)):
+        result = export_scene(package, output, asset=_pick(asset), lod=_pick(lod))
+    if as_json:
+        emit_json({"ok": True, "input": str(package), **result.summary()})
+        return
+    for w in result.warnings:
+        err.print(f"[yellow]warning:[/] {w}")
+    out.print(f"wrote {output} ({human_size(result.size)}): avatar node {result.node}, {len(result.mappings)} "
+              f"avatar paths, {len(result.streams)} streams referenced")
+
+
+@scene_app.command("import")
+def scene_import(
+    scene: Path = cli.Argument(..., callback=input_file, help="glTF scene (.gltf or .glb)."),
+    node: int | None = cli.Option(None, "--node", min=0, help="The avatar node, when the scene places several."),
+    trust: list[str] = cli.Option([], "--trust", help="Load the package only after verifying it against this "
+                                   "key (a keystore name, a path holding a '/', or a URI). Repeatable."),
+    trust_files: list[Path] = cli.Option([], "--trust-file", help="Trusted public key file. Repeatable."),
+    as_json: bool = JSON_OPT,
+) -> None:
+    """Find the avatar a scene places (MPEG_node_avatar), check that the package it references
+    is the same file (size and SHA-256), and load it; with --trust, through verification."""
+    from arfsec import load_scene
+
+    loader: Callable[..., Avatar] | None = None
+    if trust or trust_files:
+        from arfsec import Avatar, open_verified
+        from arfsec.cli.security_cmds import _trust_policy
+
+        policy = _trust_policy(trust, None, 1, trust_files)
+
+        def verified_load(target: Path, **kw: Any) -> Avatar:
+            with open_verified(target, policy=policy) as pkg:
+                return Avatar.load(pkg, **kw)
+
+        loader = verified_load
+    with progress("loading the scene's avatar", not as_json):
+        found = load_scene(scene, node=node, load=loader)
+    if as_json:
+        emit_json({"ok": True, "scene": str(scene), "verified": found.avatar.verified, **found.summary()})
+        return
+    sel = found.avatar.selection
+    out.print(f"{scene}: avatar node {found.node} ({found.node_name or 'unnamed'}) places {found.package}")
+    streams = ", ".join(str(s.get("name", "?")) for s in found.streams) or "none"
+    verified = " (verified)" if found.avatar.verified else ""
+    out.print(f"  asset {sel.asset.name}, LOD {sel.lod.name}: {len(found.avatar.meshes)} meshes, "
+              f"{len(found.mappings)} avatar paths, streams: {streams}{verified}")
+
+
+def _pick(value: str | None) -> str | int | None:
+    return int(value) if value is not None and value.isdigit() else value
+
+
 def register(app: cli.App) -> None:
     app.command("import")(import_)
     app.command("export")(export)
+    app.add_typer(scene_app, name="scene")

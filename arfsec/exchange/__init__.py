@@ -11,7 +11,8 @@ export_file("avatar.arf", "model.glb")  # skin, morph targets, tracks as animati
 conversion decision; `arfsec.exchange.animation` converts glTF animations to AAU tracks and
 back, `arfsec.exchange.vrm` reads VRM meta, humanoid and expressions, `arfsec.exchange.vrm_keep`
 keeps the VRM extensions arfsec does not model and writes them back, `arfsec.exchange.vrma`
-retargets a VRM Animation (.vrma) onto an avatar as a track (`arf tracks import`).
+retargets a VRM Animation (.vrma) onto an avatar as a track (`arf tracks import`), and
+`arfsec.exchange.scene` places an avatar in a glTF scene (`MPEG_node_avatar`, `arf scene`).
 """
 
 from arfsec.exchange.animation import (
@@ -23,25 +24,31 @@ from arfsec.exchange.animation import (
 )
 from arfsec.exchange.gltf_export import ExportResult, export_file, export_gltf
 from arfsec.exchange.gltf_import import ImportOptions, ImportResult, import_file, import_gltf
+from arfsec.exchange.scene import ARF_AVATAR_TYPE, SceneAvatar, SceneExport, export_scene, load_scene
 from arfsec.exchange.vrm import VRM_EXPRESSIONS_URN, VrmInfo, read_vrm
 from arfsec.exchange.vrma import VrmaResult, import_vrma, vrma_stream
 
 __all__ = [
+    "ARF_AVATAR_TYPE",
     "BLENDSHAPE_URN",
     "BODY_URN",
     "VRM_EXPRESSIONS_URN",
     "ExportResult",
     "ImportOptions",
     "ImportResult",
+    "SceneAvatar",
+    "SceneExport",
     "Track",
     "VrmInfo",
     "VrmaResult",
     "export_file",
     "export_gltf",
+    "export_scene",
     "gltf_animations_to_tracks",
     "import_file",
     "import_gltf",
     "import_vrma",
+    "load_scene",
     "read_vrm",
     "track_to_animation",
     "vrma_stream",

@@ -42,7 +42,7 @@ from arfsec.exchange._materials import MaterialCopier
 from arfsec.exchange.animation import decompose, track_to_animation
 from arfsec.exchange.vrm_keep import MEMBER, WriteBack, write_back
 from arfsec.limits import DEFAULT_LIMITS, Limits
-from arfsec.model import Node
+from arfsec.model import LodSelection, Node
 from arfsec.package import Package, Source
 from arfsec.stream import decode_stream
 
@@ -57,6 +57,8 @@ class ExportResult:
     glb: bytes
     warnings: list[str]
     counts: dict[str, int] = field(default_factory=dict)
+    #: The asset and LOD exported (what `asset=` and `lod=` resolved to).
+    selection: LodSelection | None = None
 
     def summary(self) -> dict[str, Any]:
         return {"size": len(self.glb), "counts": dict(self.counts), "warnings": list(self.warnings)}
@@ -237,7 +239,7 @@ class _Exporter:
         summary = {"nodes": len(nodes), "meshes": len(meshes), "skins": len(skins), "animations": len(animations),
                   "morph_targets": sum(shape_counts.values()), "materials": len(copier.materials),
                   "images": len(copier.images)}
-        return ExportResult(glb, self.warnings, summary)
+        return ExportResult(glb, self.warnings, summary, self.avatar.selection)
 
     def vrm_write_back(self, index: dict[int, int], exported: dict[int, tuple[int, int]],
                        materials: list[dict[str, Any]]) -> WriteBack:
