@@ -58,6 +58,8 @@ INPUTS: dict[str, list[str]] = {
     "grant show": ["{in}"],
     "pack": ["{in}", "-o", "{out}"],  # its input is a directory
     "convert": ["{in}", "-o", "{out}"],
+    "scene export": ["{in}", "-o", "{out}"],
+    "scene import": ["{in}"],
     # the registry client: every path is checked before anything is sent (no server needed)
     "login": ["http://127.0.0.1:9", "--token-stdin", "--root", "{in}"],
     "whoami": ["--passphrase-file", "{in}"],
@@ -110,6 +112,7 @@ WRITERS: dict[str, list[str]] = {
     "tracks extract": ["{pkg}", "smile", "-o", "{out}"],
     "grant export": ["{pkg}", "--key", "bob", "-o", "{out}"],
     "convert": ["{pkg}", "-o", "{out}"],
+    "scene export": ["{pkg}", "-o", "{out}"],
     "pull": ["alice/avatar@1.0.0", "-o", "{out}"],  # refused before the registry is asked
 }
 

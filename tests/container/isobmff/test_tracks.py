@@ -1,14 +1,16 @@
 """Animation tracks of the ISOBMFF form: one timed-metadata track per stored AAU stream, one AAU
 per sample, CONFIG in the sample entry, sequences as sample groups; checked against the zip
-package's own streams and index.json, against ffprobe, and against hostile sample tables."""
+package's own streams and index.json, against ffprobe and pymp4, and against hostile sample tables."""
 
 from __future__ import annotations
 
+import io
 import json
 import shutil
 import struct
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -94,6 +96,33 @@ def test_ffprobe_lists_each_track_with_its_samples_and_times(pair: tuple[Path, P
             pts = [int(p["pts"]) for p in probe["packets"] if p["stream_index"] == stream["index"]]
             sizes = [int(p["size"]) for p in probe["packets"] if p["stream_index"] == stream["index"]]
             assert pts == t.times and sizes == t.sizes
+
+
+def test_pymp4_parses_every_box_and_agrees_on_the_sample_tables(pair: tuple[Path, Path]) -> None:
+    """pymp4 (an independent parser, PyPI) walks the file's boxes: back to back to the end, and
+    each track's timescale, sample count and sizes as our reader reads them."""
+    pymp4 = pytest.importorskip("pymp4.parser", reason="pymp4 is a dev dependency (pip install -e '.[dev]')")
+    _, mp4 = pair
+    data = mp4.read_bytes()
+    stream, boxes = io.BytesIO(data), []
+    while stream.tell() < len(data):
+        boxes.append(pymp4.Box.parse_stream(stream))
+    assert [b.type for b in boxes] == [b"ftyp", b"meta", b"mdat", b"moov"]
+    assert [b.offset for b in boxes[1:]] == [b.end for b in boxes[:-1]] and boxes[-1].end == len(data)
+    assert boxes[0].major_brand == b"arf1"
+    traks = [c for c in boxes[-1].children if c.type == b"trak"]
+
+    def child(box: Any, *path: bytes) -> Any:
+        for kind in path:
+            box = next(c for c in box.children if c.type == kind)
+        return box
+
+    with IsobmffReader(mp4) as r:
+        assert len(traks) == len(r.tracks)
+        for trak, t in zip(traks, r.tracks, strict=True):
+            assert child(trak, b"mdia", b"mdhd").timescale == t.timescale
+            stsz = child(trak, b"mdia", b"minf", b"stbl", b"stsz")
+            assert stsz.sample_count == t.sample_count and list(stsz.entry_sizes) == t.sizes
 
 
 def test_mp4box_lists_items_and_tracks(pair: tuple[Path, Path]) -> None:
