@@ -16,7 +16,7 @@ THREE ?= three@0.187.0
 # and timings.json, written to $(SHOTS)
 SHOTS  ?= screenshots
 
-.PHONY: demo test test-fast lint bench clean tools bytecode screenshots
+.PHONY: demo test test-fast lint bench bench-all clean tools bytecode screenshots
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "arfsec needs Python >= 3.11")'
@@ -69,7 +69,12 @@ screenshots: $(STAMP) tools
 	ARFSEC_SCREENSHOTS="$(abspath $(SHOTS))" $(BIN)/python -m pytest -q tests/registry/web/test_browser.py
 	@echo "screenshots and timings in $(SHOTS)/"
 
+# `make bench`: every speed claim of the docs against this run (benchmarks/claims.py: one table,
+# claim, measured, the baseline of the same run, verdict); `make bench-all`: the other benchmarks
 bench: $(STAMP) bytecode
+	$(BIN)/python benchmarks/claims.py
+
+bench-all: $(STAMP) bytecode
 	$(BIN)/python benchmarks/bench_startup.py
 	$(BIN)/python benchmarks/bench_partial_read.py --size-mib 256
 	$(BIN)/python benchmarks/bench_stream_decode.py

@@ -6,7 +6,8 @@
 2. a named sequence of a `--minutes`-long 60 Hz track (the sample's face units repeated, one
    AAU per sample, a 10 s sequence in the middle): open + sample tables + that sequence's
    samples, bytes read against (the `meta` and `moov` boxes + the sequence's samples), and the time against
-   the baseline of the zip form (read the whole stream, decode it, keep the sequence's units).
+   the baseline of the zip form (read the whole stream, decode it, keep the sequence's units);
+3. verifying a signed `--verify-mib` package in the ISOBMFF form against the zip form.
 
     .venv/bin/python benchmarks/bench_isobmff.py [--size-mib 1024] [--minutes 60] [--runs 5]
 """
@@ -29,6 +30,7 @@ from arfsec import IsobmffReader, Package, convert_package
 from arfsec.container import ZipReader, ZipWriter, canonical_order
 from arfsec.limits import MiB
 from arfsec.sample.build import SampleOptions, generate_sample
+from arfsec.security import PrivateKey, TrustPolicy, sign_package, verify_package
 from arfsec.stream import decode_stream
 from arfsec.stream.codec import encode_unit
 from arfsec.stream.units import ConfigUnit
@@ -103,6 +105,7 @@ def main() -> None:
     ap.add_argument("--size-mib", type=int, default=1024)
     ap.add_argument("--minutes", type=int, default=60)
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--verify-mib", type=int, default=256, help="size of the signed package of case 3")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="arfsec-bench-") as d:
         tmp = Path(d)
@@ -172,6 +175,18 @@ def main() -> None:
               f"= {read / (meta + moov + seq_bytes):.3f}x meta + moov + sequence; {seek_ms:.1f} ms against "
               f"{zip_ms:.1f} ms to "
               f"decode the whole stream from the zip form ({zip_ms / seek_ms:.1f}x faster; medians)")
+        # 3. verifying the ISOBMFF form (format decision I14) against the zip form
+        signed_zip, signed_mp4 = tmp / "signed.arf", tmp / "signed.mp4"
+        key = PrivateKey.generate("ed25519")
+        _big_package(sample, signed_zip, args.verify_mib)
+        sign_package(signed_zip, key, name="bench/avatar", version="1.0.0")
+        convert_package(signed_zip, signed_mp4)
+        policy = TrustPolicy([key.public_key])
+        t_zip = _median(lambda: verify_package(signed_zip, policy=policy), args.runs)
+        t_mp4 = _median(lambda: verify_package(signed_mp4, policy=policy), args.runs)
+        print(f"3. verify a signed {signed_zip.stat().st_size / MiB:,.0f} MiB package: zip form {t_zip:.2f} s, "
+              f"ISOBMFF form {t_mp4:.2f} s ({t_mp4 / t_zip:.1f}x the zip form: its zip form rebuilt, its ISOBMFF form "
+              "written again and compared, then the zip steps)")
     print("(machine shared with other jobs: compare ratios, not absolute times)")
 
 

@@ -1,10 +1,9 @@
 """CRC-32 with zip's polynomial, at the speed of the hardware where it can be.
 
 Every entry read is CRC-checked, so the CRC runs over every byte that signing and verification
-hash: with zlib 1.2's table CRC (about 2 GB/s here, half the speed of SHA-256 with SHA-NI) it
-would cost a third of a verification. ISA-L's folding CRC (python-isal, a dependency) runs at
-about 18 GB/s and releases the GIL as zlib does. Where no isal wheel exists the zlib one is used:
-same values, slower.
+hash. ISA-L's folding CRC (python-isal, a dependency) runs at 3.3x zlib's `crc32` here
+(`benchmarks/bench_crc.py`) and releases the GIL as zlib does. Where no isal wheel exists the
+zlib one is used: same values, slower.
 """
 
 from __future__ import annotations
