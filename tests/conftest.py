@@ -39,6 +39,16 @@ def vrm_dir() -> Path:
 
 
 @pytest.fixture(scope="session")
+def animated_sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small sample avatar with its stored tracks (face "smile", body "wave" and "dance")."""
+    from arfsec.sample.build import SampleOptions, generate_sample
+
+    path = tmp_path_factory.mktemp("animated-sample") / "avatar.arf"
+    generate_sample(path, SampleOptions(vertices=600, seed=4, animation=True))
+    return path
+
+
+@pytest.fixture(scope="session")
 def small_sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A complete sample avatar, small enough to build once per test session (~0.1 s)."""
     from arfsec.sample.build import SampleOptions, generate_sample

@@ -16,6 +16,8 @@ if TYPE_CHECKING:
     from arfsec import Avatar
 
 JSON_OPT = cli.Option(False, "--json", help="Machine-readable output on stdout.")
+ASSET_OPT = cli.Option(None, "--asset", help="Asset id or name (default: the main asset).")
+LOD_OPT = cli.Option(None, "--lod", help="LOD name or position (default: the first).")
 
 
 def import_(
@@ -63,8 +65,8 @@ def export(
     package: Path = cli.Argument(..., callback=input_file, help="ARF package to export."),
     output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="glTF binary to write (.glb), or "
                                 "with --profile libarf a package (.arfz)."),
-    asset: str | None = cli.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
-    lod: str | None = cli.Option(None, "--lod", help="LOD name or position (default: the first)."),
+    asset: str | None = ASSET_OPT,
+    lod: str | None = LOD_OPT,
     profile: str = cli.Option("gltf", "--profile", help="gltf (a .glb), or libarf: a package libarf reads "
                                 "(ARF.md section 9): one asset, one LOD, lengths in centimetres, mesh and "
                                 "weight tensors, every joint in every frame. It DROPS protection (the output "
@@ -79,19 +81,16 @@ def export(
     tracks as animations, or (--profile libarf) as a package libarf reads."""
     from arfsec.exchange import export_file
 
-    def pick(value: str | None) -> str | int | None:
-        return int(value) if value is not None and value.isdigit() else value
-
     if profile not in ("gltf", "libarf"):
         raise UsageError(f"--profile must be gltf or libarf, not {profile!r}")
     if profile == "libarf":
-        _export_libarf(package, output, pick(asset), pick(lod), track, as_json)
+        _export_libarf(package, output, _pick(asset), _pick(lod), track, as_json)
         return
     if track is not None:
         raise UsageError("--track goes with --profile libarf")
 
     with progress("exporting", not as_json):
-        result = export_file(package, output, asset=pick(asset), lod=pick(lod))
+        result = export_file(package, output, asset=_pick(asset), lod=_pick(lod))
     if as_json:
         emit_json({"ok": True, "input": str(package), "output": str(output), **result.summary()})
         return
@@ -130,8 +129,8 @@ def scene_export(
     package: Path = cli.Argument(..., callback=input_file, help="ARF package to place."),
     output: Path = cli.Option(..., "-o", "--output", callback=output_file, help="Scene to write: .glb, or .gltf "
                                 "(its buffer goes to NAME.bin beside it). In the package's directory or above."),
-    asset: str | None = cli.Option(None, "--asset", help="Asset id or name (default: the main asset)."),
-    lod: str | None = cli.Option(None, "--lod", help="LOD name or position (default: the first)."),
+    asset: str | None = ASSET_OPT,
+    lod: str | None = LOD_OPT,
     as_json: bool = JSON_OPT,
 ) -> None:
     """Write a glTF scene whose avatar node carries MPEG_node_avatar: the LOD's meshes, skin and

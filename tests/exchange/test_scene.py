@@ -19,23 +19,15 @@ from arfsec import Avatar, UsageError, export_scene, load_scene
 from arfsec.cli import app
 from arfsec.errors import HashMismatch, SceneError, SizeMismatch
 from arfsec.exchange.scene import ARF_AVATAR_TYPE, EXTENSION, consistent_mappings
-from arfsec.sample.build import SampleOptions, generate_sample
 from arfsec.security.sign import sign_package
 from tests.exchange.conftest import errors_of, khronos_validate
 from tests.security.helpers import ALICE
 
 
-@pytest.fixture(scope="module")
-def sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("scene-sample") / "avatar.arf"
-    generate_sample(path, SampleOptions(vertices=600, seed=4, animation=True))
-    return path
-
-
 @pytest.fixture
-def here(sample: Path, tmp_path: Path) -> Path:
+def here(animated_sample: Path, tmp_path: Path) -> Path:
     """A directory holding a copy of the sample: scenes are written beside it."""
-    shutil.copyfile(sample, tmp_path / "avatar.arf")
+    shutil.copyfile(animated_sample, tmp_path / "avatar.arf")
     return tmp_path
 
 

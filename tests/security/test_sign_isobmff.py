@@ -18,7 +18,6 @@ from arfsec.cli import app
 from arfsec.container import ZipReader
 from arfsec.container.isobmff.detect import open_container
 from arfsec.errors import ContainerError, ContainerNotCanonical, HashMismatch, MalformedError, VerificationError
-from arfsec.sample.build import SampleOptions, generate_sample
 from arfsec.security import TrustPolicy, check_package, open_verified, sign_package, verify_package
 from tests.security.helpers import ALICE, BOB
 
@@ -26,25 +25,18 @@ NOW = dt.datetime(2026, 12, 1, tzinfo=dt.UTC)
 POLICY = TrustPolicy([ALICE.public_key])
 
 
-@pytest.fixture(scope="module")
-def animated(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("isobmff-signed") / "avatar.arf"
-    generate_sample(path, SampleOptions(vertices=600, seed=9, animation=True))
-    return path
-
-
 @pytest.fixture
-def signed_mp4(animated: Path, tmp_path: Path) -> Path:
+def signed_mp4(animated_sample: Path, tmp_path: Path) -> Path:
     mp4 = tmp_path / "avatar.mp4"
-    convert_package(animated, mp4)
+    convert_package(animated_sample, mp4)
     sign_package(mp4, ALICE, name="alice/robot", version="1.0.0", now=NOW)
     return mp4
 
 
-def test_signing_the_isobmff_form_equals_converting_the_signed_zip(animated: Path, signed_mp4: Path,
+def test_signing_the_isobmff_form_equals_converting_the_signed_zip(animated_sample: Path, signed_mp4: Path,
                                                                    tmp_path: Path) -> None:
     zipped = tmp_path / "signed.arf"
-    shutil.copyfile(animated, zipped)
+    shutil.copyfile(animated_sample, zipped)
     sign_package(zipped, ALICE, name="alice/robot", version="1.0.0", now=NOW)
     converted = tmp_path / "converted.mp4"
     convert_package(zipped, converted)
@@ -136,10 +128,10 @@ def test_the_cli_signs_verifies_and_animates_the_isobmff_form(signed_mp4: Path, 
     assert '"container_not_canonical"' in r.output
 
 
-def test_an_unsigned_isobmff_package_is_reported_unsigned(animated: Path, tmp_path: Path) -> None:
+def test_an_unsigned_isobmff_package_is_reported_unsigned(animated_sample: Path, tmp_path: Path) -> None:
     mp4 = tmp_path / "plain.mp4"
-    convert_package(animated, mp4)
+    convert_package(animated_sample, mp4)
     report = check_package(mp4, policy=POLICY)
     assert not report.valid and report.error is not None and report.error.code == "not_signed"
-    with ZipReader(animated) as r:
+    with ZipReader(animated_sample) as r:
         assert "META-INF/arfsec/signature.dsse.json" not in r
