@@ -62,6 +62,7 @@ _EXPORTS: dict[str, str] = {
     "atomic_write": "arfsec._internal.atomic",
     "parse_strict_json": "arfsec._internal.strictjson:loads",
     "render_png": "arfsec.preview",
+    "document_schema": "arfsec.docschema",
 }
 
 __all__ = [
@@ -93,6 +94,7 @@ __all__ = [
     "build_package",
     "choose_skinning_backend",
     "convert_package",
+    "document_schema",
     "export_libarf",
     "export_scene",
     "extract_partial",
@@ -122,6 +124,7 @@ if TYPE_CHECKING:
     from arfsec.container.isobmff.convert import ConvertResult, convert_package
     from arfsec.container.isobmff.reader import IsobmffReader
     from arfsec.container.isobmff.writer import write_isobmff
+    from arfsec.docschema import document_schema
     from arfsec.errors import ArfError, DocumentInvalid, LimitExceeded, MalformedError, Problem, UsageError
     from arfsec.exchange.libarf import LibarfExport, export_libarf
     from arfsec.exchange.scene import SceneAvatar, SceneExport, export_scene, load_scene

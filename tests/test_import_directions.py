@@ -14,7 +14,7 @@ PACKAGE = ROOT / "arfsec"
 LEVELS: dict[str, int] = {
     "errors": 1, "limits": 1, "_internal": 1,
     "model": 2, "container": 2, "codec": 2, "stream": 2,
-    "animate": 3, "framesink": 3,
+    "animate": 3, "framesink": 3, "docschema": 3,
     "package": 4,
     "security": 5, "policy": 5,
     "avatar": 6, "preview": 6,

@@ -347,9 +347,10 @@ def recover(
 def schema(as_json: bool = cli.Option(False, "--json", help="Wrap the schema: {\"ok\": true, \"schema\": ...}.")
            ) -> None:
     """Print the JSON Schema of the canonical ARF document (it is JSON already; --json wraps it)."""
-    from arfsec.model import document_json_schema
+    from arfsec import document_schema
 
-    emit_json({"ok": True, "schema": document_json_schema()} if as_json else document_json_schema(), camel=as_json)
+    schema = document_schema()
+    emit_json({"ok": True, "schema": schema} if as_json else schema, camel=as_json)
 
 
 def register(app: cli.App) -> None:
