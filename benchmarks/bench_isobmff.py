@@ -186,7 +186,7 @@ def main() -> None:
         t_mp4 = _median(lambda: verify_package(signed_mp4, policy=policy), args.runs)
         print(f"3. verify a signed {signed_zip.stat().st_size / MiB:,.0f} MiB package: zip form {t_zip:.2f} s, "
               f"ISOBMFF form {t_mp4:.2f} s ({t_mp4 / t_zip:.1f}x the zip form: its zip form rebuilt, its ISOBMFF form "
-              "written again and compared, then the zip steps)")
+              "generated again and compared, then the zip steps)")
     print("(machine shared with other jobs: compare ratios, not absolute times)")
 
 

@@ -16,14 +16,14 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Literal
+from typing import BinaryIO, Literal, cast
 
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
 from arfsec.container.isobmff.detect import Source, open_container
 from arfsec.container.isobmff.reader import IsobmffReader
 from arfsec.container.isobmff.track import TrackPlan, plan_track
-from arfsec.container.isobmff.writer import ItemSource, SizedChunks, write_isobmff
+from arfsec.container.isobmff.writer import ItemSource, SizedChunks, build_isobmff, write_isobmff
 from arfsec.container.reader import ZipReader
 from arfsec.container.writer import SIGNATURE_ENTRY, ZipWriter, canonical_order
 from arfsec.errors import ContainerNotCanonical, MalformedError, UsageError
@@ -112,29 +112,44 @@ def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> BinaryIO:
 
 
 def _check_canonical(source: Source, zip_file: BinaryIO, limits: Limits) -> None:
-    fd, name = tempfile.mkstemp(prefix="arfsec-canonical-", suffix=".mp4")
-    os.close(fd)
-    again = Path(name)
-    try:
-        convert_package(zip_file, again, to="isobmff", limits=limits)
-        with again.open("rb", buffering=0) as b, _reopen(source) as a:
-            offset = 0
-            while True:
-                x, y = a.read(_COMPARE_CHUNK), b.read(_COMPARE_CHUNK)
-                if x != y:
-                    first = next((i for i, (p, q) in enumerate(zip(x, y, strict=False)) if p != q), None)
-                    at = offset + (min(len(x), len(y)) if first is None else first)
-                    raise ContainerNotCanonical("the ISOBMFF file is not the form arfsec writes from its items (a "
-                                                "box, sample table or padding differs, or bytes were appended)",
-                                                offset=at)
-                if not x:
-                    return
-                offset += len(x)
-    finally:
-        again.unlink(missing_ok=True)
+    """Write the ISOBMFF form of `zip_file` into a sink that compares each byte with `source`."""
+    with _reopen(source) as original, ZipReader(zip_file, limits=limits) as reader:
+        sink = _Comparing(original)
+        items: dict[str, ItemSource] = {e.name: _entry(reader, e.name, e.size) for e in reader.entries
+                                        if not e.is_dir}
+        build_isobmff(cast(BinaryIO, sink), items, limits=limits, tracks=_plans(reader, limits))
+        sink.finish()
+    zip_file.seek(0)
 
 
-_COMPARE_CHUNK = 1 << 20
+class _Comparing(io.RawIOBase):
+    """A write-only file whose bytes must be `original`'s, in order, and all of them."""
+
+    def __init__(self, original: BinaryIO) -> None:
+        self._original = original
+        self._at = 0
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:  # type: ignore[override]
+        want = data if isinstance(data, bytes) else bytes(data)  # bytes == bytes is one memcmp
+        have = self._original.read(len(want)) or b""
+        if have != want:
+            first = next((i for i, (p, q) in enumerate(zip(have, want, strict=False)) if p != q),
+                         min(len(have), len(want)))
+            self._fail(self._at + first)
+        self._at += len(want)
+        return len(want)
+
+    def finish(self) -> None:
+        if self._original.read(1):
+            self._fail(self._at)
+
+    @staticmethod
+    def _fail(offset: int) -> None:
+        raise ContainerNotCanonical("the ISOBMFF file is not the form arfsec writes from its items (a box, sample "
+                                    "table or padding differs, or bytes were appended)", offset=offset)
 
 
 @contextmanager
@@ -142,7 +157,7 @@ def _reopen(source: Source) -> Iterator[BinaryIO]:
     """`source` from its first byte, as a file: a path is opened, bytes wrapped, a file object
     rewound (callers of `rebuild_zip` hand it nothing they still read from)."""
     if isinstance(source, str | os.PathLike):
-        with open(source, "rb", buffering=0) as f:
+        with open(source, "rb") as f:
             yield f
     elif isinstance(source, bytes | bytearray | memoryview):
         yield io.BytesIO(source)
