@@ -147,8 +147,11 @@ def _sign_isobmff(f: BinaryIO, dst: Path, key: PrivateKey, name: str | None, ver
     signature covers the zip form a verifier rebuilds. The source must be the same file when
     the result is written, or nothing is."""
     from arfsec.container.isobmff.convert import convert_package
+    from arfsec.container.isobmff.reader import IsobmffReader
 
     before = FileIdentity.of(f)
+    with IsobmffReader(f, limits=limits) as r:  # the signed file keeps the layout it had (I15)
+        fragmented = r.fragmented
     fd, tmp_name = tempfile.mkstemp(prefix=".arfsec-sign-", suffix=".arf", dir=dst.parent)
     os.close(fd)
     tmp = Path(tmp_name)
@@ -158,7 +161,7 @@ def _sign_isobmff(f: BinaryIO, dst: Path, key: PrivateKey, name: str | None, ver
                               workers=workers)
         if FileIdentity.of(f) != before:
             raise UsageError("the package changed while it was being signed; nothing was written")
-        convert_package(tmp, dst, to="isobmff", limits=limits)
+        convert_package(tmp, dst, to="isobmff", fragmented=fragmented, limits=limits)
     finally:
         tmp.unlink(missing_ok=True)
     logger.info("signed %s (ISOBMFF, through its zip form)", dst)

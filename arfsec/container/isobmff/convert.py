@@ -53,8 +53,9 @@ def container_kind(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> Contai
 
 
 def convert_package(source: Source, output: str | os.PathLike[str], *, to: ContainerKind | None = None,
-                    limits: Limits = DEFAULT_LIMITS) -> ConvertResult:
-    """Write `source`'s entries into `output` in the other container (or `to`).
+                    fragmented: bool = False, limits: Limits = DEFAULT_LIMITS) -> ConvertResult:
+    """Write `source`'s entries into `output` in the other container (or `to`); `fragmented`:
+    the ISOBMFF form with its tracks in movie fragments (decision I15).
 
     Raises:
         ContainerError: the source container is malformed or hostile.
@@ -69,7 +70,7 @@ def convert_package(source: Source, output: str | os.PathLike[str], *, to: Conta
         if target == "isobmff":
             assert isinstance(reader, ZipReader)
             items: dict[str, ItemSource] = {e.name: _entry(reader, e.name, e.size) for e in infos}
-            write_isobmff(output, items, limits=limits, tracks=_plans(reader, limits))
+            write_isobmff(output, items, limits=limits, tracks=_plans(reader, limits), fragmented=fragmented)
         else:
             assert isinstance(reader, IsobmffReader)
             with atomic_write(output, mode=0o644) as out:
@@ -102,8 +103,9 @@ def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> BinaryIO:
         # the reader bounds the items' total by `max_total_size` at open, before a byte is copied
         with IsobmffReader(source, limits=limits) as reader:
             _write_zip(reader, out, limits)
+            fragmented = reader.fragmented
         out.seek(0)
-        _check_canonical(source, out, limits)
+        _check_canonical(source, out, fragmented, limits)
         out.seek(0)
         return out
     except BaseException:
@@ -111,13 +113,15 @@ def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> BinaryIO:
         raise
 
 
-def _check_canonical(source: Source, zip_file: BinaryIO, limits: Limits) -> None:
-    """Write the ISOBMFF form of `zip_file` into a sink that compares each byte with `source`."""
+def _check_canonical(source: Source, zip_file: BinaryIO, fragmented: bool, limits: Limits) -> None:
+    """Write the ISOBMFF form of `zip_file` (the layout `source` has) into a sink that compares
+    each byte with `source`."""
     with _reopen(source) as original, ZipReader(zip_file, limits=limits) as reader:
         sink = _Comparing(original)
         items: dict[str, ItemSource] = {e.name: _entry(reader, e.name, e.size) for e in reader.entries
                                         if not e.is_dir}
-        build_isobmff(cast(BinaryIO, sink), items, limits=limits, tracks=_plans(reader, limits))
+        build_isobmff(cast(BinaryIO, sink), items, limits=limits, tracks=_plans(reader, limits),
+                      fragmented=fragmented)
         sink.finish()
     zip_file.seek(0)
 

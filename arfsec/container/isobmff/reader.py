@@ -33,7 +33,9 @@ At open, in order (every error names the box path and a byte offset):
   (`OverlappingExtents`: one byte read as two items is the zip overlap bomb's twin);
 - `pitm` names an item, and that item is `arf.json` (`IsobmffError`).
 
-On first use of `tracks`: the sample tables of `moov` (`track.parse_moov`'s checks).
+On first use of `tracks`: the sample tables of `moov`, then the movie fragments after it
+(`moof`, the fragmented layout: `track.parse_moov`'s checks; a `moof` before `moov` is refused
+at open).
 
 At read: each extent is read with exact-length reads; a file that shrank since open is a
 `ContainerError`.
@@ -121,6 +123,7 @@ class IsobmffReader:
         self._keep: frozenset[str] = frozenset()
         self._kept: dict[str, bytes] = {}
         self._moov: Box | None = None
+        self._moofs: list[Box] = []
         try:
             self._fp.seek(0, os.SEEK_END)
             self._size = self._fp.tell()
@@ -143,6 +146,11 @@ class IsobmffReader:
     def brands(self) -> tuple[str, ...]:
         """Major brand first, then the compatible brands, as in `ftyp`."""
         return self._brands
+
+    @property
+    def fragmented(self) -> bool:
+        """Whether the tracks' samples are in movie fragments (`moof`, decision I15)."""
+        return bool(self._moofs)
 
     @property
     def meta_range(self) -> tuple[int, int]:
@@ -230,7 +238,7 @@ class IsobmffReader:
         first use (`track.parse_moov`), raising as the open-time checks do."""
         if self._tracks is None:
             self._tracks = [] if self._moov is None else parse_moov(
-                self._read_at, self._moov, self._mdats, BoxCounter(self._limits), self._limits)
+                self._read_at, self._moov, self._mdats, BoxCounter(self._limits), self._limits, self._moofs)
         return list(self._tracks)
 
     def track(self, item: str) -> TrackInfo:
@@ -262,10 +270,10 @@ class IsobmffReader:
 
     def verify_layout(self) -> None:
         """Every byte of the file is explained: top-level boxes are only `ftyp`, `meta`, `mdat`,
-        `moov` (its samples are views into items), `free` and `skip`, and every `mdat` byte
-        belongs to exactly one item extent (`StrayBytes` names the first unexplained byte)."""
+        `moov` and `moof` (their samples are views into items), `free` and `skip`, and every
+        `mdat` byte belongs to exactly one item extent (`StrayBytes` names the first unexplained byte)."""
         for kind, offset in self._top:
-            if kind not in ("ftyp", "meta", "mdat", "moov", "free", "skip"):
+            if kind not in ("ftyp", "meta", "mdat", "moov", "moof", "free", "skip"):
                 raise StrayBytes(f"top-level box {kind!r} is not part of an ARF package", entry=kind, offset=offset)
         covered = sorted((start, start + length) for it in self._items.values() if it.construction_method == 0
                          for start, length in it.extents)
@@ -334,6 +342,10 @@ class IsobmffReader:
                 meta = b
             elif b.type == "moov":
                 moov = b
+            elif b.type == "moof":
+                if moov is None:
+                    raise IsobmffError("a movie fragment before moov", box=b.path, offset=b.offset)
+                self._moofs.append(b)
             walk(read, b, 0, counter)
             self._top.append((b.type, b.offset))
         self._mdats = mdats

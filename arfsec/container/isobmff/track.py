@@ -26,7 +26,8 @@ from arfsec.container.isobmff.boxes import Box, BoxCounter, ReadAt, box, full_bo
 from arfsec.errors import DuplicateBox, ExtentOutOfBounds, IsobmffError, LimitExceeded, UnsupportedBox
 from arfsec.limits import Limits
 
-__all__ = ["SAMPLE_ENTRY", "SEQUENCE_GROUPING", "TrackInfo", "TrackPlan", "build_moov", "parse_moov", "plan_track"]
+__all__ = ["FRAGMENT_SAMPLES", "SAMPLE_ENTRY", "SEQUENCE_GROUPING", "TrackInfo", "TrackPlan", "build_fragments",
+           "build_moov", "parse_moov", "plan_track"]
 
 #: Sample entry 4CC (a MetaDataSampleEntry) and its configuration box holding the CONFIG unit.
 SAMPLE_ENTRY = "arfa"
@@ -35,6 +36,9 @@ CONFIG_BOX = "arfC"
 SEQUENCE_GROUPING = "arfs"
 HANDLER = "meta"
 MOVIE_TIMESCALE = 1000
+#: Samples per movie fragment in the fragmented layout (decision I15): fixed, so the layout is a
+#: function of the package alone and a verifier can write it again byte for byte.
+FRAGMENT_SAMPLES = 256
 _CONFIG_TYPE = 0
 
 
@@ -108,7 +112,21 @@ def _durations(times: list[int]) -> list[tuple[int, int]]:
     return runs
 
 
-def _trak(track_id: int, plan: TrackPlan, base: int) -> tuple[bytes, int]:
+def _sample_groups(plan: TrackPlan, first: int, n: int) -> bytes:
+    """`sbgp` boxes (one per sequence, decision I11) mapping samples first..first+n-1."""
+    out = b""
+    for k, (_, start, count) in enumerate(plan.sequences, 1):
+        lo, hi = max(start, first), min(start + count, first + n)
+        if lo >= hi:
+            continue
+        runs = [(lo - first, 0), (hi - lo, k), (first + n - hi, 0)]
+        runs = [r for r in runs if r[0]]
+        out += full_box("sbgp", 1, 0, SEQUENCE_GROUPING.encode(), struct.pack(">II", k, len(runs)),
+                        b"".join(struct.pack(">II", c, i) for c, i in runs))
+    return out
+
+
+def _trak(track_id: int, plan: TrackPlan, base: int, fragmented: bool = False) -> tuple[bytes, int]:
     times = [t for _, _, t in plan.samples]
     stts_runs = _durations(times) if times else []
     duration = sum(n * d for n, d in stts_runs) + (times[0] if times else 0)
@@ -122,41 +140,65 @@ def _trak(track_id: int, plan: TrackPlan, base: int) -> tuple[bytes, int]:
     hdlr = full_box("hdlr", 0, 0, struct.pack(">I", 0), HANDLER.encode(), bytes(12), name)
     entry = box(SAMPLE_ENTRY, bytes(6), struct.pack(">H", 1), box(CONFIG_BOX, plan.config))
     stsd = full_box("stsd", 0, 0, struct.pack(">I", 1), entry)
-    n = len(plan.samples)
-    stts = full_box("stts", 0, 0, struct.pack(">I", len(stts_runs)),
-                    b"".join(struct.pack(">II", c, d) for c, d in stts_runs))
-    stsc = full_box("stsc", 0, 0, struct.pack(">IIII", 1, 1, 1, 1))
+    n = 0 if fragmented else len(plan.samples)  # fragmented: the samples are in the fragments (I15)
+    runs_here = [] if fragmented else stts_runs
+    stts = full_box("stts", 0, 0, struct.pack(">I", len(runs_here)),
+                    b"".join(struct.pack(">II", c, d) for c, d in runs_here))
+    stsc = full_box("stsc", 0, 0, struct.pack(">I", 0) if fragmented else struct.pack(">IIII", 1, 1, 1, 1))
     stsz = full_box("stsz", 0, 0, struct.pack(">II", 0, n),
-                    b"".join(struct.pack(">I", s) for _, s, _ in plan.samples))
+                    b"".join(struct.pack(">I", s) for _, s, _ in plan.samples[:n]))
     co64 = full_box("co64", 0, 0, struct.pack(">I", n),
-                    b"".join(struct.pack(">Q", base + o) for o, _, _ in plan.samples))
+                    b"".join(struct.pack(">Q", base + o) for o, _, _ in plan.samples[:n]))
     groups = b""
     if plan.sequences:
         descs = b"".join(struct.pack(">I", len(s[0].encode()) + 1) + s[0].encode() + b"\0" for s in plan.sequences)
         groups += full_box("sgpd", 1, 0, SEQUENCE_GROUPING.encode(), struct.pack(">II", 0, len(plan.sequences)), descs)
-        for k, (_, first, count) in enumerate(plan.sequences, 1):
-            runs = [(first, 0), (count, k), (n - first - count, 0)]
-            runs = [r for r in runs if r[0]]
-            groups += full_box("sbgp", 1, 0, SEQUENCE_GROUPING.encode(), struct.pack(">II", k, len(runs)),
-                               b"".join(struct.pack(">II", c, i) for c, i in runs))
+        if not fragmented:
+            groups += _sample_groups(plan, 0, n)
     stbl = box("stbl", stsd, stts, stsc, stsz, co64, groups)
     dinf = box("dinf", full_box("dref", 0, 0, struct.pack(">I", 1), full_box("url ", 0, 1)))
     minf = box("minf", full_box("nmhd", 0, 0), dinf, stbl)
     return box("trak", tkhd, box("mdia", mdhd, hdlr, minf)), movie_duration
 
 
-def build_moov(plans: Sequence[tuple[TrackPlan, int]]) -> bytes:
-    """`moov` for (plan, absolute offset of the stream item's bytes) pairs."""
+def build_moov(plans: Sequence[tuple[TrackPlan, int]], *, fragmented: bool = False) -> bytes:
+    """`moov` for (plan, absolute offset of the stream item's bytes) pairs; `fragmented` leaves
+    the sample tables empty and adds `mvex` (the samples are in `build_fragments`'s boxes)."""
     traks, longest = [], 0
     for track_id, (plan, base) in enumerate(plans, 1):
-        trak, dur = _trak(track_id, plan, base)
+        trak, dur = _trak(track_id, plan, base, fragmented)
         traks.append(trak)
         longest = max(longest, dur)
     mvhd = full_box("mvhd", 0, 0, struct.pack(">IIII", 0, 0, MOVIE_TIMESCALE, longest),
                     struct.pack(">IH", 0x10000, 0x100), bytes(10),
                     struct.pack(">9I", 0x10000, 0, 0, 0, 0x10000, 0, 0, 0, 0x40000000), bytes(24),
                     struct.pack(">I", len(plans) + 1))
-    return box("moov", mvhd, *traks)
+    if not fragmented:
+        return box("moov", mvhd, *traks)
+    mvex = box("mvex", *(full_box("trex", 0, 0, struct.pack(">IIIII", track_id, 1, 0, 0, 0))
+                         for track_id in range(1, len(plans) + 1)))
+    return box("moov", mvhd, *traks, mvex)
+
+
+def build_fragments(plans: Sequence[tuple[TrackPlan, int]]) -> bytes:
+    """The movie fragments of a fragmented layout (decision I15): per track, in order, one
+    `moof` per `FRAGMENT_SAMPLES` samples, whose `trun` points (by `tfhd`'s base data offset)
+    at the samples inside the stream item's own bytes, with `tfdt` and per-sample durations
+    and sizes, and the fragment's share of each sequence's `sbgp`."""
+    out, seq = [], 0
+    for track_id, (plan, base) in enumerate(plans, 1):
+        times = [t for _, _, t in plan.samples]
+        deltas = [d for n, d in _durations(times) for _ in range(n)]
+        for first in range(0, len(plan.samples), FRAGMENT_SAMPLES):
+            part = plan.samples[first:first + FRAGMENT_SAMPLES]
+            seq += 1
+            tfhd = full_box("tfhd", 0, 0x000001, struct.pack(">IQ", track_id, base + part[0][0]))
+            tfdt = full_box("tfdt", 1, 0, struct.pack(">Q", part[0][2]))
+            rows = b"".join(struct.pack(">II", deltas[first + i], size) for i, (_, size, _) in enumerate(part))
+            trun = full_box("trun", 0, 0x000301, struct.pack(">Ii", len(part), 0), rows)
+            traf = box("traf", tfhd, tfdt, trun, _sample_groups(plan, first, len(part)))
+            out.append(box("moof", full_box("mfhd", 0, 0, struct.pack(">I", seq)), traf))
+    return b"".join(out)
 
 
 # ------------------------------------------------------------------ reading
@@ -189,9 +231,11 @@ def _u32s(read: ReadAt, b: Box, at: int, count: int, width: int, what: str, limi
 
 
 def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: BoxCounter,
-               limits: Limits) -> list[TrackInfo]:
-    tracks = []
+               limits: Limits, moofs: Sequence[Box] = ()) -> list[TrackInfo]:
+    tracks, fragmented, names = [], False, {}
     for trak in iter_children(read, moov.start, moov.end, moov.path, 1, counter):
+        if trak.type == "mvex":
+            fragmented = True
         if trak.type != "trak":
             continue
         t = _kids(read, trak, counter, 2)
@@ -253,16 +297,105 @@ def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: B
                 now += d
         if len(times) != count:
             raise IsobmffError("stts covers fewer samples than stsz", box=stts.path, offset=stts.offset)
-        sequences = _sequences(read, stbl.get("sgpd"), sbgps, count, limits)
+        names[track_id] = _group_names(read, stbl.get("sgpd"), limits)
+        sequences = _sequences(read, names[track_id], sbgps, count, limits)
         tracks.append(TrackInfo(track_id, name_raw.decode("utf-8", "replace"), timescale,
                                 read(cfg.start, cfg.payload_size), offsets, sizes, times, sequences))
+    if moofs and not fragmented:
+        raise IsobmffError("movie fragments without mvex in moov", box=moofs[0].path, offset=moofs[0].offset)
+    if fragmented:
+        by_id = {t.track_id: t for t in tracks}
+        for moof in moofs:
+            _fragment(read, moof, by_id, names, mdats, counter, limits)
     return tracks
 
 
-def _sequences(read: ReadAt, sgpd: Box | None, sbgps: list[Box], count: int,
-               limits: Limits) -> dict[str, tuple[int, int]]:
+def _field(read: ReadAt, at: int, width: int) -> int:
+    return int.from_bytes(read(at, width), "big")
+
+
+def _fragment(read: ReadAt, moof: Box, tracks: dict[int, TrackInfo], names: dict[int, list[str]],
+              mdats: list[tuple[int, int]], counter: BoxCounter, limits: Limits) -> None:
+    """One `moof` (decision I15): each `traf` appends its `trun`'s samples to its track, after
+    the same checks as the sample tables (counts bounded before allocation, every sample inside
+    an `mdat` payload, time never going back) plus its `sbgp` runs to the sequences."""
+    for traf in iter_children(read, moof.start, moof.end, moof.path, 1, counter):
+        if traf.type != "traf":
+            continue
+        kids: dict[str, Box] = {}
+        sbgps: list[Box] = []
+        for c in iter_children(read, traf.start, traf.end, traf.path, 2, counter):
+            if c.type == "sbgp":
+                sbgps.append(c)
+            elif c.type in kids:
+                raise DuplicateBox("a second box of this type", box=c.path, offset=c.offset)
+            else:
+                kids[c.type] = c
+        tfhd, tfdt, trun = _need(kids, "tfhd", traf), _need(kids, "tfdt", traf), _need(kids, "trun", traf)
+        if tfhd.payload_size < 8 or trun.payload_size < 8 or tfdt.payload_size < 8:
+            raise IsobmffError("too small", box=traf.path, offset=traf.offset)
+        _, flags = read_full_header(read, tfhd)
+        t = tracks.get(_field(read, tfhd.start + 4, 4))
+        if t is None:
+            raise IsobmffError("a fragment of a track moov does not have", box=tfhd.path, offset=tfhd.offset)
+        pos = tfhd.start + 8
+        if flags & 0x000001:
+            base, pos = _field(read, pos, 8), pos + 8
+        elif flags & 0x020000:
+            base = moof.offset
+        else:
+            raise UnsupportedBox("tfhd needs a base data offset or default-base-is-moof", box=tfhd.path,
+                                 offset=tfhd.offset)
+        pos += 4 if flags & 0x000002 else 0
+        default_duration = _field(read, pos, 4) if flags & 0x000008 else None
+        pos += 4 if flags & 0x000008 else 0
+        default_size = _field(read, pos, 4) if flags & 0x000010 else None
+        v, _ = read_full_header(read, tfdt)
+        start_time = _field(read, tfdt.start + 4, 8 if v == 1 else 4)
+        _, tflags = read_full_header(read, trun)
+        count = _field(read, trun.start + 4, 4)
+        pos = trun.start + 8
+        data_offset = 0
+        if tflags & 0x000001:
+            data_offset = int.from_bytes(read(pos, 4), "big", signed=True)
+            pos += 4
+        pos += 4 if tflags & 0x000004 else 0
+        per = [bit for bit in (0x100, 0x200, 0x400, 0x800) if tflags & bit]
+        if len(t.sizes) + count > limits.max_aau_units:
+            raise LimitExceeded("max_aau_units", len(t.sizes) + count, limits.max_aau_units,
+                                where=f"box {trun.path!r} at byte offset {trun.offset}")
+        values = _u32s(read, trun, pos, count * len(per), 4, "trun sample", limits)
+        column = {bit: values[k::len(per)] for k, bit in enumerate(per)}
+        sizes: list[int | None] = list(column[0x200]) if 0x200 in column else [default_size] * count
+        durations: list[int | None] = list(column[0x100]) if 0x100 in column else [default_duration] * count
+        if any(x is None for x in sizes) or any(x is None for x in durations):
+            raise IsobmffError("a sample without a size or duration", box=trun.path, offset=trun.offset)
+        if t.times and start_time < t.times[-1]:
+            raise IsobmffError("a fragment starts before the previous one", box=tfdt.path, offset=tfdt.offset)
+        first, offset, now = len(t.sizes), base + data_offset, start_time
+        for i, (size, duration) in enumerate(zip(sizes, durations, strict=True)):
+            assert size is not None and duration is not None
+            if not any(lo <= offset and offset + size <= hi for lo, hi in mdats):
+                raise ExtentOutOfBounds(f"sample {first + i} at {offset}..{offset + size} lies outside every mdat "
+                                        "payload", box=trun.path, offset=trun.offset)
+            t.offsets.append(offset)
+            t.sizes.append(size)
+            t.times.append(now)
+            offset, now = offset + size, now + duration
+        for name, (lo, n) in _sequences(read, names[t.track_id], sbgps, count, limits).items():
+            if name in t.sequences:
+                was_lo, was_n = t.sequences[name]
+                if was_lo + was_n != first + lo:
+                    raise IsobmffError(f"sequence {name!r} is not contiguous across fragments", box=traf.path,
+                                       offset=traf.offset)
+                t.sequences[name] = (was_lo, was_n + n)
+            else:
+                t.sequences[name] = (first + lo, n)
+
+
+def _group_names(read: ReadAt, sgpd: Box | None, limits: Limits) -> list[str]:
     if sgpd is None or read(sgpd.start + 4, 4) != SEQUENCE_GROUPING.encode():
-        return {}
+        return []
     _, n = struct.unpack(">II", read(sgpd.start + 8, 8))
     if n > limits.max_collection_items or n * 5 > sgpd.payload_size:
         raise IsobmffError(f"entry count {n} cannot fit", box=sgpd.path, offset=sgpd.offset)
@@ -273,6 +406,13 @@ def _sequences(read: ReadAt, sgpd: Box | None, sbgps: list[Box], count: int,
             raise IsobmffError("group entry past the box", box=sgpd.path, offset=pos)
         names.append(read(pos + 4, length).rstrip(b"\0").decode("utf-8", "replace"))
         pos += 4 + length
+    return names
+
+
+def _sequences(read: ReadAt, names: list[str], sbgps: list[Box], count: int,
+               limits: Limits) -> dict[str, tuple[int, int]]:
+    if not names:
+        return {}
     out: dict[str, tuple[int, int]] = {}
     for b in sbgps:
         if read(b.start + 4, 4) != SEQUENCE_GROUPING.encode():

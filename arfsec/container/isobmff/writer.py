@@ -15,6 +15,8 @@ Layout, one input giving one output byte for byte:
     mdat  every other item back to back, in `canonical_order` (largesize past 4 GiB)
     moov  when the package has AAU stream items: one timed-metadata track per stream whose
           samples point into that item's bytes (`track`; decisions I9-I12)
+    moof* the fragmented layout (decision I15): the tracks' samples in movie fragments of
+          `FRAGMENT_SAMPLES` samples each, still pointing into the items' bytes
 
 `meta` comes before `mdat`, so a reader gets the document and every item's byte range from one
 read of the head of the file (progressive download, HTTP Range). Item IDs follow canonical order
@@ -35,7 +37,7 @@ from arfsec._internal.atomic import atomic_write
 from arfsec.container._names import NameIndex, check_name
 from arfsec.container.isobmff import _layout as lay
 from arfsec.container.isobmff.boxes import box, box_header, full_box
-from arfsec.container.isobmff.track import TrackPlan, build_moov
+from arfsec.container.isobmff.track import TrackPlan, build_fragments, build_moov
 from arfsec.container.writer import canonical_order
 from arfsec.errors import LimitExceeded, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -108,10 +110,12 @@ def _iinf(big: bool, names: list[str]) -> bytes:
 
 
 def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: Limits = DEFAULT_LIMITS,
-                  tracks: Sequence[TrackPlan] = ()) -> int:
+                  tracks: Sequence[TrackPlan] = (), fragmented: bool = False) -> int:
     """Write the layout above to `out` (needs only `write`); returns the bytes written.
 
-    `tracks` add a `moov` after `mdat` whose samples point into the named stream items."""
+    `tracks` add a `moov` after `mdat` whose samples point into the named stream items; with
+    `fragmented`, the sample tables stay empty and movie fragments after `moov` list the
+    samples (decision I15)."""
     if lay.DOCUMENT_ITEM not in entries:
         raise UsageError(f"an ISOBMFF package needs {lay.DOCUMENT_ITEM} (its primary item)")
     if len(entries) > limits.max_entries:
@@ -166,14 +170,19 @@ def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: L
         for chunk in _chunks(name, entries[name], sizes[name]):
             out.write(chunk)
     if tracks:
-        moov = build_moov([(t, where[t.item]) for t in tracks])
+        placed = [(t, where[t.item]) for t in tracks]
+        moov = build_moov(placed, fragmented=fragmented)
         out.write(moov)
         pos += len(moov)
+        if fragmented:
+            fragments = build_fragments(placed)
+            out.write(fragments)
+            pos += len(fragments)
     return pos
 
 
 def write_isobmff(path: str | os.PathLike[str], entries: Mapping[str, ItemSource], *,
-                  limits: Limits = DEFAULT_LIMITS, tracks: Sequence[TrackPlan] = ()) -> None:
+                  limits: Limits = DEFAULT_LIMITS, tracks: Sequence[TrackPlan] = (), fragmented: bool = False) -> None:
     """`build_isobmff` into `path`, atomically: on any error the previous file is untouched."""
     with atomic_write(path, mode=0o644) as out:
-        build_isobmff(out, entries, limits=limits, tracks=tracks)
+        build_isobmff(out, entries, limits=limits, tracks=tracks, fragmented=fragmented)
