@@ -15,6 +15,26 @@ ROOT = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("ARFSEC_SHARED", ROOT.parent / "shared"))
 
 
+def _quiet_reset_peers() -> None:
+    """The tests' stdlib HTTP servers (fake registries, hostile sites) see clients hang up on
+    purpose (cut downloads, refused redirects): a peer that reset or closed the connection is
+    not an error worth a traceback in the CI log. Every other server error still prints."""
+    import socketserver
+    import sys
+
+    original = socketserver.BaseServer.handle_error
+
+    def handle_error(self: socketserver.BaseServer, request: object, client_address: object) -> None:
+        if isinstance(sys.exc_info()[1], ConnectionResetError | BrokenPipeError):
+            return
+        original(self, request, client_address)  # type: ignore[arg-type]
+
+    socketserver.BaseServer.handle_error = handle_error  # type: ignore[method-assign]
+
+
+_quiet_reset_peers()
+
+
 def shared_path(*parts: str) -> Path:
     """Path inside ../shared, or skip the calling test when it is not there."""
     p = SHARED.joinpath(*parts)
