@@ -213,6 +213,20 @@ def _kids(read: ReadAt, b: Box, counter: BoxCounter, depth: int, skip: int = 0) 
     return out
 
 
+def _kids_and_groups(read: ReadAt, b: Box, counter: BoxCounter, depth: int) -> tuple[dict[str, Box], list[Box]]:
+    """`b`'s children: each type at most once (`DuplicateBox`), but `sbgp`, one per sequence (I11)."""
+    kids: dict[str, Box] = {}
+    sbgps: list[Box] = []
+    for c in iter_children(read, b.start, b.end, b.path, depth, counter):
+        if c.type == "sbgp":
+            sbgps.append(c)
+        elif c.type in kids:
+            raise DuplicateBox("a second box of this type", box=c.path, offset=c.offset)
+        else:
+            kids[c.type] = c
+    return kids, sbgps
+
+
 def _need(kids: dict[str, Box], kind: str, parent: Box) -> Box:
     if kind not in kids:
         raise IsobmffError(f"no {kind} box", box=parent.path, offset=parent.offset)
@@ -242,15 +256,7 @@ def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: B
         mdia = _kids(read, _need(t, "mdia", trak), counter, 3)
         minf = _kids(read, _need(mdia, "minf", t["mdia"]), counter, 4)
         stbl_box = _need(minf, "stbl", mdia["minf"])
-        stbl: dict[str, Box] = {}
-        sbgps: list[Box] = []
-        for c in iter_children(read, stbl_box.start, stbl_box.end, stbl_box.path, 5, counter):
-            if c.type == "sbgp":
-                sbgps.append(c)
-            elif c.type in stbl:
-                raise DuplicateBox("a second box of this type", box=c.path, offset=c.offset)
-            else:
-                stbl[c.type] = c
+        stbl, sbgps = _kids_and_groups(read, stbl_box, counter, 5)
         tkhd = _need(t, "tkhd", trak)
         v, _ = read_full_header(read, tkhd)
         track_id = int.from_bytes(read(tkhd.start + (20 if v == 1 else 12), 4), "big")
@@ -322,15 +328,7 @@ def _fragment(read: ReadAt, moof: Box, tracks: dict[int, TrackInfo], names: dict
     for traf in iter_children(read, moof.start, moof.end, moof.path, 1, counter):
         if traf.type != "traf":
             continue
-        kids: dict[str, Box] = {}
-        sbgps: list[Box] = []
-        for c in iter_children(read, traf.start, traf.end, traf.path, 2, counter):
-            if c.type == "sbgp":
-                sbgps.append(c)
-            elif c.type in kids:
-                raise DuplicateBox("a second box of this type", box=c.path, offset=c.offset)
-            else:
-                kids[c.type] = c
+        kids, sbgps = _kids_and_groups(read, traf, counter, 2)
         tfhd, tfdt, trun = _need(kids, "tfhd", traf), _need(kids, "tfdt", traf), _need(kids, "trun", traf)
         if tfhd.payload_size < 8 or trun.payload_size < 8 or tfdt.payload_size < 8:
             raise IsobmffError("too small", box=traf.path, offset=traf.offset)
