@@ -138,7 +138,12 @@ class _Comparing(io.RawIOBase):
 
     def write(self, data: bytes | bytearray | memoryview) -> int:  # type: ignore[override]
         want = data if isinstance(data, bytes) else bytes(data)  # bytes == bytes is one memcmp
-        have = self._original.read(len(want)) or b""
+        have = b""
+        while len(have) < len(want):  # a raw or remote file may answer short
+            more = self._original.read(len(want) - len(have))
+            if not more:
+                break
+            have += more
         if have != want:
             first = next((i for i, (p, q) in enumerate(zip(have, want, strict=False)) if p != q),
                          min(len(have), len(want)))
