@@ -2,7 +2,9 @@
 add, signing by copy), so every rewriter takes the same safety steps, in this order:
 
 1. open the package once and hold its write lock on that handle (another writer gets
-   `PackageBusy`; a rollback journal is `InterruptedWrite`: run `arf recover`);
+   `PackageBusy`; a rollback journal is `InterruptedWrite`: run `arf recover`); an ISOBMFF
+   package is read through its zip form and written back in the ISOBMFF form, in the layout
+   it had (format decisions I13, I15);
 2. remember the file's identity (device, inode, size, mtime) as it is read;
 3. read it through `ZipReader` on that same handle: every entry copied is CRC-32 checked as
    it streams (a DEFLATE entry is inflated and checked, then copied as stored), so a corrupt
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import tempfile
 import zlib
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
@@ -33,6 +36,7 @@ from types import TracebackType
 from typing import BinaryIO, Literal
 
 from arfsec._internal.atomic import atomic_write
+from arfsec.container.isobmff.magic import is_isobmff_source
 from arfsec.container.reader import ZipReader
 from arfsec.container.writer import SECURITY_PREFIX, ZipWriter, canonical_order
 from arfsec.errors import CorruptEntry, PackageChanged, PathNotFound
@@ -164,7 +168,16 @@ class PackageRewrite(contextlib.AbstractContextManager["PackageRewrite"]):
             self._stack.enter_context(locked(handle, self.path))
             self.handle: BinaryIO = handle
             self.identity = FileIdentity.of(handle)
-            self.reader = self._stack.enter_context(ZipReader(handle, limits=self._limits))
+            zip_form: BinaryIO = handle
+            self.isobmff = self.fragmented = False
+            if is_isobmff_source(handle):  # rewritten through its zip form, written back as ISOBMFF
+                from arfsec.container.isobmff.convert import rebuild_zip
+                from arfsec.container.isobmff.reader import IsobmffReader
+
+                with IsobmffReader(handle, limits=self._limits) as r:
+                    self.isobmff, self.fragmented = True, r.fragmented
+                zip_form = self._stack.enter_context(rebuild_zip(handle, limits=self._limits, canonical=False))
+            self.reader = self._stack.enter_context(ZipReader(zip_form, limits=self._limits))
         except BaseException:
             self._stack.close()
             raise
@@ -184,6 +197,22 @@ class PackageRewrite(contextlib.AbstractContextManager["PackageRewrite"]):
     def write(self, dst: str | os.PathLike[str] | None = None, *,
               replace_entries: Mapping[str, bytes | EntryWriter] | None = None,
               drop: frozenset[str] | set[str] = frozenset(), security: Security, store: bool = False) -> RewriteOutcome:
-        return write_rewrite(self.reader, self.path if dst is None else dst, replace_entries=replace_entries, drop=drop,
-                             security=security, store=store, unchanged=self.unchanged, what=str(self.path),
-                             limits=self._limits)
+        target = Path(self.path if dst is None else dst)
+        if not self.isobmff:
+            return write_rewrite(self.reader, target, replace_entries=replace_entries, drop=drop, security=security,
+                                 store=store, unchanged=self.unchanged, what=str(self.path), limits=self._limits)
+        from arfsec.container.isobmff.convert import convert_package
+
+        fd, name = tempfile.mkstemp(prefix=".arfsec-rewrite-", suffix=".arf", dir=target.parent)
+        os.close(fd)
+        zipped = Path(name)
+        try:
+            outcome = write_rewrite(self.reader, zipped, replace_entries=replace_entries, drop=drop,
+                                    security=security, store=store, unchanged=self.unchanged, what=str(self.path),
+                                    limits=self._limits)
+            if not self.unchanged():
+                raise PackageChanged(f"{self.path} changed while it was being rewritten; nothing was written")
+            convert_package(zipped, target, to="isobmff", fragmented=self.fragmented, limits=self._limits)
+        finally:
+            zipped.unlink(missing_ok=True)
+        return replace(outcome, path=target)

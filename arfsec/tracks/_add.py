@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from arfsec._internal import strictjson
-from arfsec.container import PackageRewrite, ZipReader
+from arfsec.container import PackageRewrite
 from arfsec.errors import StreamError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 from arfsec.model import DOCUMENT_ENTRY, DataItem, DataType, Mode, parse_document, serialize_document
@@ -98,8 +98,6 @@ def add_track(
                       if not n.startswith(SECURITY_PREFIX) and n not in new_entries and n != DOCUMENT_ENTRY]
         parsed = parse_document(obj, mode=mode, entry_names={*kept_names, *new_entries, DOCUMENT_ENTRY}, limits=limits)
         new_entries[DOCUMENT_ENTRY] = serialize_document(parsed.document)
-        if not isinstance(pkg.reader, ZipReader):
-            raise UsageError("tracks are added to the zip form: `arf convert` the ISOBMFF package first")
         rw.write(out, replace_entries=new_entries, security="drop")  # arf.json changed: a signature would not verify
     notes = _notes(check, listed, security, dropped, declare_profile)
     return AddResult(str(out), name, uri, data_id, replaced, check, new_seqs, dropped, listed, security, notes)

@@ -90,14 +90,15 @@ def _write_zip(reader: IsobmffReader, out: BinaryIO, limits: Limits) -> None:
     writer.close()
 
 
-def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> BinaryIO:
+def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS, canonical: bool = True) -> BinaryIO:
     """The zip form of the ISOBMFF package `source` in an anonymous temporary file, positioned
-    at 0 (the caller closes it), after checking that `source` is byte for byte the ISOBMFF form
-    this converter writes from that zip form (`ContainerNotCanonical` at the first differing
-    offset otherwise): the twin of the zip form's canonical-layout rule (S1), so no byte of a
-    signed ISOBMFF file (a box, a sample table, padding) can differ from what the signature
-    pins, and no other reader of the file can be shown other tracks or items.
-    `magic.zip_form` says when this runs."""
+    at 0 (the caller closes it). With `canonical` (for verification: `magic.zip_form`), after
+    checking that `source` is byte for byte the ISOBMFF form this converter writes from that
+    zip form (`ContainerNotCanonical` at the first differing offset otherwise): the twin of the
+    zip form's canonical-layout rule (S1), so no byte of a signed ISOBMFF file (a box, a sample
+    table, padding) can differ from what the signature pins, and no other reader of the file
+    can be shown other tracks or items. A rewriter (`PackageRewrite`) reads items only and
+    skips the check."""
     out: BinaryIO = tempfile.TemporaryFile()  # noqa: SIM115 (the caller closes it)
     try:
         # the reader bounds the items' total by `max_total_size` at open, before a byte is copied
@@ -105,8 +106,9 @@ def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> BinaryIO:
             _write_zip(reader, out, limits)
             fragmented = reader.fragmented
         out.seek(0)
-        _check_canonical(source, out, fragmented, limits)
-        out.seek(0)
+        if canonical:
+            _check_canonical(source, out, fragmented, limits)
+            out.seek(0)
         return out
     except BaseException:
         out.close()
