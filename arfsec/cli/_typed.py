@@ -115,9 +115,12 @@ def _build_params(func: Callable[..., Any]) -> tuple[list[click.Parameter], str 
         if many and default is not None:
             default = list(default)
         callback = _value_callback(info, many)
+        # A required parameter gets no `default` at all: click 8.3+ takes an explicit None as a
+        # value given, and would hand it to the command instead of saying the argument is missing.
+        defaults: dict[str, Any] = {} if required else {"default": default}
         if isinstance(info, _ArgumentInfo):
             params.append(_HelpfulArgument([p.name], type=kind, required=required and not many,
-                                           nargs=-1 if many else 1, default=default if not many else None,
+                                           nargs=-1 if many else 1, **({} if many else defaults),
                                            callback=callback, metavar=info.metavar or p.name.upper(),
                                            help=info.help))
             continue
@@ -126,7 +129,7 @@ def _build_params(func: Callable[..., Any]) -> tuple[list[click.Parameter], str 
             decls = [f"--{p.name.replace('_', '-')}/--no-{p.name.replace('_', '-')}"]
         flag = kind is bool and not any("/" in d for d in decls)
         params.append(click.Option([*decls, p.name], type=None if flag else kind, is_flag=flag or None,
-                                   required=required, default=default, multiple=many, callback=callback,
+                                   required=required, **defaults, multiple=many, callback=callback,
                                    help=info.help, metavar=info.metavar, hidden=info.hidden,
                                    show_default=not flag and not required and default not in (None, [], ())))
     return params, context_name

@@ -260,7 +260,7 @@ def unpack(
 
     With --trust, the package is verified and each entry is written only after its bytes
     matched the signed manifest (a mismatch removes everything written)."""
-    from arfsec.container import ZipReader, safe_extract
+    from arfsec.container import open_container, safe_extract
 
     policy = _trust(trust, trust_files, trust_store)
     if policy is not None:
@@ -269,7 +269,7 @@ def unpack(
         with VerifiedPackage.open(path, policy=policy) as vp, progress("extracting", not as_json):
             written = safe_extract(vp.reader, output)
     else:
-        with ZipReader(path) as reader, progress("extracting", not as_json):
+        with open_container(path) as reader, progress("extracting", not as_json):
             written = safe_extract(reader, output)
     if as_json:
         emit_json({"ok": True, "output": str(output), "files": [str(p) for p in written]})
@@ -290,7 +290,7 @@ def cat(
 
     With --trust, the signature is verified first (central directory, arf.json, envelope) and
     the entry is written only once its bytes matched the signed manifest."""
-    from arfsec.container import ZipReader
+    from arfsec.container import open_container
 
     with _source(path) as source:
         policy = _trust(trust, trust_files, trust_store)
@@ -300,7 +300,7 @@ def cat(
             opened: Any = VerifiedPackage.open(source, policy=policy)
             reader = opened.reader
         else:
-            opened = reader = ZipReader(source)
+            opened = reader = open_container(source)
         with opened, reader.open(entry) as f:
             if as_json:
                 _emit_entry(path, entry, f.read())

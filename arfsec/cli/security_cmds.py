@@ -91,7 +91,7 @@ def _load_vector(path: Path, what: str) -> npt.NDArray[np.float32]:
         if path.stat().st_size > _MAX_NPY:
             raise UsageError(f"{path} is larger than {_MAX_NPY} bytes: not a feature vector")
         arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, EOFError) as e:  # an empty file is EOFError
         raise UsageError(f"cannot read {what} vector {path}: {e}") from None
     if not isinstance(arr, np.ndarray) or arr.ndim != 1:
         raise UsageError(f"{path} must hold a 1-D array (a .npy file), not {getattr(arr, 'shape', '?')}")

@@ -145,6 +145,31 @@ def test_the_table_lists_every_command() -> None:
     assert leaves == listed, f"add these commands to the tables: {sorted(leaves - listed)}"
 
 
+def _command(path: str) -> click.Command:
+    command: click.Command = app
+    for name in path.split():
+        assert isinstance(command, click.Group)
+        found = command.get_command(click.Context(command), name)
+        assert found is not None, path
+        command = found
+    return command
+
+
+def _required(path: str) -> list[str]:
+    return [p.name or "" for p in _command(path).params if p.required]
+
+
+@pytest.mark.parametrize("cmd", sorted(c for c in _leaves(app) - PLUGINS if _required(c)))
+def test_a_required_argument_left_out_is_a_usage_error(cmd: str) -> None:
+    """Every required argument and option is enforced by the parser: leaving it out is exit 2
+    naming it, never a None that reaches the command (click 8.3+ takes `default=None` as given)."""
+    code, out, err = _run(cmd, [])
+    _no_traceback(out, err)
+    assert code == 2 and "Missing" in err and "internal error" not in err, (out, err)
+    code, out, err = _run(cmd, ["--json"])
+    assert code == 2 and json.loads(out)["error"] == "usage", out
+
+
 @pytest.mark.parametrize("cmd", sorted(INPUTS))
 def test_missing_input(cmd: str, tmp_path: Path) -> None:
     missing = tmp_path / "missing.arf"

@@ -19,6 +19,7 @@ def test_all_is_the_public_surface():
         "ZipReader",
         "ZipWriter",
         "canonical_order",
+        "open_container",
         "recover",
         "safe_extract",
         "write_package",

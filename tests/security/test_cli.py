@@ -148,3 +148,7 @@ def test_auth_features_set_and_check(pkg: Path, alice: Path, tmp_path: Path) -> 
     assert arf("auth-features", "set", str(pkg), "--face", str(tmp_path / "face.npy"), "--recipient",
                "alice").exit_code == 2  # an ed25519 key cannot receive
     assert arf("auth-features", "check", str(pkg), "--key", "verifier").exit_code == 2
+    for name, content in (("empty.npy", b""), ("text.npy", b"not numpy")):  # unreadable vectors: usage errors
+        (tmp_path / name).write_bytes(content)
+        bad = arf("auth-features", "check", str(pkg), "--face", str(tmp_path / name), "--key", "verifier")
+        assert bad.exit_code == 2 and "cannot read face vector" in bad.output and "internal" not in bad.output

@@ -114,6 +114,14 @@ def test_cli_convert_inspect_and_validate_on_isobmff(animated: Path, tmp_path: P
     assert r.exit_code == 0, r.output
     r = runner.invoke(app, ["convert", str(mp4), "-o", str(back)])
     assert r.exit_code == 0 and back.read_bytes() == animated.read_bytes()
+    # cat and unpack read the ISOBMFF form's items as the zip form's entries
+    r = runner.invoke(app, ["cat", str(mp4), "arf.json"])
+    with ZipReader(animated) as z:
+        assert r.exit_code == 0 and r.stdout_bytes == z.read("arf.json")
+        r = runner.invoke(app, ["unpack", str(mp4), "-o", str(tmp_path / "out")])
+        assert r.exit_code == 0, r.output
+        assert {n: (tmp_path / "out" / n).read_bytes() for n in z.names() if not n.endswith("/")} == \
+               {n: z.read(n) for n in z.names() if not n.endswith("/")}
 
 
 def test_cli_convert_refuses_a_hostile_file_and_writes_nothing(tmp_path: Path) -> None:
