@@ -55,7 +55,7 @@ def site(small_sample) -> Iterator[tuple[_Site, str]]:
     s = _Site()
     s.data = small_sample.read_bytes()
     server = ThreadingHTTPServer(("127.0.0.1", 0), _handler(s))
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True)
     thread.start()
     try:
         yield s, f"http://127.0.0.1:{server.server_address[1]}/avatar.arf"

@@ -100,8 +100,8 @@ class SeaweedFS:
     def stop(self) -> None:
         if self.proc.poll() is None:
             self.proc.terminate()
-            try:
-                self.proc.wait(timeout=20)
+            try:  # a graceful `weed server` stop takes ~12 s; its data is a temporary directory
+                self.proc.wait(timeout=3)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
