@@ -40,6 +40,7 @@ __all__ = [
     "PrimitiveData",
     "SamplerData",
     "SkinData",
+    "assemble_glb",
     "write_geometry_glb",
     "write_glb",
 ]
@@ -411,7 +412,7 @@ def write_glb(
         doc["extensions"] = dict(extensions)
     if extras:
         doc["extras"] = dict(extras)
-    return _assemble(doc, bytes(b.bin) if b.views else None)
+    return assemble_glb(doc, bytes(b.bin) if b.views else None)
 
 
 def _vec(value: npt.ArrayLike, n: int, what: str) -> list[float]:
@@ -598,7 +599,8 @@ def _write_animations(b: _Builder, animations: Sequence[AnimationData], nodes: S
     return out
 
 
-def _assemble(doc: dict[str, Any], bin_data: bytes | None) -> bytes:
+def assemble_glb(doc: dict[str, Any], bin_data: bytes | None) -> bytes:
+    """A GLB of a glTF JSON document and its BIN chunk (each padded to 4 bytes)."""
     text = json.dumps(doc, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
     json_bytes = text.encode("utf-8")
     json_bytes += b" " * (-len(json_bytes) % 4)

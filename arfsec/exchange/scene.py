@@ -30,7 +30,6 @@ import hashlib
 import hmac
 import json
 import os
-import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
@@ -39,6 +38,7 @@ from urllib.parse import unquote
 
 from arfsec._internal.atomic import atomic_write
 from arfsec.avatar import Avatar
+from arfsec.codec.glb_writer import assemble_glb
 from arfsec.codec.gltf import load_gltf
 from arfsec.errors import HashMismatch, SceneError, SizeMismatch, UsageError
 from arfsec.exchange.gltf_export import export_gltf
@@ -237,13 +237,7 @@ def _write(doc: dict[str, Any], binary: bytes, out: Path, kind: str) -> int:
         with atomic_write(out, mode=0o644) as f:
             f.write(text)
         return len(text) + len(binary)
-    body = json.dumps(doc, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
-    body += b" " * (-len(body) % 4)
-    chunks = struct.pack("<II", len(body), 0x4E4F534A) + body
-    if binary:
-        padded = binary + b"\0" * (-len(binary) % 4)
-        chunks += struct.pack("<II", len(padded), 0x004E4942) + padded
-    glb = struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
+    glb = assemble_glb(doc, binary or None)
     with atomic_write(out, mode=0o644) as f:
         f.write(glb)
     return len(glb)
