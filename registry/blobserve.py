@@ -17,7 +17,7 @@ from fastapi.responses import RedirectResponse, Response, StreamingResponse
 from starlette.requests import Request
 
 from registry.errors import RegistryError
-from registry.service import Registry
+from registry.service import Registry, corrupt_blob
 
 __all__ = ["blob_response", "parse_range"]
 
@@ -83,8 +83,7 @@ def _whole_small(registry: Registry, sha: str, size: int) -> bytes:
     if registry.needs_verification(sha):
         if len(data) != size or not hmac.compare_digest(hashlib.sha256(data).hexdigest(), sha):
             registry.mark_corrupt(sha, "sha256 differs while serving")
-            raise RegistryError("BLOB_CORRUPT", "the stored package failed its integrity check and is not served "
-                                "(an operator must restore it)", sha256=sha)
+            raise corrupt_blob(sha)
         registry.verified(sha, size)
     return data
 

@@ -49,7 +49,7 @@ from registry.sharing import Sharing, check_visibility_change
 from registry.tufrepo import DEFAULT_BIN_BITS, PRIVATE_PREFIX, TufRepository, target_path
 from registry.uploads import Staged, Staging
 
-__all__ = ["Principal", "Registry", "init_registry"]
+__all__ = ["Principal", "Registry", "corrupt_blob", "init_registry"]
 
 logger = logging.getLogger("registry")
 
@@ -64,6 +64,12 @@ _VERSION_ROW = sa.select(db.versions, db.packages.c.owner, db.packages.c.name.la
     db.corrupt_blobs, db.corrupt_blobs.c.sha256 == db.versions.c.sha256).where(
     db.packages.c.owner == sa.bindparam("owner"), db.packages.c.name == sa.bindparam("name"),
     db.versions.c.version == sa.bindparam("version"))
+
+
+def corrupt_blob(sha: str) -> RegistryError:
+    """The answer for a blob found corrupt (by size, by sha256 while served, or by gc --scrub)."""
+    return RegistryError("BLOB_CORRUPT", "the stored package failed its integrity check and is not served "
+                         "(an operator must restore it)", sha256=sha)
 
 
 def crash_point(name: str) -> None:
@@ -645,15 +651,13 @@ class Registry:
     def _check_blob(self, sha: str, size: int, corrupt: str | None) -> None:
         """`corrupt`: the blob's `corrupt_blobs` entry, read with the version row."""
         if corrupt is not None:
-            raise RegistryError("BLOB_CORRUPT", "the stored package failed its integrity check and is not served "
-                                "(an operator must restore it)", sha256=sha)
+            raise corrupt_blob(sha)
         actual = self.blobs.size(sha)
         if actual is None:
             raise RegistryError("BLOB_CORRUPT", "the stored package is missing from the blob store", sha256=sha)
         if actual != size:
             self.mark_corrupt(sha, f"size {actual}, recorded {size}")
-            raise RegistryError("BLOB_CORRUPT", "the stored package failed its integrity check and is not served "
-                                "(an operator must restore it)", sha256=sha)
+            raise corrupt_blob(sha)
 
     def mark_corrupt(self, sha: str, detail: str) -> None:
         logger.error("ALERT: blob sha256:%s is corrupt (%s); it will not be served", sha, detail)

@@ -110,7 +110,7 @@ def routes(router: APIRouter, pages: Pages, not_api: Callable[[str], None]) -> N
             sharing.revoke_licence(viewer, licence_id)
             return _see("/-/account#licences")
 
-        return await pages.act(request, run, refused=lambda viewer, e: _account_problem(request, viewer, e))
+        return await on_account(request, run)
 
     @router.get("/-/download/{owner}/{name}/{version}")
     async def download(request: Request, owner: str, name: str, version: str) -> Response:
@@ -135,6 +135,10 @@ def routes(router: APIRouter, pages: Pages, not_api: Callable[[str], None]) -> N
             problem += f" (rule {e.detail['rule']}: {e.detail.get('reason', '')})"
         return pages.account(request, viewer, status=e.status, problem=problem)
 
+    async def on_account(request: Request, run: Callable[[Principal, dict[str, str]], Response]) -> Response:
+        """An account action: a refusal is shown on the account page, where the form was."""
+        return await pages.act(request, run, refused=lambda viewer, e: _account_problem(request, viewer, e))
+
     @router.post("/-/account/tokens")
     async def create_token(request: Request) -> Response:
         def run(viewer: Principal, fields: dict[str, str]) -> Response:
@@ -143,7 +147,7 @@ def routes(router: APIRouter, pages: Pages, not_api: Callable[[str], None]) -> N
             created = accounts.create_token(registry.db, viewer, scopes, label, _whole(fields, "days"))
             return pages.account(request, viewer, status=201, created=created)
 
-        return await pages.act(request, run, refused=lambda viewer, e: _account_problem(request, viewer, e))
+        return await on_account(request, run)
 
     @router.post("/-/account/tokens/{token_id}/revoke")
     async def revoke_token(request: Request, token_id: TokenId) -> Response:
@@ -151,7 +155,7 @@ def routes(router: APIRouter, pages: Pages, not_api: Callable[[str], None]) -> N
             accounts.revoke_token(registry.db, viewer, token_id)
             return _see("/-/account#tokens")  # the session's own token: the account page sends to login
 
-        return await pages.act(request, run, refused=lambda viewer, e: _account_problem(request, viewer, e))
+        return await on_account(request, run)
 
     @router.post("/-/account/keys")
     async def add_key(request: Request) -> Response:
@@ -159,7 +163,7 @@ def routes(router: APIRouter, pages: Pages, not_api: Callable[[str], None]) -> N
             added = registry.register_key(viewer, fields.get("name", "").strip(), fields.get("pem", ""))
             return pages.account(request, viewer, added=added)
 
-        return await pages.act(request, run, refused=lambda viewer, e: _account_problem(request, viewer, e))
+        return await on_account(request, run)
 
     @router.post("/-/account/keys/{keyid}/revoke")
     async def revoke_key(request: Request, keyid: str) -> Response:
@@ -167,5 +171,5 @@ def routes(router: APIRouter, pages: Pages, not_api: Callable[[str], None]) -> N
             registry.revoke_key(viewer, keyid)
             return _see("/-/account#keys")
 
-        return await pages.act(request, run, refused=lambda viewer, e: _account_problem(request, viewer, e))
+        return await on_account(request, run)
 
