@@ -8,7 +8,7 @@ Raise a limit only for input you trust: `Limits(max_entry_size=8 * GiB)`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from typing import Any, ClassVar, dataclass_transform
 
 __all__ = ["DEFAULT_LIMITS", "GiB", "KiB", "Limits", "MiB"]
 
@@ -17,8 +17,54 @@ MiB = 1024 * KiB
 GiB = 1024 * MiB
 
 
-@dataclass(frozen=True, slots=True)
-class Limits:
+@dataclass_transform(kw_only_default=True, frozen_default=True)
+class _FrozenRecord:
+    """A frozen, keyword-only record whose defaults are its class attributes.
+
+    Type checkers read a subclass as a frozen dataclass (PEP 681). At run time it is not one,
+    because `dataclasses` compiles `__init__`, `__eq__`, `__repr__` and `__hash__` over all of
+    `Limits`' fields when the class is made: ~8 ms of this module's import, which every `arf`
+    command pays (issue 15). An instance holds only the limits it was given; the others are
+    the class's.
+    """
+
+    _names: ClassVar[tuple[str, ...]] = ()
+    _defaults: ClassVar[dict[str, Any]] = {}
+
+    def __init_subclass__(cls) -> None:
+        cls._names = tuple(cls.__annotations__)
+        cls._defaults = {name: getattr(cls, name) for name in cls._names}
+
+    def __init__(self, **changes: Any) -> None:
+        unknown = changes.keys() - self._defaults.keys()
+        if unknown:
+            raise TypeError(f"unknown limit(s): {', '.join(sorted(unknown))}")
+        self.__dict__.update(changes)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError(f"{type(self).__name__} is frozen: use .with_({name}=...) for a changed copy")
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError(f"{type(self).__name__} is frozen")
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return all(getattr(self, n) == getattr(other, n) for n in self._names)
+
+    def __hash__(self) -> int:
+        return hash(tuple(getattr(self, n) for n in self._names))
+
+    def __repr__(self) -> str:
+        """Only the limits that differ from the defaults: the ones a reader wants to see."""
+        changed = [f"{n}={getattr(self, n)!r}" for n in self._names if getattr(self, n) != self._defaults[n]]
+        return f"{type(self).__name__}({', '.join(changed)})"
+
+    def _changed(self, changes: dict[str, Any]) -> Any:
+        return type(self)(**{**self.__dict__, **changes})
+
+
+class Limits(_FrozenRecord):
     # Zip container. 65,535 is the classic zip entry limit; allowing ZIP64 counts beyond it
     # but capping at 100k keeps a central-directory parse under ~0.3 s and ~50 MB.
     max_entries: int = 100_000
@@ -210,7 +256,8 @@ class Limits:
 
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
-        return replace(self, **changes)  # type: ignore[arg-type]
+        result: Limits = self._changed(changes)
+        return result
 
 
 DEFAULT_LIMITS = Limits()

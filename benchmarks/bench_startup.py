@@ -6,8 +6,11 @@ Every command runs as users run it (the venv's `arf` script), with PYTHONDONTWRI
 as on our machines, in a temporary ARFSEC_HOME holding one key and one trusted key, on a
 small package (`arf sample --vertices 300`, ~0.4 MiB). Runs are interleaved (one of each
 command per round), so a machine whose load changes affects every row alike; the table gives
-each median, its ratio to the baseline's median in the same run, and the PERF.md budget
-(100 ms on an idle machine: about 2.7x `python -c pass` there, which took 37 ms).
+each median, its ratio to the baseline's median in the same run, and the verdict against
+PERF.md's budget of 100 ms (whole process, median). The budget is absolute: the machine's load
+moves every row, so read the verdicts of a run whose `python -c pass` is near its idle ~20 ms
+(with the project installed as `make` installs it: a path entry, not setuptools' import hook,
+docs/dependencies.md).
 
 Baselines in the same run: `python -c pass`, `python -c "import click"` (the CLI layer's
 floor) and `python -c "import typer"` (what the CLI used before; docs/dependencies.md).
@@ -105,11 +108,11 @@ def main() -> None:
     print(f"start-up, whole process, median of {args.repeat} interleaved runs "
           f"({'bytecode allowed' if args.bytecode else 'PYTHONDONTWRITEBYTECODE=1'}; {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f})")
-    print(f"{'command':<28} {'median ms':>10} {'min ms':>8} {'x pass':>7}  budget ({BUDGET_MS:.0f} ms at 37 ms pass)")
+    print(f"{'command':<28} {'median ms':>10} {'min ms':>8} {'x pass':>7}  budget ({BUDGET_MS:.0f} ms median)")
     for name, _ in rows:
         med = statistics.median(times[name]) * 1000
         ratio = med / base
-        verdict = "" if name.startswith("python") else ("ok" if ratio <= BUDGET_MS / 37 else "over")
+        verdict = "" if name.startswith("python") else ("ok" if med <= BUDGET_MS else "over")
         print(f"{name:<28} {med:10.1f} {min(times[name]) * 1000:8.1f} {ratio:7.2f}  {verdict}")
 
 

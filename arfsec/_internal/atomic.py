@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
@@ -36,6 +35,8 @@ def atomic_write(path: str | os.PathLike[str], *, mode: int = 0o600) -> Iterator
     # absolute(), not resolve(): a symlink at `path` is replaced, never written through.
     target = Path(path).absolute()
     directory = target.parent
+    import tempfile  # here, not at import: reading a key file must not pay for it (~5 ms, issue 15)
+
     try:
         fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name[:64]}.", suffix=".tmp", dir=directory)
     except OSError as e:  # name the file asked for, not the temporary name nobody chose

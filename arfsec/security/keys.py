@@ -8,6 +8,12 @@ is verified with the algorithm of the key it is checked against (SECURITY.md 10 
 P-256 signatures are the fixed-length IEEE P1363 form `r || s` (64 bytes, as JWS ES256), not
 DER: one spelling per signature.
 
+`cryptography` is imported when a key is used, not when one is read: a public key from raw
+bytes, a JWK or the SubjectPublicKeyInfo PEM that `to_pem` writes is checked in Python (its
+size; for P-256, that the point is on the curve, which with cofactor 1 is all OpenSSL checks),
+so `arf keys list` and `arf trust list` do not pay ~35 ms for OpenSSL's bindings (issue 15).
+Any other PEM goes through OpenSSL's parser.
+
 Example:
 
     key = PrivateKey.generate("ed25519")
@@ -19,17 +25,10 @@ Example:
 from __future__ import annotations
 
 import base64
+import binascii
 import hashlib
 from dataclasses import dataclass, field
-from typing import Any, Literal, cast, get_args
-
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import ec, ed25519, x25519
-from cryptography.hazmat.primitives.asymmetric.utils import (
-    decode_dss_signature,
-    encode_dss_signature,
-)
+from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
 from arfsec._internal import strictjson
 from arfsec.errors import KeyFormatError, LimitExceeded, UnknownAlgorithm
@@ -53,13 +52,28 @@ SIGNING_TYPES: tuple[KeyType, ...] = ("ed25519", "p256")
 
 _P256_ORDER = 0xFFFFFFFF00000000FFFFFFFFFFFFFFFFBCE6FAADA7179E84F3B9CAC2FC632551
 _P256_HALF_ORDER = _P256_ORDER // 2  # low-s bound (BIP 62, as libsecp256k1 and sigstore-go enforce)
+# The curve's field prime and `b` (SEC 2 section 2.4.2; a = -3): an uncompressed point is valid
+# when both coordinates are below the prime and y^2 = x^3 - 3x + b.
+_P256_PRIME = 0xFFFFFFFF00000001000000000000000000000000FFFFFFFFFFFFFFFFFFFFFFFF
+_P256_B = 0x5AC635D8AA3A93E7B3EBBD55769886BC651D06B0CC53B0F63BCE3C3E27D2604B
+# DER SubjectPublicKeyInfo before the raw key bytes (RFC 8410 for the OKP keys, RFC 5480 for
+# P-256 uncompressed): what OpenSSL writes for each type, so `to_pem` output reads back here.
+_SPKI_PREFIX: dict[str, bytes] = {
+    "ed25519": bytes.fromhex("302a300506032b6570032100"),
+    "x25519": bytes.fromhex("302a300506032b656e032100"),
+    "p256": bytes.fromhex("3059301306072a8648ce3d020106082a8648ce3d030107034200"),
+}
+_PEM_BEGIN, _PEM_END = b"-----BEGIN PUBLIC KEY-----", b"-----END PUBLIC KEY-----"
 _RAW_PUBLIC_SIZE = {"ed25519": 32, "x25519": 32, "p256": 65}
 # JWK (RFC 8037 for OKP, RFC 7518 for EC) members per key type, and the `alg` values we accept.
 _JWK_CURVE = {"ed25519": ("OKP", "Ed25519"), "x25519": ("OKP", "X25519"), "p256": ("EC", "P-256")}
 _JWK_ALG = {"ed25519": {"EdDSA", "Ed25519"}, "p256": {"ES256"}, "x25519": {"ECDH-ES", "HPKE-0"}}
 
-_PublicObj = ed25519.Ed25519PublicKey | ec.EllipticCurvePublicKey | x25519.X25519PublicKey
-_PrivateObj = ed25519.Ed25519PrivateKey | ec.EllipticCurvePrivateKey | x25519.X25519PrivateKey
+if TYPE_CHECKING:
+    from cryptography.hazmat.primitives.asymmetric import ec, ed25519, x25519
+
+    _PublicObj = ed25519.Ed25519PublicKey | ec.EllipticCurvePublicKey | x25519.X25519PublicKey
+    _PrivateObj = ed25519.Ed25519PrivateKey | ec.EllipticCurvePrivateKey | x25519.X25519PrivateKey
 
 
 def keyid_of(raw_public: bytes) -> str:
@@ -91,7 +105,7 @@ class PublicKey:
 
     type: KeyType
     raw: bytes
-    _obj: _PublicObj = field(repr=False, compare=False)
+    _obj: _PublicObj | None = field(default=None, repr=False, compare=False)
 
     # --- construction --------------------------------------------------------------------
 
@@ -103,21 +117,16 @@ class PublicKey:
         kt: KeyType = key_type
         if len(raw) != _RAW_PUBLIC_SIZE[kt]:
             raise KeyFormatError(f"{kt} public key must be {_RAW_PUBLIC_SIZE[kt]} bytes, not {len(raw)}")
-        try:
-            obj: _PublicObj
-            if kt == "ed25519":
-                obj = ed25519.Ed25519PublicKey.from_public_bytes(raw)
-            elif kt == "x25519":
-                obj = x25519.X25519PublicKey.from_public_bytes(raw)
-            else:
-                obj = ec.EllipticCurvePublicKey.from_encoded_point(ec.SECP256R1(), raw)
-        except ValueError:
-            raise KeyFormatError(f"bytes are not a valid {kt} public key") from None
-        return cls(kt, bytes(raw), obj)
+        if kt == "p256" and not _p256_point_valid(raw):
+            raise KeyFormatError(f"bytes are not a valid {kt} public key")
+        return cls(kt, bytes(raw))
 
     @classmethod
     def from_crypto(cls, obj: object) -> PublicKey:
         """Wrap a `cryptography` public key object; other key kinds raise `KeyFormatError`."""
+        from cryptography.hazmat.primitives import serialization
+        from cryptography.hazmat.primitives.asymmetric import ec, ed25519, x25519
+
         if isinstance(obj, ed25519.Ed25519PublicKey):
             return cls("ed25519", obj.public_bytes_raw(), obj)
         if isinstance(obj, x25519.X25519PublicKey):
@@ -132,6 +141,11 @@ class PublicKey:
     @classmethod
     def from_pem(cls, data: bytes) -> PublicKey:
         """A SubjectPublicKeyInfo PEM (`-----BEGIN PUBLIC KEY-----`)."""
+        known = _known_spki_pem(data)
+        if known is not None:
+            return cls.from_raw(*known)
+        from cryptography.hazmat.primitives import serialization
+
         try:
             obj = serialization.load_pem_public_key(data)
         except (ValueError, TypeError) as e:
@@ -182,7 +196,19 @@ class PublicKey:
 
     @property
     def crypto(self) -> _PublicObj:
-        """The `cryptography` object, for the HPKE module in this package."""
+        """The `cryptography` object (built on first use), for verification and HPKE."""
+        if self._obj is None:
+            from cryptography.hazmat.primitives.asymmetric import ec, ed25519, x25519
+
+            obj: _PublicObj
+            if self.type == "ed25519":
+                obj = ed25519.Ed25519PublicKey.from_public_bytes(self.raw)
+            elif self.type == "x25519":
+                obj = x25519.X25519PublicKey.from_public_bytes(self.raw)
+            else:
+                obj = ec.EllipticCurvePublicKey.from_encoded_point(ec.SECP256R1(), self.raw)
+            object.__setattr__(self, "_obj", obj)
+            return obj
         return self._obj
 
     # --- use -----------------------------------------------------------------------------
@@ -193,13 +219,19 @@ class PublicKey:
         Raises `UnknownAlgorithm` for a key that cannot sign (X25519): asking is a mistake
         the caller must see, not a quiet `False`.
         """
-        if isinstance(self._obj, ed25519.Ed25519PublicKey):
+        from cryptography.exceptions import InvalidSignature
+        from cryptography.hazmat.primitives import hashes
+        from cryptography.hazmat.primitives.asymmetric import ec, ed25519
+        from cryptography.hazmat.primitives.asymmetric.utils import encode_dss_signature
+
+        obj = self.crypto
+        if isinstance(obj, ed25519.Ed25519PublicKey):
             try:
-                self._obj.verify(signature, message)
+                obj.verify(signature, message)
             except InvalidSignature:
                 return False
             return True
-        if isinstance(self._obj, ec.EllipticCurvePublicKey):
+        if isinstance(obj, ec.EllipticCurvePublicKey):
             if len(signature) != 64:
                 return False
             r, s = int.from_bytes(signature[:32], "big"), int.from_bytes(signature[32:], "big")
@@ -208,7 +240,7 @@ class PublicKey:
             if not (0 < r < _P256_ORDER and 0 < s <= _P256_HALF_ORDER):
                 return False
             try:
-                self._obj.verify(encode_dss_signature(r, s), message, ec.ECDSA(hashes.SHA256()))
+                obj.verify(encode_dss_signature(r, s), message, ec.ECDSA(hashes.SHA256()))
             except InvalidSignature:
                 return False
             return True
@@ -217,7 +249,10 @@ class PublicKey:
     # --- export --------------------------------------------------------------------------
 
     def to_pem(self) -> bytes:
-        return self._obj.public_bytes(serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo)
+        """SubjectPublicKeyInfo PEM, as OpenSSL writes it (64-character base64 lines)."""
+        body = base64.b64encode(_SPKI_PREFIX[self.type] + self.raw)
+        lines = [body[i:i + 64] for i in range(0, len(body), 64)]
+        return b"\n".join([_PEM_BEGIN, *lines, _PEM_END]) + b"\n"
 
     def to_jwk(self) -> dict[str, str]:
         kty, crv = _JWK_CURVE[self.type]
@@ -252,6 +287,8 @@ class PrivateKey:
     @classmethod
     def generate(cls, key_type: str = "ed25519") -> PrivateKey:
         """A fresh random key from the operating system's CSPRNG (via OpenSSL)."""
+        from cryptography.hazmat.primitives.asymmetric import ec, ed25519, x25519
+
         if key_type == "ed25519":
             return cls("ed25519", ed25519.Ed25519PrivateKey.generate())
         if key_type == "p256":
@@ -265,6 +302,8 @@ class PrivateKey:
         """From the 32 raw private bytes (Ed25519 seed, X25519 scalar, P-256 big-endian scalar)."""
         if len(raw) != 32:
             raise KeyFormatError(f"raw private key must be 32 bytes, not {len(raw)}")
+        from cryptography.hazmat.primitives.asymmetric import ec, ed25519, x25519
+
         try:
             if key_type == "ed25519":
                 return cls("ed25519", ed25519.Ed25519PrivateKey.from_private_bytes(raw))
@@ -296,6 +335,9 @@ class PrivateKey:
     @classmethod
     def from_pem(cls, data: bytes, password: bytes | None = None) -> PrivateKey:
         """A PKCS#8 PEM private key (test keys in `keys_test/` are unencrypted PEM)."""
+        from cryptography.hazmat.primitives import serialization
+        from cryptography.hazmat.primitives.asymmetric import ec, ed25519, x25519
+
         try:
             obj = serialization.load_pem_private_key(data, password=password)
         except (ValueError, TypeError):
@@ -319,17 +361,25 @@ class PrivateKey:
 
     def private_bytes_raw(self) -> bytes:
         """The 32 raw private bytes, for the keystore's encryption at rest. Handle with care."""
+        from cryptography.hazmat.primitives.asymmetric import ec
+
         if isinstance(self._obj, ec.EllipticCurvePrivateKey):
             return self._obj.private_numbers().private_value.to_bytes(32, "big")
         return self._obj.private_bytes_raw()
 
     def to_pem_unencrypted(self) -> bytes:
         """Unencrypted PKCS#8 PEM: only for the deterministic test keys in `keys_test/`."""
+        from cryptography.hazmat.primitives import serialization
+
         return self._obj.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                                        serialization.NoEncryption())
 
     def sign(self, message: bytes) -> bytes:
         """Ed25519 (64 bytes) or ECDSA P-256 with SHA-256 as `r || s` (64 bytes)."""
+        from cryptography.hazmat.primitives import hashes
+        from cryptography.hazmat.primitives.asymmetric import ec, ed25519
+        from cryptography.hazmat.primitives.asymmetric.utils import decode_dss_signature
+
         if isinstance(self._obj, ed25519.Ed25519PrivateKey):
             return self._obj.sign(message)
         if isinstance(self._obj, ec.EllipticCurvePrivateKey):
@@ -360,3 +410,36 @@ def load_public_key(data: bytes, *, limits: Limits = DEFAULT_LIMITS) -> PublicKe
         obj = strictjson.loads(text, limits=limits)
         return PublicKey.from_jwk(obj)
     raise KeyFormatError("not a PEM or JWK public key")
+
+
+def _p256_point_valid(raw: bytes) -> bool:
+    """An uncompressed P-256 point on the curve (SEC 1 section 2.3.4; the cofactor is 1)."""
+    if raw[0] != 4:
+        return False
+    x, y = int.from_bytes(raw[1:33], "big"), int.from_bytes(raw[33:65], "big")
+    if x >= _P256_PRIME or y >= _P256_PRIME:
+        return False
+    return (y * y - (x * x * x - 3 * x + _P256_B)) % _P256_PRIME == 0
+
+
+def _known_spki_pem(data: bytes) -> tuple[KeyType, bytes] | None:
+    """(type, raw) when `data` is exactly the PEM `to_pem` writes for some key, else None.
+
+    Only that one spelling is read here (armour lines, canonical base64, the DER prefix of
+    the type and the key's size); anything else, valid or not, is left to OpenSSL's parser.
+    """
+    lines = data.strip().split(b"\n")
+    if len(lines) < 3 or lines[0] != _PEM_BEGIN or lines[-1] != _PEM_END:
+        return None
+    body = b"".join(lines[1:-1])
+    try:
+        der = base64.b64decode(body, validate=True)
+    except (binascii.Error, ValueError):
+        return None
+    if base64.b64encode(der) != body:
+        return None
+    for kt in KEY_TYPES:
+        prefix = _SPKI_PREFIX[kt]
+        if der.startswith(prefix) and len(der) == len(prefix) + _RAW_PUBLIC_SIZE[kt]:
+            return kt, der[len(prefix):]
+    return None

@@ -10,6 +10,9 @@ Opening checks, in order: the file is not readable by others (`check_private_mod
 algorithms are the ones above; the scrypt parameters are within `Limits` (a planted file
 cannot ask for gigabytes); then the tag. A wrong passphrase and a tampered record raise the
 same `BadPassphrase` the caller gives.
+
+`cryptography` is imported by `seal` and `open_sealed`, not here: reading a key file's public
+half (`arf keys list`) needs none of it.
 """
 
 from __future__ import annotations
@@ -18,10 +21,6 @@ import os
 import stat
 from pathlib import Path
 from typing import Any
-
-from cryptography.exceptions import InvalidTag
-from cryptography.hazmat.primitives.ciphers.aead import AESGCM
-from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
 
 from arfsec.errors import BadPassphrase, KeystoreError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -49,6 +48,9 @@ def check_private_mode(path: Path) -> None:
 
 def seal(plain: bytes | bytearray, passphrase: bytes, aad: bytes, *, scrypt_n: int) -> dict[str, Any]:
     """The sealed members of a record holding `plain`, bound to `aad`."""
+    from cryptography.hazmat.primitives.ciphers.aead import AESGCM
+    from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
+
     salt, nonce = os.urandom(16), os.urandom(12)
     n, r, p = scrypt_n, 8, 1
     kek = bytearray(Scrypt(salt=salt, length=32, n=n, r=r, p=p).derive(passphrase))
@@ -66,6 +68,10 @@ def open_sealed(record: dict[str, Any], passphrase: bytes, aad: bytes, *, what: 
 
     Raises `KeystoreError` naming `what` for a malformed record or out-of-range parameters.
     """
+    from cryptography.exceptions import InvalidTag
+    from cryptography.hazmat.primitives.ciphers.aead import AESGCM
+    from cryptography.hazmat.primitives.kdf.scrypt import Scrypt
+
     try:
         kdf = record["kdf"]
         n, r, p = int(kdf["n"]), int(kdf["r"]), int(kdf["p"])

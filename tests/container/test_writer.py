@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import json
 import os
@@ -441,5 +440,5 @@ def test_streamed_entry_needs_a_seekable_output_and_a_file_name():
     with pytest.raises(UnsafePath):
         w.add_streamed("dir/", 0, lambda write: None)
     with pytest.raises(LimitExceeded):
-        ZipWriter(io.BytesIO(), limits=dataclasses.replace(DEFAULT_LIMITS, max_entry_size=10)
+        ZipWriter(io.BytesIO(), limits=DEFAULT_LIMITS.with_(max_entry_size=10)
                   ).add_streamed("a.bin", 11, lambda write: write(b"x" * 11))

@@ -52,6 +52,43 @@ def test_pem_and_jwk_round_trip(key_type: str) -> None:
     assert pub.to_jwk()["kid"] == pub.keyid
 
 
+@pytest.mark.parametrize("key_type", ["ed25519", "x25519", "p256"])
+def test_public_keys_read_without_openssl_agree_with_it(key_type: str) -> None:
+    """`to_pem` and the PEM, raw and JWK readers work without cryptography (issue 15): each must
+    give what OpenSSL gives, and a spelling the Python reader does not know goes to OpenSSL."""
+    from cryptography.hazmat.primitives import serialization
+
+    pub = PrivateKey.generate(key_type).public_key
+    openssl_pem = pub.crypto.public_bytes(serialization.Encoding.PEM,
+                                          serialization.PublicFormat.SubjectPublicKeyInfo)
+    assert pub.to_pem() == openssl_pem
+    fresh = PublicKey.from_pem(openssl_pem)
+    assert fresh == pub and fresh._obj is None  # read in Python: OpenSSL's object made on first use
+    crlf = openssl_pem.replace(b"\n", b"\r\n")
+    via_openssl = PublicKey.from_pem(crlf)
+    assert via_openssl == pub and via_openssl._obj is not None
+    with pytest.raises(KeyFormatError):
+        PublicKey.from_pem(openssl_pem.replace(b"PUBLIC KEY-----\nM", b"PUBLIC KEY-----\nN"))
+
+
+def test_p256_points_off_the_curve_are_refused_as_openssl_refuses_them() -> None:
+    from cryptography.hazmat.primitives.asymmetric import ec
+
+    raw = PrivateKey.generate("p256").public_key.raw
+    prime = 2**256 - 2**224 + 2**192 + 2**96 - 1
+    bad = [
+        raw[:-1] + bytes([raw[-1] ^ 1]),  # y changed: off the curve
+        b"\x02" + raw[1:],  # not the uncompressed form
+        b"\x04" + prime.to_bytes(32, "big") + raw[33:],  # x not below the field prime
+        b"\x04" + bytes(64),  # (0, 0): not on the curve
+    ]
+    for point in bad:
+        with pytest.raises(KeyFormatError):
+            PublicKey.from_raw("p256", point)
+        with pytest.raises(ValueError):
+            ec.EllipticCurvePublicKey.from_encoded_point(ec.SECP256R1(), point)
+
+
 def test_x25519_cannot_sign_or_verify() -> None:
     key = PrivateKey.generate("x25519")
     with pytest.raises(UnknownAlgorithm):
