@@ -58,6 +58,9 @@ _ENTRIES_AT = layout.SAMPLE_PREFIX_SIZE
 _SAMPLE_TYPES = layout.SAMPLE_TYPES
 _RESERVED = layout.RESERVED_HEADER_MASK
 _ISFINITE = np.isfinite
+# `ndarray(count, dtype, buffer, offset)` is the view `frombuffer` makes, without its argument
+# parsing: 0.3 us against 1.3 per unit (the caller has checked that the entries fit).
+_VIEW = np.ndarray
 _TOPS_MAX = 4  # floats per entry up to which finiteness is checked on the bytes (a slice each)
 _U16_MAX = 0xFFFF
 
@@ -269,20 +272,17 @@ class LiveParser:
         if last is not None and ts < last:
             return None
         constraints = reader.constraints
-        view = np.frombuffer(buf, dtype=dtype, count=n, offset=pos + _ENTRIES_AT)
+        view = _VIEW(n, dtype, buf, pos + _ENTRIES_AT)
         indices = view["index"].astype(_U16)
         if constraints is not None:
-            count = constraints.count_for_code(code, sid)
-            if count is None:
-                return None
-            if count <= _U16_MAX:
-                # A live track usually repeats its index list: one bytes comparison with the
-                # last list this track passed with stands in for the maximum.
-                raw = indices.tobytes()
-                if self._checked.get(track) != raw:
-                    if int(indices.max()) >= count:
-                        return None
-                    self._checked[track] = raw
+            # A live track usually repeats its index list: one bytes comparison with the last
+            # list this track passed with stands in for the set look-up and the maximum.
+            raw = indices.tobytes()
+            if self._checked.get(track) != raw:
+                count = constraints.count_for_code(code, sid)
+                if count is None or (count <= _U16_MAX and int(indices.max()) >= count):
+                    return None
+                self._checked[track] = raw
         a = b = c = None
         entries, end = pos + _ENTRIES_AT, pos + _HSIZE + length
         for k, name, tops in columns:
