@@ -11,6 +11,8 @@ TOOLS  ?= .tools
 GLTF_VALIDATOR ?= gltf-validator@2.0.0-dev.3.10
 # three.js for the registry's 3D preview (registry/web/vendor.py serves it from .tools; no CDN)
 THREE ?= three@0.187.0
+# mp4box.js, GPAC's JavaScript MP4Box (Debian has no gpac package): reads our ISOBMFF files in tests
+MP4BOXJS ?= mp4box@2.4.1
 
 # `make screenshots`: the browser tests' screenshots of the registry pages (home, package, request)
 # and timings.json, written to $(SHOTS)
@@ -42,18 +44,20 @@ lint: $(STAMP)
 	$(BIN)/ruff check arfsec registry tests benchmarks
 	$(BIN)/mypy
 
-# The exchange tests run the Khronos validator with node when it is here; without node or npm
-# (or offline) they skip and say why, so a missing validator never fails the build.
+# Project-local node tools, pinned: the Khronos glTF validator (exchange tests), three.js (the
+# registry's 3D preview) and mp4box.js (GPAC's JavaScript MP4Box: the ISOBMFF tests' independent
+# parser). One npm install of all three when any is missing or at another version (npm prunes
+# what a --no-save install does not name). Without node or npm (or offline) their tests skip and
+# say why (under CI=true they fail), and pages show PNG previews.
 tools:
 	@if command -v node >/dev/null 2>&1 && command -v npm >/dev/null 2>&1; then \
-	  test -f $(TOOLS)/node_modules/gltf-validator/package.json || \
-	  npm install --prefix $(TOOLS) --no-save --no-audit --no-fund --loglevel=error $(GLTF_VALIDATOR) || \
-	  echo "note: could not install $(GLTF_VALIDATOR); the glTF validator tests will skip"; \
-	  grep -qs '"version": "$(THREE:three@%=%)"' $(TOOLS)/node_modules/three/package.json || \
-	  npm install --prefix $(TOOLS) --no-save --no-audit --no-fund --loglevel=error $(THREE) $(GLTF_VALIDATOR) || \
-	  echo "note: could not install $(THREE); registry pages show PNG previews instead of the 3D view"; \
+	  test -f $(TOOLS)/node_modules/gltf-validator/package.json && \
+	  grep -qs '"version": "$(THREE:three@%=%)"' $(TOOLS)/node_modules/three/package.json && \
+	  grep -qs '"version": "$(MP4BOXJS:mp4box@%=%)"' $(TOOLS)/node_modules/mp4box/package.json || \
+	  npm install --prefix $(TOOLS) --no-save --no-audit --no-fund --loglevel=error $(GLTF_VALIDATOR) $(THREE) $(MP4BOXJS) || \
+	  echo "note: could not install $(GLTF_VALIDATOR) $(THREE) $(MP4BOXJS): their tests will skip and registry pages show PNG previews"; \
 	else \
-	  echo "note: node/npm not found; the glTF validator tests will skip and registry pages show PNG previews"; \
+	  echo "note: node/npm not found; the glTF validator and mp4box.js tests will skip and registry pages show PNG previews"; \
 	fi
 
 test: lint tools

@@ -10,7 +10,8 @@ Layout, one input giving one output byte for byte:
             item 1 by construction method 1 (in `idat`), every other item by method 0 (file
             offset into `mdat`), one extent each, none for an empty item
       iinf  v0 (v1 past 65,535): one `infe` v2 (v3 past 65,535) per item, type `mime`, the
-            entry name as item_name, a content type from the extension
+            entry name as item_name, a content type from the extension, an empty
+            content_encoding (optional in 14496-12, but mp4box.js and GPAC read it)
       idat  the ARF document bytes as given
     mdat  every other item back to back, in `canonical_order` (largesize past 4 GiB)
     moov  when the package has AAU stream items: one timed-metadata track per stream whose
@@ -104,7 +105,7 @@ def _iinf(big: bool, names: list[str]) -> bytes:
         id_field = struct.pack(">I" if big else ">H", item_id)
         infes.append(full_box("infe", 3 if big else 2, 0, id_field, struct.pack(">H", 0),
                               lay.ITEM_TYPE.encode(), name.encode("utf-8") + b"\0",
-                              lay.content_type(name).encode() + b"\0"))
+                              lay.content_type(name).encode() + b"\0", b"\0"))  # empty content_encoding
     count = struct.pack(">I" if big else ">H", len(names))
     return full_box("iinf", 1 if big else 0, 0, count, *infes)
 

@@ -19,7 +19,7 @@ for (const button of document.querySelectorAll("button.copy[data-copy]")) {
   });
 }
 
-// The 3D viewer (three.js, about 2 MB of modules, preloaded by the page's <link>s) starts after
+// The 3D viewer (three.js, about 2 MB of modules, and the GLB: fetched only then) starts after
 // the page's first contentful paint, so the package page shows its facts first and creating the
 // WebGL context never delays that paint.
 const viewer = document.getElementById("viewer");

@@ -4,8 +4,10 @@ package's own streams and index.json, against ffprobe and pymp4, and against hos
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
+import os
 import shutil
 import struct
 import subprocess
@@ -18,7 +20,7 @@ from arfsec import IsobmffReader, Package, convert_package
 from arfsec.errors import ExtentOutOfBounds, IsobmffError, LimitExceeded
 from arfsec.limits import DEFAULT_LIMITS
 from arfsec.sample.build import SampleOptions, generate_sample
-from tests.conftest import CountingFile
+from tests.conftest import ROOT, CountingFile
 
 
 @pytest.fixture(scope="module")
@@ -123,6 +125,45 @@ def test_pymp4_parses_every_box_and_agrees_on_the_sample_tables(pair: tuple[Path
             assert child(trak, b"mdia", b"mdhd").timescale == t.timescale
             stsz = child(trak, b"mdia", b"minf", b"stbl", b"stsz")
             assert stsz.sample_count == t.sample_count and list(stsz.entry_sizes) == t.sizes
+
+
+MP4BOX_JS = Path(os.environ.get("ARFSEC_MP4BOX_JS", ROOT / ".tools" / "node_modules" / "mp4box"))
+
+
+@pytest.mark.parametrize("fragmented", [False, True], ids=["plain", "fragmented"])
+def test_mp4box_js_reads_the_items_tracks_and_samples(pair: tuple[Path, Path], fragmented: bool,
+                                                      tmp_path: Path) -> None:
+    """GPAC's JavaScript MP4Box (npm `mp4box`, installed by `make tools`): without a warning, the
+    primary item is the document, every item is listed with its name and content type, and each
+    track's samples are the units our reader reads (sizes, times and bytes), in both layouts."""
+    node = shutil.which("node")
+    if node is None or not (MP4BOX_JS / "package.json").exists():
+        reason = "mp4box.js is not installed (make tools installs it with npm)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"{reason}; CI=true: the independent parsers must run")
+        pytest.skip(reason)
+    arf, mp4 = pair
+    if fragmented:
+        mp4 = tmp_path / "f.mp4"
+        convert_package(arf, mp4, fragmented=True)
+    run = subprocess.run([node, str(Path(__file__).with_name("mp4box_info.mjs")), str(MP4BOX_JS), str(mp4)],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and run.stderr == "", run.stdout + run.stderr
+    got = json.loads(run.stdout)
+    assert got["error"] is None and got["handler"] == "arfd" and got["primary"] == 1
+    assert got["brands"][0] == "arf1" and "isom" in got["brands"] and got["fragmented"] is fragmented
+    with IsobmffReader(mp4) as r:
+        assert [name for _, name, _, _ in got["items"]] == r.names()
+        assert got["items"][0][1:] == ["arf.json", "mime", "application/json"]
+        assert len(got["tracks"]) == len(r.tracks) > 0
+        for seen, t in zip(got["tracks"], r.tracks, strict=True):
+            assert (seen["codec"], seen["timescale"], seen["handlerName"]) == ("arfa", t.timescale, t.item)
+            assert seen["samples"] == t.sample_count and seen["sizes"] == t.sizes and seen["times"] == t.times
+            data = mp4.read_bytes()  # the offsets are file offsets (co64, or tfhd's base offset)
+            ours = hashlib.sha256(b"".join(data[o:o + n] for o, n in zip(t.offsets, t.sizes, strict=True)))
+            assert seen["sha256"] == ours.hexdigest()
+            if not fragmented:
+                assert seen["groupings"] == ["arfs"]
 
 
 def test_mp4box_lists_items_and_tracks(pair: tuple[Path, Path]) -> None:
