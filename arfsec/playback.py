@@ -15,7 +15,9 @@ for frame in open_animation(AnimateRequest(Path("a.arf"), "body", Path("-"))).fr
     ...                                                                   # or frames one by one
 ```
 
-Order: the policy (`animate`, then `get-key` for a protected LOD) before the LOD is loaded;
+Order: the policy (`animate`, then `get-key` for a protected LOD or track) before the LOD is
+loaded or the track decrypted (a track protected with `arfsec-cenc-v1` plays with the keys that
+open it, as a protected LOD loads with them);
 views and the output's suffix before the first frame; the frame budget when the writer opens.
 """
 
@@ -41,7 +43,7 @@ from arfsec.model import Metadata
 from arfsec.package import STREAM_INDEX, Package
 from arfsec.policy import AccessSettings, Claims, Decision, Policy, decide
 from arfsec.preview import VIEWS, render_png
-from arfsec.tracks import extract_track, read_index, stored_streams
+from arfsec.tracks import StoredStream, extract_track, read_index, stored_streams
 
 __all__ = ["AnimateRequest", "Playback", "PolicyCheck", "open_animation", "read_stream", "run_animation"]
 
@@ -91,25 +93,44 @@ class PolicyCheck:
         return decision
 
 
-def read_stream(pkg: Package, stream: str) -> tuple[bytes, str]:
+def read_stream(pkg: Package, stream: str, keys: Any = None) -> tuple[bytes, str]:
     """The stream's bytes and where they came from: a track stored in the package, else a file.
 
     Names are not files (issue 10): a track's name, entry or item name wins over a file of
     the same name, and a file is read only when `stream` holds a path separator
     (`./smile.aau`), so an `.aau` planted next to a package cannot replace its signed track.
+    A protected track is decrypted with `keys` (an `ItemKeys`, e.g. a `KeyRing`); without
+    them it is `NotLicensed`.
     """
     import os
 
-    explicit_path = stream.startswith(("./", "../", "/")) or (os.sep != "/" and os.sep in stream)
-    if not explicit_path:
-        for s in stored_streams(pkg):
-            if stream in (s.name, s.entry) or (s.item is not None and s.item.name == stream):
-                return extract_track(pkg, s.entry), s.entry
+    stored = _stored(pkg, stream)
+    if stored is not None:
+        if stored.protected:
+            assert stored.item is not None
+            if keys is None:  # deny by default: an empty ring refuses with NotLicensed, naming the kid
+                from arfsec.security.contentkeys import KeyRing
+
+                keys = KeyRing()
+            return bytes(keys.open_item(pkg, stored.item)), stored.entry
+        return extract_track(pkg, stored.entry), stored.entry
     path = Path(stream)
     if ("/" in stream or os.sep in stream) and path.suffix in (".aau", ".bin") and path.is_file():
         return path.read_bytes(), str(path)
     raise UsageError(f"{stream!r} is neither a track of the package (`arf tracks list`) nor an .aau file given "
                      "by a path (a file in the working directory is ./NAME.aau)")
+
+
+def _stored(pkg: Package, stream: str) -> StoredStream | None:
+    """The package's track `stream` names, unless it is a path (`./smile.aau`: read_stream)."""
+    import os
+
+    if stream.startswith(("./", "../", "/")) or (os.sep != "/" and os.sep in stream):
+        return None
+    for s in stored_streams(pkg):
+        if stream in (s.name, s.entry) or (s.item is not None and s.item.name == stream):
+            return s
+    return None
 
 
 def _sequence_range(pkg: Package, uri: str, name: str) -> tuple[int, int]:
@@ -156,8 +177,7 @@ def open_animation(req: AnimateRequest) -> Playback:
     """Everything before the first frame: open, ask the policy, load the LOD, read the stream."""
     decisions: list[dict[str, Any]] = []
     with _open(req) as pkg:
-        data, source = read_stream(pkg, req.stream)
-        window = _sequence_range(pkg, source, req.sequence) if req.sequence else None
+        stored = _stored(pkg, req.stream)
         lod: str | int | None = int(req.lod) if req.lod is not None and req.lod.isdigit() else req.lod
         asset: str | int | None = int(req.asset) if req.asset is not None and req.asset.isdigit() else req.asset
         if req.policy is not None:
@@ -165,9 +185,12 @@ def open_animation(req: AnimateRequest) -> Playback:
             metadata = pkg.document.metadata
             decisions.append(req.policy.require(metadata, "animate").to_dict())
             sel = pkg.index.select(asset, lod)
-            if any(i.protection is not None for i in pkg.index.lod_data_items(sel)):
+            if any(i.protection is not None for i in pkg.index.lod_data_items(sel)) or (
+                    stored is not None and stored.protected):
                 decisions.append(req.policy.require(metadata, "get-key").to_dict())
         keys = req.key_source(pkg.document) if req.key_source is not None else req.keys
+        data, source = read_stream(pkg, req.stream, keys)
+        window = _sequence_range(pkg, source, req.sequence) if req.sequence else None
         avatar = Avatar.load(pkg, asset=asset, lod=lod, keys=keys)
     animator = Animator(avatar, mesh=req.mesh, backend=_backend(req, avatar, data))
     return Playback(animator, data, source, window, req.strict, decisions,

@@ -223,8 +223,11 @@ def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool
 
 
 def _check_protected(pkg: Package, item: DataItem, path: str, report: ValidationReport) -> bool:
-    """Report one protected item; check what needs no key (scheme, header, exact size)."""
-    from arfsec.security.protect import SCHEME, parse_header  # only packages with protected items need it
+    """Report one protected item; check what needs no key (scheme, header or framing, exact size)."""
+    # only packages with protected items need these
+    from arfsec.security.cenc import SCHEME as CENC
+    from arfsec.security.cenc import cenc_layout
+    from arfsec.security.protect import SCHEME, parse_header
 
     config = pkg.index.protections.get(item.protection) if item.protection is not None else None
     scheme = config.scheme if config is not None else None
@@ -233,9 +236,10 @@ def _check_protected(pkg: Package, item: DataItem, path: str, report: Validation
                              "scheme": scheme, "kid": config.kid if config is not None else None})
     if config is None:
         return False  # a dangling configuration is a document error, already reported
-    if scheme != SCHEME:
+    if scheme not in (SCHEME, CENC):
         report.warnings.append(Problem(f"{path}.protection", f"protection scheme {str(scheme)[:64]!r} is not "
-                                       f"{SCHEME}; {item.uri} cannot be checked", "warning", "unknown_scheme"))
+                                       f"{SCHEME} or {CENC}; {item.uri} cannot be checked", "warning",
+                                       "unknown_scheme"))
         return True
     info = pkg.reader.info(item.uri)
     start = item.offset or 0
@@ -243,9 +247,12 @@ def _check_protected(pkg: Package, item: DataItem, path: str, report: Validation
     try:
         if start + total > info.size:
             raise ArfError(f"declares bytes {start}..{start + total} of a {info.size}-byte entry")
-        head = (pkg.reader.read_range(item.uri, start, start + min(total, 28)) if info.is_stored
-                else pkg.reader.read(item.uri)[start : start + 28])
-        parse_header(head, total)
+        if scheme == CENC:  # the whole stream's framing (its samples' heads are clear)
+            cenc_layout(pkg.reader.read(item.uri)[start:start + total])
+        else:
+            head = (pkg.reader.read_range(item.uri, start, start + min(total, 28)) if info.is_stored
+                    else pkg.reader.read(item.uri)[start : start + 28])
+            parse_header(head, total)
     except ArfError as e:
         report.errors.append(_problem(f"{path} ({item.uri})", e))
         return False

@@ -96,6 +96,9 @@ def protect(
     group: bool = cli.Option(False, "--group", help="One content key for all selected items (default: one each)."),
     seg_size: int = cli.Option(65536, "--segment-size", help="Plaintext bytes per encrypted record "
                                  "(4096 .. 16777216)."),
+    stream_scheme: str = cli.Option("cenc", "--stream-scheme", help="AAU streams: cenc (samples stay a track, CENC "
+                                      "samples in the ISOBMFF form, and animate with the keys) or records (the "
+                                      "AEAD records every other item gets)."),
     output: Path | None = cli.Option(None, "-o", "--output", callback=output_file,
                                        help="Write here (default: re-write PKG in place)."),
     grant_out: Path | None = cli.Option(None, "--grant-out", callback=output_file,
@@ -127,7 +130,7 @@ def protect(
     grant_pass = new_passphrase(f"grant {str(grant_out)!r}", passphrase_file) if grant_out else None
     with progress("protecting", not as_json, total=size_of(path)):
         result = protect_package(path, output, items, recipients=keys, key_uri=key_uri, group=group,
-                                 seg_size=seg_size)
+                                 seg_size=seg_size, stream_scheme=stream_scheme)
     try:
         if grant_out is not None:
             assert grant_pass is not None
@@ -141,7 +144,7 @@ def protect(
     _say(f"protected {len(result.items)} item(s) of {path} into {result.path} under {len(kids)} content key(s) "
          f"({'one group key' if group else 'one key per item'}; {result.seg_size}-byte records)")
     for i in result.items:
-        _say(f"  {i.id:>4} {i.uri}  kid {i.kid}  {i.size} -> {i.protected_size} bytes")
+        _say(f"  {i.id:>4} {i.uri}  kid {i.kid}  {i.size} -> {i.protected_size} bytes ({i.scheme})")
     for keyid in result.recipients:
         _say(f"  wrapped to {keyid}")
     if key_uri:

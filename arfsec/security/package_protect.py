@@ -17,11 +17,14 @@ every clear item and every LOD that does not need a protected one.
    protected safely: an external uri, an item sharing its entry (`offset`, or two items on
    one uri), an item already protected;
 3. draw one random content key and kid per item, or one for all of them (`group=True`),
-   and wrap each key to every recipient (`protect_keys`);
+   and wrap each key to every recipient (`protect_keys`); an AAU stream item gets the
+   `arfsec-cenc-v1` scheme (`cenc.py`: its samples stay a track in the ISOBMFF form, CENC
+   samples there) unless `stream_scheme="records"`, every other item the segmented AEAD;
 4. write a new container through the rewrite primitive (`container/rewrite.py`): the new
    `arf.json`; each selected entry encrypted from `ZipReader.open(entry)` straight into its
    new STORED entry (`protected_entries`: bounded memory, one record at a time, written
-   once; the CRC-32 of the source is checked as it streams); every other entry copied as
+   once; the CRC-32 of the source is checked as it streams; a CENC stream is encrypted in
+   memory, the whole stream being its tag's input); every other entry copied as
    stored after its CRC-32 is checked. `META-INF/arfsec/` is dropped: a signature over
    the old bytes is void, so sign again (protect, then sign: the signature then covers the
    encrypted bytes, SECURITY.md 0 rule 4). The source must be the
@@ -58,14 +61,15 @@ from typing import Any
 from arfsec._internal import strictjson
 from arfsec.container import PackageRewrite, ZipReader
 from arfsec.container.rewrite import EntryWriter
-from arfsec.errors import NotLicensed, UsageError
+from arfsec.errors import NotLicensed, ProtectedItemMalformed, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
-from arfsec.model import DOCUMENT_ENTRY, DataItem, Document, parse_document
+from arfsec.model import DOCUMENT_ENTRY, DataItem, DataType, Document, parse_document
+from arfsec.security import cenc
 from arfsec.security._package_io import read_for_rewrite
 from arfsec.security.contentkeys import KeyRing
 from arfsec.security.keys import PublicKey
 from arfsec.security.package_unprotect import UnprotectResult, unprotect_package
-from arfsec.security.protect import DEFAULT_SEGMENT, protected_size
+from arfsec.security.protect import DEFAULT_SEGMENT, SCHEME, protected_size
 from arfsec.security.protect_keys import check_key_uri, check_recipients, plan_keys
 from arfsec.security.protect_select import COMPONENT_KINDS, select_items
 from arfsec.security.protected_entries import check_output, encrypting_entry
@@ -95,10 +99,11 @@ class ProtectedItem:
     kid: str
     size: int
     protected_size: int
+    scheme: str = SCHEME
 
     def to_dict(self) -> dict[str, Any]:
         return {"id": self.id, "uri": self.uri, "configuration": self.configuration, "kid": self.kid,
-                "size": self.size, "protected_size": self.protected_size}
+                "size": self.size, "protected_size": self.protected_size, "scheme": self.scheme}
 
 
 @dataclass(frozen=True)
@@ -160,6 +165,7 @@ def protect_package(
     key_uri: str | None = None,
     group: bool = False,
     seg_size: int = DEFAULT_SEGMENT,
+    stream_scheme: str = "cenc",
     limits: Limits = DEFAULT_LIMITS,
 ) -> ProtectResult:
     """Encrypt the items `selector` names (see `select_items`) and write the package to `out`.
@@ -171,6 +177,8 @@ def protect_package(
         group: one content key and configuration for all selected items, instead of one each
             (fewer keys to license; but one licence then opens all of them).
         seg_size: plaintext bytes per record, 4096 .. 16 MiB.
+        stream_scheme: `cenc` (AAU stream items as `arfsec-cenc-v1`: format decision I17) or
+            `records` (the segmented AEAD, as every other item).
 
     Raises:
         UsageError: no recipient and no key_uri (nobody could ever decrypt), a selector term
@@ -181,6 +189,8 @@ def protect_package(
         raise UsageError("give at least one --recipient (X25519) or a --key-uri: otherwise nobody can ever decrypt")
     check_key_uri(key_uri)
     keys_to = check_recipients(recipients)
+    if stream_scheme not in ("cenc", "records"):
+        raise UsageError(f"stream scheme must be cenc or records, not {stream_scheme!r}")
     if not 4096 <= seg_size <= 16 << 20:
         raise UsageError(f"segment size must be 4096 .. {16 << 20} bytes, not {seg_size}")
     source = Path(src)
@@ -197,23 +207,37 @@ def protect_package(
         _check_protectable(doc, items, reader)
         # Step 3: keys and configurations.
         obj = strictjson.loads(raw, limits=limits)
+        def scheme_of(item: DataItem) -> str:
+            return cenc.SCHEME if stream_scheme == "cenc" and item.type == DataType.AAU else SCHEME
+
         ring, plan = plan_keys(doc, obj, items, recipients=keys_to, key_uri=key_uri, group=group,
-                               avatar_id=avatar_id)
+                               avatar_id=avatar_id, scheme_of=scheme_of)
         position = {id(d): i for i, d in enumerate(doc.data)}
         done: list[ProtectedItem] = []
+        streams: dict[str, bytes] = {}
         for item, key, cid in plan.values():
             size = reader.info(item.uri).size
-            psize = protected_size(size, seg_size)
+            if scheme_of(item) == cenc.SCHEME:
+                try:
+                    streams[item.uri] = cenc.encrypt_cenc(reader.read(item.uri), key.secret(), avatar_id=avatar_id,
+                                                          uri=item.uri, kid=key.kid_bytes, limits=limits)
+                except ProtectedItemMalformed as e:
+                    raise UsageError(f"data item {item.id} ({item.uri}) is not a CONFIG-first AAU stream "
+                                     f"({e.message}); protect it with stream_scheme='records' (--stream-scheme "
+                                     "records)") from None
+                psize = len(streams[item.uri])
+            else:
+                psize = protected_size(size, seg_size)
             entry = obj["data"][position[id(item)]]
             entry["protection"] = cid
             entry["byteLength"] = psize
-            done.append(ProtectedItem(item.id, item.uri, cid, key.kid, size, psize))
+            done.append(ProtectedItem(item.id, item.uri, cid, key.kid, size, psize, scheme_of(item)))
         new_doc = strictjson.dumps_canonical_form(obj)
         parse_document(new_doc, mode="lenient", entry_names=set(names), limits=limits)  # still valid ARF
         # Step 4: write.
         new_entries: dict[str, bytes | EntryWriter] = {DOCUMENT_ENTRY: new_doc}
         for n, (_item, key, _cid) in plan.items():
-            new_entries[n] = encrypting_entry(reader, key, avatar_id, seg_size)
+            new_entries[n] = streams[n] if n in streams else encrypting_entry(reader, key, avatar_id, seg_size)
         # The signature covered the clear bytes: it goes (the caller signs the protected package).
         outcome = rw.write(dst, replace_entries=new_entries, security="drop")
         drop = outcome.dropped_security

@@ -5,9 +5,9 @@ The inverse of `protect_package`, in order:
 1. open the source with the hardened reader under the write lock (`PackageRewrite`) and
    `verify_layout()`; parse `arf.json` the way every consumer does; at least one item must
    be protected;
-2. for each protected item: its configuration must exist and name this scheme; its kid must
+2. for each protected item: its configuration must exist and name a known scheme; its kid must
    be held (else `NotLicensed`, or the item stays protected with `partial=True`); it must own
-   its entry; its header and exact size are checked (`ProtectedItemReader`) before any
+   its entry; its header and exact size are checked (`item_reader`) before any
    decryption; at least one item must be decryptable;
 3. write the new `arf.json`: `protection` and `byteLength` leave the decrypted items, and
    configurations nobody references any more are removed (with the member itself when none
@@ -37,7 +37,7 @@ from arfsec.package import Package
 from arfsec.security._package_io import read_for_rewrite
 from arfsec.security.itemkeys import KeySource
 from arfsec.security.protected_entries import check_output, decrypting_entry
-from arfsec.security.protected_read import ProtectedItemReader, protection_configuration
+from arfsec.security.protected_read import ItemReader, item_reader, protection_configuration
 
 __all__ = ["UnprotectResult", "unprotect_package"]
 
@@ -87,7 +87,7 @@ def unprotect_package(
         if not protected:
             raise UsageError(f"{source} has no protected items")
         # Step 2: what can be decrypted.
-        plan: dict[str, ProtectedItemReader] = {}
+        plan: dict[str, ItemReader] = {}
         kept: list[int] = []
         for item in protected:
             config = protection_configuration(pkg, item)
@@ -99,7 +99,7 @@ def unprotect_package(
                 key = keyring.require(config.kid, item=item.id, uri=item.uri)
             if item.offset is not None or item.uri not in reader:
                 raise UsageError(f"data item {item.id} ({item.uri}) does not own its entry; cannot unprotect it")
-            plan[item.uri] = ProtectedItemReader(pkg, item, key)
+            plan[item.uri] = item_reader(pkg, item, key)
         if not plan:
             raise NotLicensed(f"no key is held for any protected item of {source}",
                               kid=str(protection_configuration(pkg, protected[0]).kid), item=protected[0].id,

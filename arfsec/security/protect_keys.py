@@ -5,12 +5,13 @@ request over http or to a file leaks or misroutes); every recipient must be an X
 `PublicKey` (duplicates by key id collapse); then one random content key and kid per item,
 or one for all of them (`group=True`), each wrapped to every recipient (HPKE, bound to the
 avatar id and the kid: `contentkeys.wrap_key`) and recorded as a new
-`structure.protectionConfigurations[]` member numbered after the existing ones.
+`structure.protectionConfigurations[]` member numbered after the existing ones: one per key
+and scheme (a grouped key protecting a mesh and a stream has two configurations, one kid).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -53,9 +54,10 @@ def check_recipients(recipients: Sequence[PublicKey]) -> list[PublicKey]:
 
 
 def plan_keys(doc: Document, obj: dict[str, Any], items: Sequence[DataItem], *, recipients: Sequence[PublicKey],
-              key_uri: str | None, group: bool, avatar_id: str) -> tuple[KeyRing, KeyPlan]:
+              key_uri: str | None, group: bool, avatar_id: str,
+              scheme_of: Callable[[DataItem], str] = lambda _item: SCHEME) -> tuple[KeyRing, KeyPlan]:
     """Draw the keys, append their configurations to `obj` (the document as JSON), and say
-    which key and configuration each item gets."""
+    which key and configuration each item gets (`scheme_of` names each item's scheme)."""
     if not isinstance(obj["structure"].get("protectionConfigurations"), list):  # absent or null
         obj["structure"]["protectionConfigurations"] = []
     configs_obj = obj["structure"]["protectionConfigurations"]
@@ -63,16 +65,20 @@ def plan_keys(doc: Document, obj: dict[str, Any], items: Sequence[DataItem], *, 
     ring = KeyRing()
     plan: KeyPlan = {}
     key: ContentKey | None = None
+    configs: dict[tuple[str, str], int] = {}  # (kid, scheme) -> configuration id
     for item in items:
         if key is None or not group:
             key = ContentKey.generate()
             ring.add(key)
-            config: dict[str, Any] = {"id": next_id, "scheme": SCHEME, "kid": key.kid}
+        scheme = scheme_of(item)
+        if (key.kid, scheme) not in configs:
+            config: dict[str, Any] = {"id": next_id, "scheme": scheme, "kid": key.kid}
             if key_uri is not None:
                 config["keyUri"] = key_uri
             if recipients:
                 config["wrappedKeys"] = [wrap_key(key, r, avatar_id) for r in recipients]
             configs_obj.append(config)
+            configs[(key.kid, scheme)] = next_id
             next_id += 1
-        plan[item.uri] = (item, key, next_id - 1)
+        plan[item.uri] = (item, key, configs[(key.kid, scheme)])
     return ring, plan

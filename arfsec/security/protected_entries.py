@@ -22,7 +22,7 @@ from arfsec.container.rewrite import EntryWriter
 from arfsec.errors import UsageError
 from arfsec.security.itemkeys import ItemKey
 from arfsec.security.protect import encrypt_stream, protected_size
-from arfsec.security.protected_read import ProtectedItemReader
+from arfsec.security.protected_read import ItemReader
 
 __all__ = ["check_output", "decrypting_entry", "encrypting_entry"]
 
@@ -57,10 +57,10 @@ def encrypting_entry(reader: ZipReader, key: ItemKey, avatar_id: str, seg_size: 
     return functools.partial(_encrypt, reader=reader, key=key, avatar_id=avatar_id, seg_size=seg_size)
 
 
-def _decrypt(writer: ZipWriter, name: str, *, item: ProtectedItemReader) -> None:
+def _decrypt(writer: ZipWriter, name: str, *, item: ItemReader) -> None:
     writer.add_streamed(name, item.length, item.write_to)
 
 
-def decrypting_entry(item: ProtectedItemReader) -> EntryWriter:
+def decrypting_entry(item: ItemReader) -> EntryWriter:
     """The entry writer that stores `item`'s plaintext, decrypted batch by batch into one buffer."""
     return functools.partial(_decrypt, item=item)

@@ -13,8 +13,13 @@ straight into its destination, which is
 - the covering records only (`read(start, end)`: random access).
 
 Before any decryption, in order: the item is protected, its configuration exists and names
-this scheme, the key's kid matches the configuration's (constant time), `metadata.id` is a
-string, the declared span lies inside the entry, and the header and exact size are valid.
+one of the two schemes, the key's kid matches the configuration's (constant time), `metadata.id`
+is a string, the declared span lies inside the entry, and the header and exact size are valid.
+
+Items of the `arfsec-cenc-v1` scheme (protected AAU streams whose samples are CENC samples,
+`cenc.py`) go through `CencItemReader`, which offers the same calls: the item is read whole
+(streams are small, and its one tag covers all of it), its framing checked, then its tag,
+then it is decrypted into the destination. `item_reader` picks the class for an item.
 
 Keys come through `itemkeys.KeySource` (a `KeyRing`), so this module does not import
 `contentkeys`, which imports it.
@@ -29,6 +34,7 @@ from typing import Any
 from arfsec.errors import ProtectedItemMalformed, UsageError
 from arfsec.model import DataItem
 from arfsec.package import Package
+from arfsec.security import cenc
 from arfsec.security.itemkeys import ItemKey, KeySource
 from arfsec.security.protect import (
     HEADER_SIZE,
@@ -38,23 +44,50 @@ from arfsec.security.protect import (
     decrypt_stream,
     decrypt_to,
     parse_header,
+    wipe,
 )
 
-__all__ = ["ProtectedItemReader", "item_of", "open_protected_item", "protection_configuration"]
+__all__ = ["CencItemReader", "ItemReader", "ProtectedItemReader", "item_of", "item_reader", "open_item_reader",
+           "open_protected_item", "protection_configuration"]
+
+#: The schemes a protected item may name.
+SCHEMES = (SCHEME, cenc.SCHEME)
 
 
 def protection_configuration(pkg: Package, item: DataItem) -> Any:
-    """The item's protection configuration, checked to exist and to name this scheme."""
+    """The item's protection configuration, checked to exist and to name one of `SCHEMES`."""
     if item.protection is None:
         raise UsageError(f"data item {item.id} ({item.uri}) is not protected")
     config = pkg.index.protections.get(item.protection)
     if config is None:
         raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}) names protection configuration "
                                      f"{item.protection}, which does not exist")
-    if config.scheme != SCHEME:
+    if config.scheme not in SCHEMES:
         raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}): protection scheme {config.scheme[:64]!r} "
-                                     f"is not {SCHEME}")
+                                     f"is not {' or '.join(SCHEMES)}")
     return config
+
+
+def _bound(pkg: Package, item: DataItem, key: ItemKey) -> tuple[Any, str]:
+    """The configuration (whose kid must be the key's, constant time) and the avatar id."""
+    config = protection_configuration(pkg, item)
+    if not hmac.compare_digest(key.kid.encode(), str(config.kid).encode()):
+        raise UsageError(f"the key given is for kid {key.kid}, data item {item.id} is protected under {config.kid}")
+    avatar_id = pkg.document.metadata.id
+    if not isinstance(avatar_id, str):
+        raise ProtectedItemMalformed("metadata.id is not a string: protected items cannot be bound to it")
+    return config, avatar_id
+
+
+def _span(pkg: Package, item: DataItem) -> tuple[int, int]:
+    """(offset in the entry, length) of the item's protected bytes, inside the entry."""
+    info = pkg.reader.info(item.uri)
+    base = item.offset or 0
+    total = item.byteLength if item.byteLength is not None else info.size - base
+    if base + total > info.size or total < 0:
+        raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}) declares bytes {base}..{base + total} of a "
+                                     f"{info.size}-byte entry")
+    return base, total
 
 
 def item_of(pkg: Package, item: DataItem | int) -> DataItem:
@@ -81,23 +114,17 @@ class ProtectedItemReader:
     """
 
     def __init__(self, pkg: Package, item: DataItem, key: ItemKey) -> None:
-        config = protection_configuration(pkg, item)
-        if not hmac.compare_digest(key.kid.encode(), str(config.kid).encode()):
-            raise UsageError(f"the key given is for kid {key.kid}, data item {item.id} is protected under {config.kid}")
-        avatar_id = pkg.document.metadata.id
-        if not isinstance(avatar_id, str):
-            raise ProtectedItemMalformed("metadata.id is not a string: protected items cannot be bound to it")
+        config, avatar_id = _bound(pkg, item, key)
+        if config.scheme != SCHEME:
+            raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}) is protected with {config.scheme}, not "
+                                         f"{SCHEME} (item_reader picks the reader)")
         self.item = item
         self.kid = config.kid
         self._key = key
         self._avatar_id = avatar_id
         reader = pkg.reader
         info = reader.info(item.uri)
-        base = item.offset or 0
-        total = item.byteLength if item.byteLength is not None else info.size - base
-        if base + total > info.size or total < 0:
-            raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}) declares bytes {base}..{base + total} of a "
-                                         f"{info.size}-byte entry")
+        base, total = _span(pkg, item)
         self.total_size = total
         self.records_decrypted = 0
         self.bytes_fetched = 0
@@ -124,17 +151,17 @@ class ProtectedItemReader:
         self._fetch = fetch
         self.header: SegmentHeader = parse_header(fetch(0, HEADER_SIZE), total)
 
+    @property
+    def length(self) -> int:
+        """Plaintext length in bytes."""
+        return self.header.length
+
     @classmethod
     def open(cls, pkg: Package, item: DataItem | int, keyring: KeySource) -> ProtectedItemReader:
         """The reader for `item`, with its key from `keyring` (`NotLicensed` if none is held)."""
         found = item_of(pkg, item)
         config = protection_configuration(pkg, found)
         return cls(pkg, found, keyring.require(config.kid, item=found.id, uri=found.uri))
-
-    @property
-    def length(self) -> int:
-        """Plaintext length in bytes."""
-        return self.header.length
 
     def _context(self) -> dict[str, Any]:
         return {"avatar_id": self._avatar_id, "uri": self.item.uri, "kid": self._key.kid_bytes}
@@ -167,6 +194,74 @@ class ProtectedItemReader:
         return length
 
 
+class CencItemReader:
+    """`ProtectedItemReader`'s calls for an `arfsec-cenc-v1` stream (`cenc.py`).
+
+    The item's bytes are read once, whole, and its framing checked on construction (before
+    any key is used); every call then checks the tag before it decrypts, so no byte of a
+    changed item is ever returned. `records_decrypted` counts samples.
+    """
+
+    def __init__(self, pkg: Package, item: DataItem, key: ItemKey) -> None:
+        config, avatar_id = _bound(pkg, item, key)
+        if config.scheme != cenc.SCHEME:
+            raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}) is protected with {config.scheme}, not "
+                                         f"{cenc.SCHEME}")
+        self.item = item
+        self.kid = config.kid
+        self._key = key
+        self._avatar_id = avatar_id
+        base, total = _span(pkg, item)
+        self._data = pkg.reader.read(item.uri)[base:base + total]
+        self.total_size = total
+        self.bytes_fetched = total
+        self.records_decrypted = 0
+        self._layout = cenc.cenc_layout(self._data)
+
+    @property
+    def length(self) -> int:
+        return self._layout.tag_at
+
+    def read_all(self, out: bytearray | memoryview | None = None) -> memoryview:
+        view = cenc.decrypt_cenc(self._data, self._key.secret(), avatar_id=self._avatar_id, uri=self.item.uri,
+                                 kid=self._key.kid_bytes, out=out)
+        self.records_decrypted += len(self._layout.samples)
+        return view
+
+    def read(self, start: int = 0, end: int | None = None) -> bytes:
+        buf = bytearray(self.length)
+        try:
+            return bytes(self.read_all(buf)[start:self.length if end is None else end])
+        finally:
+            wipe(buf)
+
+    def write_to(self, write: Callable[[memoryview], object]) -> int:
+        buf = bytearray(self.length)
+        try:
+            write(self.read_all(buf))
+        finally:
+            wipe(buf)
+        return self.length
+
+
+#: Either reader: the calls every consumer makes of a protected item.
+ItemReader = ProtectedItemReader | CencItemReader
+
+
+def item_reader(pkg: Package, item: DataItem, key: ItemKey) -> ItemReader:
+    """The reader for `item` under the scheme its configuration names."""
+    if protection_configuration(pkg, item).scheme == cenc.SCHEME:
+        return CencItemReader(pkg, item, key)
+    return ProtectedItemReader(pkg, item, key)
+
+
+def open_item_reader(pkg: Package, item: DataItem | int, keyring: KeySource) -> ItemReader:
+    """`item_reader` with the item's key from `keyring` (`NotLicensed` if none is held)."""
+    found = item_of(pkg, item)
+    config = protection_configuration(pkg, found)
+    return item_reader(pkg, found, keyring.require(config.kid, item=found.id, uri=found.uri))
+
+
 def open_protected_item(pkg: Package, item: DataItem | int, keyring: KeySource, *,
                         out: bytearray | memoryview | None = None) -> bytearray | memoryview:
     """The decrypted bytes of one protected item, in a buffer the caller owns.
@@ -184,7 +279,7 @@ def open_protected_item(pkg: Package, item: DataItem | int, keyring: KeySource, 
             (truncated, extended, bad header), found before any decryption.
         UsageError: the item is not protected.
     """
-    reader = ProtectedItemReader.open(pkg, item, keyring)
+    reader = open_item_reader(pkg, item, keyring)
     if out is not None:
         return reader.read_all(out)
     buf = bytearray(reader.length)

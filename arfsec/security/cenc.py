@@ -1,0 +1,179 @@
+"""`arfsec-cenc-v1`: protected AAU streams whose samples are ISO/IEC 23001-7 `cenc` samples
+(format decision I17; docs/format-decisions.md).
+
+A stream protected with the segmented AEAD scheme (`protect.py`) is ciphertext throughout, so
+its ISOBMFF form can carry no track. This scheme keeps the stream's framing in clear and
+encrypts each sample's entries the way Common Encryption encrypts a video sample's slices, so
+the ISOBMFF form's track samples are CENC samples (`encm` sample entry, `sinf`/`schm` `cenc`/
+`tenc`, `senc`, `saiz`/`saio`) that any CENC decryptor holding the track key can read, while
+the item stays the truth (decision I12) and both containers carry the same bytes. The item,
+inside its ordinary STORED entry:
+
+    unit 0 (CONFIG)   clear
+    unit i >= 1       5-byte header and 9-byte sample head clear (type, length, timestamp,
+                      set id, flags, count), the rest AES-128-CTR, counter block
+                      IV(i) || 0^64, IV(i) = uint64(i - 1) big-endian: one CENC subsample
+                      (14 clear bytes, the rest protected) with an 8-byte per-sample IV
+    tag unit          type 127 (header byte 0xFE), a 32-byte payload:
+                      HMAC-SHA256(K_mac, every byte before the tag unit)
+
+    K_enc = HKDF-SHA256(content key, info = "arfsec-cenc-v1 enc\\0" avatarId "\\0" uri "\\0" kid, 16)
+    K_mac = HKDF-SHA256(content key, info = "arfsec-cenc-v1 mac\\0" avatarId "\\0" uri "\\0" kid, 32)
+
+CENC's `cenc` scheme is AES-128-CTR and authenticates nothing; the tag makes the item
+encrypt-then-MAC, with the same guarantees as the AEAD scheme: bound to the avatar, the item's
+uri and the kid (through the keys), nothing reordered, dropped, truncated or appended. The
+content key is the item's ordinary 32-byte content key, released as any other.
+
+Opening (`open_cenc`), in order, each a `ProtectedItemMalformed` found before a key is used
+except the tag: the framing of every unit fits the item exactly; the first unit is CONFIG; the
+last is the tag unit of exactly 37 bytes; no sample unit is shorter than its 14 clear bytes;
+at most `Limits.max_aau_units` units; then the tag (constant time, the one `DecryptionError`);
+only then is anything decrypted.
+
+```python
+key, kid = os.urandom(32), os.urandom(16)
+ct = encrypt_cenc(stream, key, avatar_id="av", uri="animations/body.aau", kid=kid)
+assert decrypt_cenc(ct, key, avatar_id="av", uri="animations/body.aau", kid=kid) == stream
+```
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+from dataclasses import dataclass
+from typing import Any
+
+from arfsec.errors import DecryptionError, ProtectedItemMalformed
+from arfsec.limits import DEFAULT_LIMITS, Limits
+
+__all__ = ["CLEAR_BYTES", "IV_SIZE", "SCHEME", "TAG_UNIT_SIZE", "CencLayout", "cenc_layout", "decrypt_cenc",
+           "encrypt_cenc", "track_key"]
+
+SCHEME = "arfsec-cenc-v1"
+#: Clear bytes at the start of every sample: the unit header (5) and the sample head (9).
+CLEAR_BYTES = 14
+IV_SIZE = 8
+_HEADER = 5
+_CONFIG = 0
+_TAG_TYPE = 127
+_TAG_SIZE = 32
+TAG_UNIT_SIZE = _HEADER + _TAG_SIZE
+
+
+@dataclass(frozen=True, slots=True)
+class CencLayout:
+    """Where the samples of a protected stream lie: (offset, size) per sample, in order, and the
+    offset of the tag unit (the plaintext's length plus nothing: the tag is dropped)."""
+
+    samples: list[tuple[int, int]]
+    tag_at: int
+
+    def iv(self, index: int) -> bytes:
+        return index.to_bytes(IV_SIZE, "big")
+
+
+def _derive(content_key: bytes, label: bytes, avatar_id: str, uri: str, kid: bytes, size: int) -> bytes:
+    from cryptography.hazmat.primitives import hashes
+    from cryptography.hazmat.primitives.kdf.hkdf import HKDF
+
+    if len(content_key) != 32:
+        raise ValueError("content keys are 32 bytes")
+    info = b"arfsec-cenc-v1 " + label + b"\0" + avatar_id.encode() + b"\0" + uri.encode() + b"\0" + kid
+    return HKDF(algorithm=hashes.SHA256(), length=size, salt=None, info=info).derive(content_key)
+
+
+def track_key(content_key: bytes, *, avatar_id: str, uri: str, kid: bytes) -> bytes:
+    """The 16-byte AES-128 key of the item's CENC samples: what a CENC decryptor needs."""
+    return _derive(content_key, b"enc", avatar_id, uri, kid, 16)
+
+
+def _mac_key(content_key: bytes, avatar_id: str, uri: str, kid: bytes) -> bytes:
+    return _derive(content_key, b"mac", avatar_id, uri, kid, 32)
+
+
+def _units(data: bytes | bytearray | memoryview, end: int, limits: Limits) -> list[tuple[int, int, int]]:
+    """(offset, size, type) of every unit in data[:end]; the framing must fill it exactly."""
+    out, pos = [], 0
+    while pos < end:
+        if end - pos < _HEADER:
+            raise ProtectedItemMalformed(f"a unit header is cut at byte {pos}")
+        length = int.from_bytes(data[pos + 1:pos + 5], "big")
+        if pos + _HEADER + length > end:
+            raise ProtectedItemMalformed(f"the unit at byte {pos} declares {length} bytes past the item's end")
+        out.append((pos, _HEADER + length, data[pos] >> 1))
+        if len(out) > limits.max_aau_units:
+            raise ProtectedItemMalformed(f"more than max_aau_units ({limits.max_aau_units}) units")
+        pos += _HEADER + length
+    return out
+
+
+def cenc_layout(data: bytes | bytearray | memoryview, *, limits: Limits = DEFAULT_LIMITS) -> CencLayout:
+    """The samples and tag of a protected stream, after the structural checks of the module
+    docstring (no key involved). Raises `ProtectedItemMalformed`."""
+    n = len(data)
+    if n < TAG_UNIT_SIZE or data[n - TAG_UNIT_SIZE] >> 1 != _TAG_TYPE \
+            or int.from_bytes(data[n - TAG_UNIT_SIZE + 1:n - TAG_UNIT_SIZE + 5], "big") != _TAG_SIZE:
+        raise ProtectedItemMalformed(f"{SCHEME}: the item does not end with its {TAG_UNIT_SIZE}-byte tag unit")
+    units = _units(data, n - TAG_UNIT_SIZE, limits)
+    if not units or units[0][2] != _CONFIG:
+        raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
+    samples = []
+    for pos, size, kind in units[1:]:
+        if size < CLEAR_BYTES:
+            raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {pos} is shorter than a sample head")
+        if kind == _TAG_TYPE:
+            raise ProtectedItemMalformed(f"{SCHEME}: a tag unit at byte {pos} before the end")
+        samples.append((pos, size))
+    return CencLayout(samples, n - TAG_UNIT_SIZE)
+
+
+def _ctr(key: bytes, iv: bytes) -> Any:
+    """AES-128-CTR from the counter block IV || 0^64 (23001-7 section 9.5, 8-byte IVs)."""
+    from cryptography.hazmat.primitives.ciphers import Cipher, algorithms, modes
+
+    return Cipher(algorithms.AES(key), modes.CTR(iv + bytes(8))).encryptor()
+
+
+def encrypt_cenc(stream: bytes | bytearray | memoryview, content_key: bytes, *, avatar_id: str, uri: str,
+                 kid: bytes, limits: Limits = DEFAULT_LIMITS) -> bytes:
+    """The protected form of a CONFIG-first AAU stream (`ProtectedItemMalformed` for another)."""
+    framed = bytes(stream) + bytes([_TAG_TYPE << 1]) + _TAG_SIZE.to_bytes(4, "big") + bytes(_TAG_SIZE)
+    layout = cenc_layout(framed, limits=limits)  # the same checks a reader makes
+    out = bytearray(framed[:layout.tag_at])
+    enc = track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid)
+    for i, (pos, size) in enumerate(layout.samples):
+        out[pos + CLEAR_BYTES:pos + size] = _ctr(enc, layout.iv(i)).update(framed[pos + CLEAR_BYTES:pos + size])
+    tag = hmac.new(_mac_key(content_key, avatar_id, uri, kid), out, hashlib.sha256).digest()
+    out += framed[layout.tag_at:layout.tag_at + _HEADER] + tag
+    return bytes(out)
+
+
+def decrypt_cenc(item: bytes | bytearray | memoryview, content_key: bytes, *, avatar_id: str, uri: str,
+                 kid: bytes, out: bytearray | memoryview | None = None,
+                 limits: Limits = DEFAULT_LIMITS) -> memoryview:
+    """The plaintext stream, checked before a byte is decrypted (module docstring), into `out`
+    (at least `len(item) - TAG_UNIT_SIZE` bytes) or a new buffer; a view of its first bytes.
+
+    Raises:
+        ProtectedItemMalformed: the framing is not this scheme's (no key used yet).
+        DecryptionError: the tag does not match: wrong key, item, avatar or kid, or any byte
+            changed, moved, dropped or appended.
+    """
+    layout = cenc_layout(item, limits=limits)
+    body = memoryview(item)[:layout.tag_at]
+    tag = bytes(memoryview(item)[layout.tag_at + _HEADER:])
+    expected = hmac.new(_mac_key(content_key, avatar_id, uri, kid), body, hashlib.sha256).digest()
+    if not hmac.compare_digest(tag, expected):
+        raise DecryptionError(f"{uri}: the {SCHEME} tag does not match (wrong key, wrong item or avatar, or the "
+                              "item was changed)")
+    buf = memoryview(out if out is not None else bytearray(layout.tag_at))
+    if len(buf) < layout.tag_at:
+        raise ValueError(f"out holds {len(buf)} bytes; the stream needs {layout.tag_at}")
+    view = buf[:layout.tag_at]
+    view[:] = body
+    enc = track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid)
+    for i, (pos, size) in enumerate(layout.samples):
+        view[pos + CLEAR_BYTES:pos + size] = _ctr(enc, layout.iv(i)).update(body[pos + CLEAR_BYTES:pos + size])
+    return view
