@@ -25,7 +25,7 @@ encrypt-then-MAC, with the same guarantees as the AEAD scheme: bound to the avat
 uri and the kid (through the keys), nothing reordered, dropped, truncated or appended. The
 content key is the item's ordinary 32-byte content key, released as any other.
 
-Opening (`open_cenc`), in order, each a `ProtectedItemMalformed` found before a key is used
+Opening (`decrypt_cenc`), in order, each a `ProtectedItemMalformed` found before a key is used
 except the tag: the framing of every unit fits the item exactly; the first unit is CONFIG; the
 last is the tag unit of exactly 37 bytes; no sample unit is shorter than its 14 clear bytes;
 at most `Limits.max_aau_units` units; then the tag (constant time, the one `DecryptionError`);
@@ -42,36 +42,25 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-from dataclasses import dataclass
 from typing import Any
 
-from arfsec.errors import DecryptionError, ProtectedItemMalformed
+from arfsec.container.isobmff.cencform import (
+    CLEAR_BYTES,
+    IV_SIZE,
+    SCHEME,
+    TAG_SIZE,
+    TAG_TYPE,
+    TAG_UNIT_SIZE,
+    CencLayout,
+    cenc_layout,
+)
+from arfsec.errors import DecryptionError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
 __all__ = ["CLEAR_BYTES", "IV_SIZE", "SCHEME", "TAG_UNIT_SIZE", "CencLayout", "cenc_layout", "decrypt_cenc",
            "encrypt_cenc", "track_key"]
 
-SCHEME = "arfsec-cenc-v1"
-#: Clear bytes at the start of every sample: the unit header (5) and the sample head (9).
-CLEAR_BYTES = 14
-IV_SIZE = 8
 _HEADER = 5
-_CONFIG = 0
-_TAG_TYPE = 127
-_TAG_SIZE = 32
-TAG_UNIT_SIZE = _HEADER + _TAG_SIZE
-
-
-@dataclass(frozen=True, slots=True)
-class CencLayout:
-    """Where the samples of a protected stream lie: (offset, size) per sample, in order, and the
-    offset of the tag unit (the plaintext's length plus nothing: the tag is dropped)."""
-
-    samples: list[tuple[int, int]]
-    tag_at: int
-
-    def iv(self, index: int) -> bytes:
-        return index.to_bytes(IV_SIZE, "big")
 
 
 def _derive(content_key: bytes, label: bytes, avatar_id: str, uri: str, kid: bytes, size: int) -> bytes:
@@ -93,42 +82,6 @@ def _mac_key(content_key: bytes, avatar_id: str, uri: str, kid: bytes) -> bytes:
     return _derive(content_key, b"mac", avatar_id, uri, kid, 32)
 
 
-def _units(data: bytes | bytearray | memoryview, end: int, limits: Limits) -> list[tuple[int, int, int]]:
-    """(offset, size, type) of every unit in data[:end]; the framing must fill it exactly."""
-    out, pos = [], 0
-    while pos < end:
-        if end - pos < _HEADER:
-            raise ProtectedItemMalformed(f"a unit header is cut at byte {pos}")
-        length = int.from_bytes(data[pos + 1:pos + 5], "big")
-        if pos + _HEADER + length > end:
-            raise ProtectedItemMalformed(f"the unit at byte {pos} declares {length} bytes past the item's end")
-        out.append((pos, _HEADER + length, data[pos] >> 1))
-        if len(out) > limits.max_aau_units:
-            raise ProtectedItemMalformed(f"more than max_aau_units ({limits.max_aau_units}) units")
-        pos += _HEADER + length
-    return out
-
-
-def cenc_layout(data: bytes | bytearray | memoryview, *, limits: Limits = DEFAULT_LIMITS) -> CencLayout:
-    """The samples and tag of a protected stream, after the structural checks of the module
-    docstring (no key involved). Raises `ProtectedItemMalformed`."""
-    n = len(data)
-    if n < TAG_UNIT_SIZE or data[n - TAG_UNIT_SIZE] >> 1 != _TAG_TYPE \
-            or int.from_bytes(data[n - TAG_UNIT_SIZE + 1:n - TAG_UNIT_SIZE + 5], "big") != _TAG_SIZE:
-        raise ProtectedItemMalformed(f"{SCHEME}: the item does not end with its {TAG_UNIT_SIZE}-byte tag unit")
-    units = _units(data, n - TAG_UNIT_SIZE, limits)
-    if not units or units[0][2] != _CONFIG:
-        raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
-    samples = []
-    for pos, size, kind in units[1:]:
-        if size < CLEAR_BYTES:
-            raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {pos} is shorter than a sample head")
-        if kind == _TAG_TYPE:
-            raise ProtectedItemMalformed(f"{SCHEME}: a tag unit at byte {pos} before the end")
-        samples.append((pos, size))
-    return CencLayout(samples, n - TAG_UNIT_SIZE)
-
-
 def _ctr(key: bytes, iv: bytes) -> Any:
     """AES-128-CTR from the counter block IV || 0^64 (23001-7 section 9.5, 8-byte IVs)."""
     from cryptography.hazmat.primitives.ciphers import Cipher, algorithms, modes
@@ -139,7 +92,7 @@ def _ctr(key: bytes, iv: bytes) -> Any:
 def encrypt_cenc(stream: bytes | bytearray | memoryview, content_key: bytes, *, avatar_id: str, uri: str,
                  kid: bytes, limits: Limits = DEFAULT_LIMITS) -> bytes:
     """The protected form of a CONFIG-first AAU stream (`ProtectedItemMalformed` for another)."""
-    framed = bytes(stream) + bytes([_TAG_TYPE << 1]) + _TAG_SIZE.to_bytes(4, "big") + bytes(_TAG_SIZE)
+    framed = bytes(stream) + bytes([TAG_TYPE << 1]) + TAG_SIZE.to_bytes(4, "big") + bytes(TAG_SIZE)
     layout = cenc_layout(framed, limits=limits)  # the same checks a reader makes
     out = bytearray(framed[:layout.tag_at])
     enc = track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid)

@@ -20,6 +20,8 @@ from typing import BinaryIO, Literal, cast
 
 from arfsec._internal import strictjson
 from arfsec._internal.atomic import atomic_write
+from arfsec.container.isobmff import _layout as lay
+from arfsec.container.isobmff.cencform import SCHEME as CENC_SCHEME
 from arfsec.container.isobmff.detect import Source, open_container
 from arfsec.container.isobmff.reader import IsobmffReader
 from arfsec.container.isobmff.track import TrackPlan, plan_track
@@ -194,10 +196,27 @@ def _plans(reader: ZipReader, limits: Limits) -> list[TrackPlan]:
                                            (("name", str), ("uri", str), ("start", int), ("end", int))):
                 seqs.append((s["uri"], s["name"], s["start"], s["end"]))
     plans = []
+    protected = _cenc_kids(reader, limits)
     for name in canonical_order(n for n in reader.names() if n.endswith(".aau")):
         if reader.info(name).size > limits.max_aau_units * 16:
             continue
-        plan = plan_track(name, reader.read(name), [(n, a, b) for uri, n, a, b in seqs if uri == name])
+        plan = plan_track(name, reader.read(name), [(n, a, b) for uri, n, a, b in seqs if uri == name],
+                          kid=protected.get(name))
         if plan is not None:
             plans.append(plan)
     return plans
+
+
+def _cenc_kids(reader: ZipReader, limits: Limits) -> dict[str, bytes]:
+    """uri -> kid of the items the document protects as `arfsec-cenc-v1` (decision I17). Read
+    from the JSON as it stands (the converter and the verifier must derive the same boxes from
+    the zip form alone); anything not shaped as the model says protects nothing here."""
+    try:
+        doc = strictjson.loads(reader.read(lay.DOCUMENT_ITEM), limits=limits)
+        configs = doc["structure"].get("protectionConfigurations") or []
+        kids = {c["id"]: bytes.fromhex(c["kid"]) for c in configs
+                if isinstance(c, dict) and c.get("scheme") == CENC_SCHEME and isinstance(c.get("kid"), str)}
+        return {d["uri"]: kids[d["protection"]] for d in doc["data"]
+                if isinstance(d, dict) and isinstance(d.get("uri"), str) and d.get("protection") in kids}
+    except (MalformedError, KeyError, TypeError, ValueError, AttributeError):
+        return {}

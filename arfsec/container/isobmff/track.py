@@ -22,8 +22,18 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from arfsec.container.isobmff.boxes import Box, BoxCounter, ReadAt, box, full_box, iter_children, read_full_header
-from arfsec.errors import DuplicateBox, ExtentOutOfBounds, IsobmffError, LimitExceeded, UnsupportedBox
+from arfsec.container.isobmff import cencform
+from arfsec.container.isobmff.boxes import (
+    Box,
+    BoxCounter,
+    ReadAt,
+    box,
+    box_header,
+    full_box,
+    iter_children,
+    read_full_header,
+)
+from arfsec.errors import DuplicateBox, ExtentOutOfBounds, IsobmffError, LimitExceeded, MalformedError, UnsupportedBox
 from arfsec.limits import Limits
 
 __all__ = ["FRAGMENT_SAMPLES", "SAMPLE_ENTRY", "SEQUENCE_GROUPING", "TrackInfo", "TrackPlan", "build_fragments",
@@ -51,6 +61,8 @@ class TrackPlan:
     config: bytes  # the CONFIG unit, header included
     samples: list[tuple[int, int, int]]
     sequences: list[tuple[str, int, int]] = field(default_factory=list)  # name, first sample, count
+    #: The kid of a stream protected as `arfsec-cenc-v1` (decision I17): its samples are CENC samples.
+    kid: bytes | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,21 +75,32 @@ class TrackInfo:
     sizes: list[int]
     times: list[int]
     sequences: dict[str, tuple[int, int]]
+    #: CENC on the samples (decision I17): kid, IVs and subsamples; None for a clear track.
+    protection: cencform.TrackProtection | None = None
 
     @property
     def sample_count(self) -> int:
         return len(self.sizes)
 
 
-def plan_track(item: str, data: bytes, sequences: Sequence[tuple[str, int, int]]) -> TrackPlan | None:
+def plan_track(item: str, data: bytes, sequences: Sequence[tuple[str, int, int]],
+               kid: bytes | None = None) -> TrackPlan | None:
     """A plan for a stream whose first unit is CONFIG with a whole-number timescale; None when
     the bytes are not such a stream (it then stays an item only). `sequences` are (name, start,
-    end) inclusive tick ranges (`animations/index.json`)."""
+    end) inclusive tick ranges (`animations/index.json`). With `kid`, the item is a protected
+    stream in the CENC form (`cencform`): its tag unit is not a sample, and the plan says so."""
+    if kid is not None:
+        try:
+            data = data[:cencform.cenc_layout(data).tag_at]
+        except MalformedError:
+            return None
     pos, units = 0, []
     while pos + 5 <= len(data):
         kind, length = data[pos] >> 1, int.from_bytes(data[pos + 1:pos + 5], "big")
         if pos + 5 + length > len(data) or length < 4:
             return None
+        if kind == cencform.TAG_TYPE and kid is None:
+            return None  # a protected stream the document does not declare as one: not a track
         units.append((pos, 5 + length, kind, int.from_bytes(data[pos + 5:pos + 9], "big")))
         pos += 5 + length
     if pos != len(data) or not units or units[0][2] != _CONFIG_TYPE:
@@ -97,7 +120,7 @@ def plan_track(item: str, data: bytes, sequences: Sequence[tuple[str, int, int]]
         idx = [i for i, s in enumerate(samples) if start <= s[2] <= end]
         if idx:
             groups.append((name, idx[0], idx[-1] - idx[0] + 1))
-    return TrackPlan(item, int(timescale), data[cfg_off:cfg_off + cfg_size], samples, groups)
+    return TrackPlan(item, int(timescale), data[cfg_off:cfg_off + cfg_size], samples, groups, kid)
 
 
 def _durations(times: list[int]) -> list[tuple[int, int]]:
@@ -126,7 +149,7 @@ def _sample_groups(plan: TrackPlan, first: int, n: int) -> bytes:
     return out
 
 
-def _trak(track_id: int, plan: TrackPlan, base: int, fragmented: bool = False) -> tuple[bytes, int]:
+def _trak(track_id: int, plan: TrackPlan, base: int, fragmented: bool = False) -> tuple[bytes, int, int]:
     times = [t for _, _, t in plan.samples]
     stts_runs = _durations(times) if times else []
     duration = sum(n * d for n, d in stts_runs) + (times[0] if times else 0)
@@ -138,7 +161,11 @@ def _trak(track_id: int, plan: TrackPlan, base: int, fragmented: bool = False) -
     mdhd = full_box("mdhd", 0, 0, struct.pack(">IIII", 0, 0, plan.timescale, duration),
                     struct.pack(">HH", 0x55C4, 0))  # language "und"
     hdlr = full_box("hdlr", 0, 0, struct.pack(">I", 0), HANDLER.encode(), bytes(12), name)
-    entry = box(SAMPLE_ENTRY, bytes(6), struct.pack(">H", 1), box(CONFIG_BOX, plan.config))
+    if plan.kid is None:
+        entry = box(SAMPLE_ENTRY, bytes(6), struct.pack(">H", 1), box(CONFIG_BOX, plan.config))
+    else:
+        entry = box(cencform.ENCRYPTED_ENTRY, bytes(6), struct.pack(">H", 1), box(CONFIG_BOX, plan.config),
+                    cencform.sinf(plan.kid))
     stsd = full_box("stsd", 0, 0, struct.pack(">I", 1), entry)
     n = 0 if fragmented else len(plan.samples)  # fragmented: the samples are in the fragments (I15)
     runs_here = [] if fragmented else stts_runs
@@ -155,37 +182,49 @@ def _trak(track_id: int, plan: TrackPlan, base: int, fragmented: bool = False) -
         groups += full_box("sgpd", 1, 0, SEQUENCE_GROUPING.encode(), struct.pack(">II", 0, len(plan.sequences)), descs)
         if not fragmented:
             groups += _sample_groups(plan, 0, n)
-    stbl = box("stbl", stsd, stts, stsc, stsz, co64, groups)
+    cenc, senc_size = b"", 0
+    if plan.kid is not None and not fragmented:
+        cenc, senc_size = cencform.protection_boxes(0, [s for _, s, _ in plan.samples])
+    stbl = box("stbl", stsd, stts, stsc, stsz, co64, groups, cenc)  # the CENC boxes last: patch_saio
     dinf = box("dinf", full_box("dref", 0, 0, struct.pack(">I", 1), full_box("url ", 0, 1)))
     minf = box("minf", full_box("nmhd", 0, 0), dinf, stbl)
-    return box("trak", tkhd, box("mdia", mdhd, hdlr, minf)), movie_duration
+    return box("trak", tkhd, box("mdia", mdhd, hdlr, minf)), movie_duration, senc_size
 
 
-def build_moov(plans: Sequence[tuple[TrackPlan, int]], *, fragmented: bool = False) -> bytes:
-    """`moov` for (plan, absolute offset of the stream item's bytes) pairs; `fragmented` leaves
-    the sample tables empty and adds `mvex` (the samples are in `build_fragments`'s boxes)."""
-    traks, longest = [], 0
+def build_moov(plans: Sequence[tuple[TrackPlan, int]], *, fragmented: bool = False, at: int = 0) -> bytes:
+    """`moov` for (plan, absolute offset of the stream item's bytes) pairs, to be written at
+    absolute offset `at`; `fragmented` leaves the sample tables empty and adds `mvex` (the
+    samples are in `build_fragments`'s boxes)."""
+    built, longest = [], 0
     for track_id, (plan, base) in enumerate(plans, 1):
-        trak, dur = _trak(track_id, plan, base, fragmented)
-        traks.append(trak)
+        trak, dur, senc_size = _trak(track_id, plan, base, fragmented)
+        built.append((trak, senc_size))
         longest = max(longest, dur)
     mvhd = full_box("mvhd", 0, 0, struct.pack(">IIII", 0, 0, MOVIE_TIMESCALE, longest),
                     struct.pack(">IH", 0x10000, 0x100), bytes(10),
                     struct.pack(">9I", 0x10000, 0, 0, 0, 0x10000, 0, 0, 0, 0x40000000), bytes(24),
                     struct.pack(">I", len(plans) + 1))
-    if not fragmented:
-        return box("moov", mvhd, *traks)
-    mvex = box("mvex", *(full_box("trex", 0, 0, struct.pack(">IIIII", track_id, 1, 0, 0, 0))
-                         for track_id in range(1, len(plans) + 1)))
+    mvex = b""
+    if fragmented:
+        mvex = box("mvex", *(full_box("trex", 0, 0, struct.pack(">IIIII", track_id, 1, 0, 0, 0))
+                             for track_id in range(1, len(plans) + 1)))
+    # each trak ends with its CENC boxes (plain layout, if protected): point its saio at its senc
+    payload = len(mvhd) + sum(len(t) for t, _ in built) + len(mvex)
+    traks, end = [], at + len(box_header("moov", payload)) + len(mvhd)
+    for trak, senc_size in built:
+        end += len(trak)
+        traks.append(cencform.patch_saio(trak, senc_size, end, 0) if senc_size else trak)
     return box("moov", mvhd, *traks, mvex)
 
 
-def build_fragments(plans: Sequence[tuple[TrackPlan, int]]) -> bytes:
-    """The movie fragments of a fragmented layout (decision I15): per track, in order, one
-    `moof` per `FRAGMENT_SAMPLES` samples, whose `trun` points (by `tfhd`'s base data offset)
-    at the samples inside the stream item's own bytes, with `tfdt` and per-sample durations
-    and sizes, and the fragment's share of each sequence's `sbgp`."""
-    out, seq = [], 0
+def build_fragments(plans: Sequence[tuple[TrackPlan, int]], *, at: int = 0) -> bytes:
+    """The movie fragments of a fragmented layout (decision I15), to be written at absolute
+    offset `at`: per track, in order, one `moof` per `FRAGMENT_SAMPLES` samples, whose `trun`
+    points (by `tfhd`'s base data offset) at the samples inside the stream item's own bytes,
+    with `tfdt` and per-sample durations and sizes, the fragment's share of each sequence's
+    `sbgp`, and for a protected stream its `saiz`/`saio`/`senc` (last, `saio` counted from the
+    base data offset)."""
+    out, seq, end = [], 0, at
     for track_id, (plan, base) in enumerate(plans, 1):
         times = [t for _, _, t in plan.samples]
         deltas = [d for n, d in _durations(times) for _ in range(n)]
@@ -196,8 +235,13 @@ def build_fragments(plans: Sequence[tuple[TrackPlan, int]]) -> bytes:
             tfdt = full_box("tfdt", 1, 0, struct.pack(">Q", part[0][2]))
             rows = b"".join(struct.pack(">II", deltas[first + i], size) for i, (_, size, _) in enumerate(part))
             trun = full_box("trun", 0, 0x000301, struct.pack(">Ii", len(part), 0), rows)
-            traf = box("traf", tfhd, tfdt, trun, _sample_groups(plan, first, len(part)))
-            out.append(box("moof", full_box("mfhd", 0, 0, struct.pack(">I", seq)), traf))
+            cenc, senc_size = b"", 0
+            if plan.kid is not None:
+                cenc, senc_size = cencform.protection_boxes(first, [size for _, size, _ in part])
+            traf = box("traf", tfhd, tfdt, trun, _sample_groups(plan, first, len(part)), cenc)
+            moof = box("moof", full_box("mfhd", 0, 0, struct.pack(">I", seq)), traf)
+            end += len(moof)
+            out.append(cencform.patch_saio(moof, senc_size, end, base + part[0][0]) if senc_size else moof)
     return b"".join(out)
 
 
@@ -269,8 +313,12 @@ def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: B
         timescale = int.from_bytes(read(mdhd.start + (20 if v == 1 else 12), 4), "big")
         stsd = _need(stbl, "stsd", stbl_box)
         entry = next(iter_children(read, stsd.start + 8, stsd.end, stsd.path, 6, counter), None)
-        if entry is None or entry.type != SAMPLE_ENTRY:
-            raise UnsupportedBox(f"sample entry is not {SAMPLE_ENTRY!r}", box=stsd.path, offset=stsd.offset)
+        if entry is None or entry.type not in (SAMPLE_ENTRY, cencform.ENCRYPTED_ENTRY):
+            raise UnsupportedBox(f"sample entry is not {SAMPLE_ENTRY!r} or {cencform.ENCRYPTED_ENTRY!r}", box=stsd.path,
+                                 offset=stsd.offset)
+        protection = None
+        if entry.type == cencform.ENCRYPTED_ENTRY:  # decision I17: CENC on the samples
+            protection = cencform.parse_sinf(read, entry, counter, 7)
         cfg = next(iter_children(read, entry.start + 8, entry.end, entry.path, 7, counter), None)
         if cfg is None or cfg.type != CONFIG_BOX:
             raise IsobmffError(f"no {CONFIG_BOX} in the sample entry", box=entry.path, offset=entry.offset)
@@ -303,10 +351,12 @@ def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: B
                 now += d
         if len(times) != count:
             raise IsobmffError("stts covers fewer samples than stsz", box=stts.path, offset=stts.offset)
+        if protection is not None and (count or "senc" in stbl):
+            cencform.parse_protection(read, stbl, stbl_box, sizes, 0, protection, limits)
         names[track_id] = _group_names(read, stbl.get("sgpd"), limits)
         sequences = _sequences(read, names[track_id], sbgps, count, limits)
         tracks.append(TrackInfo(track_id, name_raw.decode("utf-8", "replace"), timescale,
-                                read(cfg.start, cfg.payload_size), offsets, sizes, times, sequences))
+                                read(cfg.start, cfg.payload_size), offsets, sizes, times, sequences, protection))
     if moofs and not fragmented:
         raise IsobmffError("movie fragments without mvex in moov", box=moofs[0].path, offset=moofs[0].offset)
     if fragmented:
@@ -370,6 +420,9 @@ def _fragment(read: ReadAt, moof: Box, tracks: dict[int, TrackInfo], names: dict
             raise IsobmffError("a sample without a size or duration", box=trun.path, offset=trun.offset)
         if t.times and start_time < t.times[-1]:
             raise IsobmffError("a fragment starts before the previous one", box=tfdt.path, offset=tfdt.offset)
+        if t.protection is not None:  # decision I17: each fragment carries its samples' senc
+            cencform.parse_protection(read, kids, traf, [s for s in sizes if s is not None], base, t.protection,
+                                      limits)
         first, offset, now = len(t.sizes), base + data_offset, start_time
         for i, (size, duration) in enumerate(zip(sizes, durations, strict=True)):
             assert size is not None and duration is not None

@@ -172,11 +172,11 @@ def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: L
             out.write(chunk)
     if tracks:
         placed = [(t, where[t.item]) for t in tracks]
-        moov = build_moov(placed, fragmented=fragmented)
+        moov = build_moov(placed, fragmented=fragmented, at=pos)
         out.write(moov)
         pos += len(moov)
         if fragmented:
-            fragments = build_fragments(placed)
+            fragments = build_fragments(placed, at=pos)
             out.write(fragments)
             pos += len(fragments)
     return pos
