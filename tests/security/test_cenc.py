@@ -1,0 +1,207 @@
+"""`arfsec-cenc-v1` (format decision I17): protected AAU streams whose samples are CENC samples.
+
+The scheme byte by byte (an independent AES-CTR decryption of each sample gives the clear
+units), one test per attack on the item (nothing is returned: the tag is checked before a byte
+is decrypted), and the package flows: `arf protect` gives streams this scheme, `arf animate`
+plays them with the keys and only with them, `arf unprotect` restores them byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from cryptography.hazmat.primitives.ciphers import Cipher, algorithms, modes
+
+from arfsec import Package
+from arfsec.cli import app
+from arfsec.container import ZipReader
+from arfsec.errors import DecryptionError, NotLicensed, ProtectedItemMalformed, UsageError
+from arfsec.playback import AnimateRequest, open_animation
+from arfsec.security import KeyRing, cenc, protect_package, unprotect_package
+from arfsec.security.protect import SCHEME as RECORDS
+from tests.security.helpers import VERIFIER, read_entries
+
+KEY, KID = bytes(range(32)), bytes(range(16))
+CTX = {"avatar_id": "avatar-1", "uri": "animations/body.aau", "kid": KID}
+BODY = "animations/body.aau"
+
+
+@pytest.fixture(scope="module")
+def stream(animated_sample: Path) -> bytes:
+    with ZipReader(animated_sample) as r:
+        return r.read(BODY)
+
+
+@pytest.fixture(scope="module")
+def item(stream: bytes) -> bytes:
+    return cenc.encrypt_cenc(stream, KEY, **CTX)
+
+
+def _units(data: bytes) -> list[tuple[int, int]]:
+    out, pos = [], 0
+    while pos < len(data):
+        n = 5 + int.from_bytes(data[pos + 1:pos + 5], "big")
+        out.append((pos, n))
+        pos += n
+    return out
+
+
+def test_each_sample_is_a_cenc_subsample_any_aes_ctr_decryptor_reads(stream: bytes, item: bytes) -> None:
+    """Clear: CONFIG, every unit header and sample head; then AES-128-CTR from IV(i) || 0^64
+    with the track key; then the 37-byte tag unit. Decrypted here with `cryptography` alone."""
+    units = _units(stream)
+    assert len(item) == len(stream) + cenc.TAG_UNIT_SIZE and item[len(stream)] == 0xFE
+    assert item[:units[0][1]] == stream[:units[0][1]]  # CONFIG in clear
+    key = cenc.track_key(KEY, **CTX)
+    assert len(key) == 16
+    for i, (pos, n) in enumerate(units[1:]):
+        assert item[pos:pos + 14] == stream[pos:pos + 14]  # header and sample head in clear
+        counter = i.to_bytes(8, "big") + bytes(8)
+        plain = Cipher(algorithms.AES(key), modes.CTR(counter)).decryptor().update(item[pos + 14:pos + n])
+        assert plain == stream[pos + 14:pos + n] != item[pos + 14:pos + n]
+    assert bytes(cenc.decrypt_cenc(item, KEY, **CTX)) == stream
+
+
+def _refused(item: bytes, error: type[Exception] = DecryptionError, **ctx: object) -> None:
+    out = bytearray(len(item))
+    with pytest.raises(error):
+        cenc.decrypt_cenc(item, ctx.pop("key", KEY), **{**CTX, **ctx}, out=out)  # type: ignore[arg-type]
+    assert out == bytearray(len(item))  # nothing was decrypted into the caller's buffer
+
+
+def test_a_changed_ciphertext_byte_is_refused(item: bytes) -> None:
+    bad = bytearray(item)
+    bad[_units(item)[5][0] + 20] ^= 1
+    _refused(bytes(bad))
+
+
+def test_a_changed_clear_timestamp_is_refused(item: bytes) -> None:
+    bad = bytearray(item)
+    bad[_units(item)[5][0] + 8] ^= 1  # the sample head's timestamp, in clear
+    _refused(bytes(bad))
+
+
+def test_a_dropped_sample_is_refused(item: bytes) -> None:
+    pos, n = _units(item)[3]
+    _refused(item[:pos] + item[pos + n:])  # the framing still holds: the tag catches it
+
+
+def test_swapped_samples_are_refused(item: bytes) -> None:
+    (a, n), (b, m) = _units(item)[2:4]
+    _refused(item[:a] + item[b:b + m] + item[a:a + n] + item[b + m:])
+
+
+def test_a_unit_after_the_tag_is_refused_before_any_key_is_used(item: bytes) -> None:
+    pos, n = _units(item)[1]
+    _refused(item + item[pos:pos + n], ProtectedItemMalformed)
+
+
+def test_a_truncated_item_is_refused_before_any_key_is_used(item: bytes) -> None:
+    _refused(item[:-1], ProtectedItemMalformed)
+    _refused(item[:len(item) - cenc.TAG_UNIT_SIZE], ProtectedItemMalformed)  # the tag unit dropped
+
+
+def test_an_item_moved_to_another_uri_avatar_or_kid_is_refused(item: bytes) -> None:
+    _refused(item, uri="animations/face.aau")
+    _refused(item, avatar_id="avatar-2")
+    _refused(item, kid=bytes(16))
+    _refused(item, key=bytes(32))
+
+
+def test_a_stream_that_does_not_start_with_config_cannot_be_protected(stream: bytes) -> None:
+    first = _units(stream)[0][1]
+    with pytest.raises(ProtectedItemMalformed, match="CONFIG"):
+        cenc.encrypt_cenc(stream[first:], KEY, **CTX)
+
+
+# ------------------------------------------------------------------ packages
+
+
+@pytest.fixture(scope="module")
+def protected(animated_sample: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, KeyRing]:
+    out = tmp_path_factory.mktemp("cenc") / "p.arf"
+    result = protect_package(animated_sample, out, f"{BODY},animations/face.aau,mesh:0",
+                             recipients=[VERIFIER.public_key])
+    return out, result.keys
+
+
+def test_protect_gives_streams_the_cenc_scheme_and_other_items_records(protected: tuple[Path, KeyRing]) -> None:
+    path, _ = protected
+    with Package.open(path) as pkg:
+        schemes = {d.uri: pkg.index.protections.get(d.protection).scheme for d in pkg.document.data
+                   if d.protection is not None}
+    assert schemes[BODY] == schemes["animations/face.aau"] == cenc.SCHEME
+    assert {s for u, s in schemes.items() if not u.endswith(".aau")} == {RECORDS}
+
+
+def test_unprotect_restores_the_streams_byte_for_byte(animated_sample: Path, protected: tuple[Path, KeyRing],
+                                                      tmp_path: Path) -> None:
+    path, ring = protected
+    unprotect_package(path, tmp_path / "u.arf", ring)
+    assert (tmp_path / "u.arf").read_bytes() == animated_sample.read_bytes()
+
+
+def test_a_protected_track_plays_with_the_keys_as_the_clear_one(animated_sample: Path,
+                                                                 protected: tuple[Path, KeyRing]) -> None:
+    path, ring = protected
+    clear = open_animation(AnimateRequest(animated_sample, "body", Path("-"), sequence="wave"))
+    locked = open_animation(AnimateRequest(path, "body", Path("-"), sequence="wave", keys=ring))
+    assert locked.stream == clear.stream and locked.window == clear.window
+    a = [f.positions.copy() for f in clear.frames()]
+    b = [f.positions.copy() for f in locked.frames()]
+    assert len(a) == len(b) > 0 and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_a_protected_track_without_its_key_is_not_licensed(protected: tuple[Path, KeyRing]) -> None:
+    path, ring = protected
+    with pytest.raises(NotLicensed) as err:
+        open_animation(AnimateRequest(path, "body", Path("-")))
+    assert err.value.kid in ring.kids()
+
+
+def test_records_stay_available_for_streams(animated_sample: Path, tmp_path: Path) -> None:
+    result = protect_package(animated_sample, tmp_path / "r.arf", BODY, recipients=[VERIFIER.public_key],
+                             stream_scheme="records")
+    assert [i.scheme for i in result.items] == [RECORDS]
+    with pytest.raises(UsageError, match="stream scheme"):
+        protect_package(animated_sample, tmp_path / "x.arf", BODY, recipients=[VERIFIER.public_key],
+                        stream_scheme="cbcs")
+
+
+def test_a_grouped_key_gets_one_configuration_per_scheme(animated_sample: Path, tmp_path: Path) -> None:
+    result = protect_package(animated_sample, tmp_path / "g.arf", f"{BODY},mesh:0", recipients=[VERIFIER.public_key],
+                             group=True)
+    assert len({i.kid for i in result.items}) == 1 and len({i.configuration for i in result.items}) == 2
+    ring = KeyRing.from_document(Package.open(tmp_path / "g.arf").document, VERIFIER)
+    unprotect_package(tmp_path / "g.arf", tmp_path / "u.arf", ring)
+    assert read_entries(tmp_path / "u.arf") == read_entries(animated_sample)
+
+
+def test_cli_protect_animate_and_unprotect(animated_sample: Path, tmp_path: Path) -> None:
+    runner = CliRunner()
+    env = {"ARFSEC_PASSPHRASE": "test passphrase", "ARFSEC_HOME": str(tmp_path / "home")}
+
+    def arf(*args: str) -> tuple[int, str]:
+        res = runner.invoke(app, list(args), env=env, catch_exceptions=False)
+        return res.exit_code, res.stdout
+
+    pkg = tmp_path / "a.arf"
+    shutil.copyfile(animated_sample, pkg)
+    assert arf("keys", "generate", "bob", "--type", "x25519")[0] == 0
+    code, out = arf("protect", str(pkg), "--items", "animations/*.aau", "--recipient", "bob", "-o",
+                    str(tmp_path / "p.arf"), "--json")
+    assert code == 0 and {i["scheme"] for i in json.loads(out)["items"]} == {cenc.SCHEME}
+    code, out = arf("animate", str(tmp_path / "p.arf"), "face", "-o", str(tmp_path / "f.npz"), "--json")
+    assert code == NotLicensed.exit_code and not (tmp_path / "f.npz").exists()
+    code, out = arf("animate", str(tmp_path / "p.arf"), "face", "-o", str(tmp_path / "f.npz"), "--key", "bob",
+                    "--json")
+    assert code == 0 and json.loads(out)["frames"] == 61
+    code, _ = arf("unprotect", str(tmp_path / "p.arf"), "-o", str(tmp_path / "u.arf"), "--key", "bob")
+    assert code == 0 and (tmp_path / "u.arf").read_bytes() == pkg.read_bytes()
+    code, out = arf("validate", str(tmp_path / "p.arf"), "--json")
+    assert code == 0 and json.loads(out)["warnings"] == []
