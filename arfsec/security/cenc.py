@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-from typing import Any
 
 from arfsec.container.isobmff.cencform import (
     CLEAR_BYTES,
@@ -82,11 +81,46 @@ def _mac_key(content_key: bytes, avatar_id: str, uri: str, kid: bytes) -> bytes:
     return _derive(content_key, b"mac", avatar_id, uri, kid, 32)
 
 
-def _ctr(key: bytes, iv: bytes) -> Any:
-    """AES-128-CTR from the counter block IV || 0^64 (23001-7 section 9.5, 8-byte IVs)."""
+#: Samples whose keystream is made by one AES call: bounds the batch's arrays (~2 MiB of
+#: counter blocks and masks for 150-byte samples) while keeping the calls few.
+_BATCH = 8192
+
+
+def _xor_keystream(buf: bytearray | memoryview, layout: CencLayout, key: bytes) -> None:
+    """XOR every sample's protected bytes in `buf` with its CENC keystream, in place: AES-128-CTR
+    from IV(i) || 0^64, i.e. the AES-ECB encryption of the counter blocks (i, 0), (i, 1), ...
+    (23001-7 section 9.5 with 8-byte IVs). One AES call and a few array operations per batch
+    of samples instead of a cipher object per sample (10 us each)."""
+    import numpy as np
     from cryptography.hazmat.primitives.ciphers import Cipher, algorithms, modes
 
-    return Cipher(algorithms.AES(key), modes.CTR(iv + bytes(8))).encryptor()
+    # ECB over distinct counter blocks is exactly the CTR keystream (no block is encrypted twice)
+    ecb = Cipher(algorithms.AES(key), modes.ECB()).encryptor()  # noqa: S305
+    data = np.frombuffer(buf, dtype=np.uint8)
+    table = np.array(layout.samples, dtype=np.int64).reshape(-1, 2)
+    for lo in range(0, len(table), _BATCH):
+        rows = table[lo:lo + _BATCH]
+        length = rows[:, 1] - CLEAR_BYTES
+        blocks = (length + 15) // 16
+        total = int(blocks.sum())
+        if total == 0:
+            continue
+        if np.any(rows[1:, 0] != rows[:-1, 0] + rows[:-1, 1]):
+            raise ValueError("the samples of a CENC layout are back to back")
+        first = np.cumsum(blocks) - blocks
+        counters = np.empty((total, 2), dtype=">u8")
+        counters[:, 0] = np.repeat(np.arange(lo, lo + len(rows), dtype=np.uint64), blocks)
+        counters[:, 1] = np.arange(total, dtype=np.uint64) - np.repeat(first, blocks).astype(np.uint64)
+        stream = np.frombuffer(ecb.update(counters.tobytes()), dtype=np.uint8)
+        # Samples are back to back (the framing fills the item), so the batch's bytes alternate
+        # 14 clear / `length` protected, and the keystream `length` used / the rest of a block.
+        n = len(rows)
+        flags = np.tile(np.array([False, True]), n)
+        where = np.repeat(flags, np.column_stack((np.full(n, CLEAR_BYTES), length)).ravel())
+        keep = np.repeat(~flags, np.column_stack((length, blocks * 16 - length)).ravel())
+        base = int(rows[0, 0])
+        span = data[base:base + where.size]
+        span[where] ^= stream[keep]
 
 
 def encrypt_cenc(stream: bytes | bytearray | memoryview, content_key: bytes, *, avatar_id: str, uri: str,
@@ -95,26 +129,25 @@ def encrypt_cenc(stream: bytes | bytearray | memoryview, content_key: bytes, *, 
     framed = bytes(stream) + bytes([TAG_TYPE << 1]) + TAG_SIZE.to_bytes(4, "big") + bytes(TAG_SIZE)
     layout = cenc_layout(framed, limits=limits)  # the same checks a reader makes
     out = bytearray(framed[:layout.tag_at])
-    enc = track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid)
-    for i, (pos, size) in enumerate(layout.samples):
-        out[pos + CLEAR_BYTES:pos + size] = _ctr(enc, layout.iv(i)).update(framed[pos + CLEAR_BYTES:pos + size])
+    _xor_keystream(out, layout, track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid))
     tag = hmac.new(_mac_key(content_key, avatar_id, uri, kid), out, hashlib.sha256).digest()
     out += framed[layout.tag_at:layout.tag_at + _HEADER] + tag
     return bytes(out)
 
 
 def decrypt_cenc(item: bytes | bytearray | memoryview, content_key: bytes, *, avatar_id: str, uri: str,
-                 kid: bytes, out: bytearray | memoryview | None = None,
+                 kid: bytes, out: bytearray | memoryview | None = None, layout: CencLayout | None = None,
                  limits: Limits = DEFAULT_LIMITS) -> memoryview:
     """The plaintext stream, checked before a byte is decrypted (module docstring), into `out`
     (at least `len(item) - TAG_UNIT_SIZE` bytes) or a new buffer; a view of its first bytes.
+    `layout` is `cenc_layout(item)` when the caller already made it.
 
     Raises:
         ProtectedItemMalformed: the framing is not this scheme's (no key used yet).
         DecryptionError: the tag does not match: wrong key, item, avatar or kid, or any byte
             changed, moved, dropped or appended.
     """
-    layout = cenc_layout(item, limits=limits)
+    layout = layout if layout is not None else cenc_layout(item, limits=limits)
     body = memoryview(item)[:layout.tag_at]
     tag = bytes(memoryview(item)[layout.tag_at + _HEADER:])
     expected = hmac.new(_mac_key(content_key, avatar_id, uri, kid), body, hashlib.sha256).digest()
@@ -126,7 +159,5 @@ def decrypt_cenc(item: bytes | bytearray | memoryview, content_key: bytes, *, av
         raise ValueError(f"out holds {len(buf)} bytes; the stream needs {layout.tag_at}")
     view = buf[:layout.tag_at]
     view[:] = body
-    enc = track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid)
-    for i, (pos, size) in enumerate(layout.samples):
-        view[pos + CLEAR_BYTES:pos + size] = _ctr(enc, layout.iv(i)).update(body[pos + CLEAR_BYTES:pos + size])
+    _xor_keystream(view, layout, track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid))
     return view

@@ -224,7 +224,7 @@ class CencItemReader:
 
     def read_all(self, out: bytearray | memoryview | None = None) -> memoryview:
         view = cenc.decrypt_cenc(self._data, self._key.secret(), avatar_id=self._avatar_id, uri=self.item.uri,
-                                 kid=self._key.kid_bytes, out=out)
+                                 kid=self._key.kid_bytes, out=out, layout=self._layout)
         self.records_decrypted += len(self._layout.samples)
         return view
 

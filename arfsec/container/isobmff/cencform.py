@@ -52,6 +52,7 @@ _CONFIG = 0
 ENCRYPTED_ENTRY = "encm"
 _SCHEME_TYPE, _SCHEME_VERSION = b"cenc", 0x00010000
 _RECORD = IV_SIZE + 2 + 6  # IV, subsample_count, one (clear u16, protected u32)
+_UNIT_HEADER = struct.Struct(">BI")
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,16 +80,18 @@ class TrackProtection:
 
 def _units(data: bytes | bytearray | memoryview, end: int, limits: Limits) -> list[tuple[int, int, int]]:
     """(offset, size, type) of every unit in data[:end]; the framing must fill it exactly."""
-    out, pos = [], 0
+    out: list[tuple[int, int, int]] = []
+    append, header, cap = out.append, _UNIT_HEADER.unpack_from, limits.max_aau_units
+    pos = 0
     while pos < end:
         if end - pos < _HEADER:
             raise ProtectedItemMalformed(f"{SCHEME}: a unit header is cut at byte {pos}")
-        length = int.from_bytes(data[pos + 1:pos + 5], "big")
+        kind, length = header(data, pos)
         if pos + _HEADER + length > end:
             raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {pos} declares {length} bytes past the end")
-        out.append((pos, _HEADER + length, data[pos] >> 1))
-        if len(out) > limits.max_aau_units:
-            raise ProtectedItemMalformed(f"{SCHEME}: more than max_aau_units ({limits.max_aau_units}) units")
+        append((pos, _HEADER + length, kind >> 1))
+        if len(out) > cap:
+            raise ProtectedItemMalformed(f"{SCHEME}: more than max_aau_units ({cap}) units")
         pos += _HEADER + length
     return out
 

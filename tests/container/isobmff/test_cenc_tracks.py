@@ -244,3 +244,20 @@ def test_a_fragment_without_its_senc_is_refused(forms: tuple[Path, Path, Path, K
     with pytest.raises(IsobmffError, match="needs senc, saiz and saio") as err:
         _ = IsobmffReader(bytes(data)).tracks
     assert err.value.box is not None and err.value.box.endswith("traf")
+
+
+def test_protect_and_animate_work_on_the_isobmff_form_itself(animated_sample: Path, tmp_path: Path) -> None:
+    """`protect_package` on a `.mp4` writes the `.mp4` with CENC tracks (its form and layout
+    kept, decision I16); the protected track plays from it with the keys, and equals the same
+    track played from the clear zip form."""
+    from arfsec.playback import AnimateRequest, open_animation
+
+    mp4, out = tmp_path / "a.mp4", tmp_path / "p.mp4"
+    convert_package(animated_sample, mp4, fragmented=True)
+    ring = protect_package(mp4, out, "animations/*.aau", recipients=[VERIFIER.public_key]).keys
+    with IsobmffReader(out) as r:
+        assert r.fragmented and all(t.protection is not None for t in r.tracks) and len(r.tracks) == 2
+    clear = open_animation(AnimateRequest(animated_sample, "body", Path("-"), sequence="dance"))
+    locked = open_animation(AnimateRequest(out, "body", Path("-"), sequence="dance", keys=ring))
+    assert locked.stream == clear.stream and locked.window == clear.window
+    assert sum(1 for _ in locked.frames()) == sum(1 for _ in clear.frames()) > 0
