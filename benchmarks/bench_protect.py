@@ -28,6 +28,13 @@ Then, the decrypt path of every consumer (issue 15 item 2) at each of `--path-si
   (f) growth: seconds per MiB at each size, and the slope of a line through the sizes for
       unprotect and its baseline (linear: the same per-MiB cost at every size).
 
+And the CENC stream scheme (`--part cenc`, format decision I17): a one-hour 60 Hz track of 52
+blendshape weights (216,000 samples, ~70 MB) protected as `arfsec-cenc-v1`, against
+
+  (g) baseline: raw AES-128-CTR over the same number of bytes, one call; against it
+      `decrypt_cenc` (framing checks, the HMAC tag, the keystream of every sample) and
+      `CencItemReader.read_all` from a package (the reader's whole path).
+
 The cases of each comparison take turns, round after round, and each ratio is the median of the
 per-round ratios, so a change of load on a shared machine hits both sides of a ratio alike.
 
@@ -104,8 +111,8 @@ def main() -> None:
     parser.add_argument("--size-mib", type=int, default=1024, help="size of the protected item (MiB)")
     parser.add_argument("--segment", type=int, default=65536, help="plaintext bytes per record")
     parser.add_argument("--runs", type=int, default=5, help="timed runs per case (median)")
-    parser.add_argument("--part", choices=("all", "detail", "paths"), default="all",
-                        help="detail: (a)-(c) at --size-mib; paths: (d)-(f) at --path-sizes")
+    parser.add_argument("--part", choices=("all", "detail", "paths", "cenc"), default="all",
+                        help="detail: (a)-(c) at --size-mib; paths: (d)-(f) at --path-sizes; cenc: (g)")
     parser.add_argument("--path-sizes", default="64,256,1024", help="item sizes (MiB) for the decrypt paths")
     args = parser.parse_args()
     console = Console(width=180)
@@ -113,6 +120,50 @@ def main() -> None:
         detail(args, console)
     if args.part in ("all", "paths"):
         paths(args, console, [int(x) for x in args.path_sizes.split(",")])
+    if args.part in ("all", "cenc"):
+        cenc_stream(args, console)
+
+
+def cenc_stream(args: argparse.Namespace, console: Console) -> None:
+    """(g): the CENC stream scheme's decryption against raw AES-128-CTR, same run."""
+    from cryptography.hazmat.primitives.ciphers import Cipher, algorithms, modes
+
+    from arfsec import Package, generate_sample
+    from arfsec.sample.build import SampleOptions
+    from arfsec.security import cenc, protect_package
+    from arfsec.security.protected_read import open_item_reader
+    from arfsec.stream import BlendshapeUnit, ConfigUnit, encode_stream
+    from arfsec.tracks import add_track
+
+    units = [ConfigUnit(0, "urn:mpeg:avatar:animation:face:2024", 60.0)]
+    units += [BlendshapeUnit(t, 0, np.arange(52), np.full(52, 0.5, np.float32)) for t in range(216_000)]
+    stream = encode_stream(units)
+    recipient = PrivateKey.from_seed("x25519", b"bench")
+    with tempfile.TemporaryDirectory() as d:
+        pkg_path, out = Path(d) / "a.arf", Path(d) / "p.arf"
+        generate_sample(pkg_path, SampleOptions(vertices=300, seed=1))
+        add_track(pkg_path, "hour", stream)
+        result = protect_package(pkg_path, out, "animations/hour.aau", recipients=[recipient.public_key])
+        pkg = Package.open(out)
+        item = next(x for x in pkg.document.data if x.uri == "animations/hour.aau")
+        data = pkg.reader.read(item.uri)
+        key = result.keys.require(result.items[0].kid)
+        ctx = {"avatar_id": result.avatar_id, "uri": item.uri, "kid": key.kid_bytes}
+        buf = bytearray(len(stream))
+        ctr_key = bytes(16)
+        times, ratios = interleaved({
+            "raw AES-128-CTR, one call": lambda: Cipher(algorithms.AES(ctr_key), modes.CTR(bytes(16)))
+                .encryptor().update(stream),
+            "decrypt_cenc (framing, tag, keystream)": lambda: cenc.decrypt_cenc(data, key.secret(), out=buf, **ctx),
+            "CencItemReader.read_all from the package": lambda: open_item_reader(pkg, item, result.keys).read_all(buf),
+        }, args.runs)
+        assert bytes(buf) == stream
+    table = Table(title=f"(g) CENC stream: {len(stream) / 1e6:.1f} MB, 216,000 samples, median of {args.runs}")
+    for col in ("case", "seconds", "MB/s", "x baseline"):
+        table.add_column(col)
+    for name, t in times.items():
+        table.add_row(name, f"{t:.3f}", f"{len(stream) / t / 1e6:.0f}", f"{ratios[name]:.1f}")
+    console.print(table)
 
 
 def detail(args: argparse.Namespace, console: Console) -> None:
