@@ -54,6 +54,8 @@ _EXPORTS: dict[str, str] = {
     "ConvertResult": "arfsec.container.isobmff.convert",
     "convert_package": "arfsec.container.isobmff.convert",
     "IsobmffReader": "arfsec.container.isobmff.reader",
+    "RecordResult": "arfsec.container.isobmff.recorder",
+    "TrackRecorder": "arfsec.container.isobmff.recorder",
     "write_isobmff": "arfsec.container.isobmff.writer",
     "AnimateRequest": "arfsec.playback",
     "PolicyCheck": "arfsec.playback",
@@ -83,9 +85,11 @@ __all__ = [
     "PartialResult",
     "PolicyCheck",
     "Problem",
+    "RecordResult",
     "SampleOptions",
     "SceneAvatar",
     "SceneExport",
+    "TrackRecorder",
     "UsageError",
     "ValidationReport",
     "VerifiedPackage",
@@ -123,6 +127,7 @@ if TYPE_CHECKING:
     from arfsec.avatar import Avatar
     from arfsec.container.isobmff.convert import ConvertResult, convert_package
     from arfsec.container.isobmff.reader import IsobmffReader
+    from arfsec.container.isobmff.recorder import RecordResult, TrackRecorder
     from arfsec.container.isobmff.writer import write_isobmff
     from arfsec.docschema import document_schema
     from arfsec.errors import ArfError, DocumentInvalid, LimitExceeded, MalformedError, Problem, UsageError

@@ -56,6 +56,7 @@ COMMANDS: dict[str, tuple[str, ...]] = {
                      "user", "token", "access", "licence"),
                     ("registry_cmds", "security_cmds")),
     "convert": ("convert_cmds",),
+    "record": ("convert_cmds",),
     "trust": ("trust_cmds",),
 }
 PLUGIN_GROUP = "arfsec.cli"

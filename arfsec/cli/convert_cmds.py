@@ -1,4 +1,5 @@
-"""`arf convert`: move a package between the zip and ISOBMFF containers, losslessly."""
+"""`arf convert`: move a package between the zip and ISOBMFF containers, losslessly; `arf
+record`: record a live AAU stream into the ISOBMFF form as it arrives."""
 
 from __future__ import annotations
 
@@ -43,5 +44,61 @@ def convert(
                   f"from the {result.source} package")
 
 
+def record(
+    package: Path = cli.Argument(..., callback=input_file, help="Base package (zip or ISOBMFF): its items and "
+                                 "tracks head the recording."),
+    output: Path = cli.Option(..., "-o", "--output", callback=output_file,
+                                 help="Recording to write (.mp4; must not exist)."),
+    name: str = cli.Option(..., "--name", help="Track name: the entry animations/NAME.aau."),
+    source: str = cli.Option("-", "--input", help="AAU bytes to record: a file or a FIFO, '-' for stdin."),
+    flush_every: int = cli.Option(60, "--flush-every", help="Samples per movie fragment (each fragment is "
+                                  "written and fsynced as it fills)."),
+    as_json: bool = cli.Option(False, "--json", help="Machine-readable output on stdout."),
+) -> None:
+    """Record a live AAU stream (CONFIG, then samples) into the ISOBMFF form, fragment by fragment.
+
+    Ctrl-C stops the recording: the whole units received so far are kept.
+    """
+    import sys
+    import time
+
+    from arfsec import TrackRecorder, UsageError
+    from arfsec.cli._output import progress
+
+    if output.exists():
+        raise UsageError(f"{output} exists; a recording is never written over another file", field="output")
+    stream = sys.stdin.buffer if source == "-" else open(source, "rb")  # noqa: SIM115 (closed below)
+    started, received, stopped = time.perf_counter(), 0, False
+    try:
+        with TrackRecorder(package, output, name, flush_every=flush_every) as rec, \
+                progress("recording", not as_json) as step:
+            read = getattr(stream, "read1", stream.read)  # what has arrived, not a full 64 KiB
+            try:
+                while chunk := read(1 << 16):
+                    received += len(chunk)
+                    rec.feed(chunk)
+                    rate = received / max(time.perf_counter() - started, 1e-9)
+                    step(f"{rec.samples} samples, {human_size(received)} at {human_size(int(rate))}/s")
+            except KeyboardInterrupt:  # the way a live recording is stopped: keep what arrived
+                stopped = True
+            result = rec.close(drop_partial=stopped)
+    finally:
+        if stream is not sys.stdin.buffer:
+            stream.close()
+    seconds = time.perf_counter() - started
+    if as_json:
+        emit_json({"ok": True, "output": result.output, "entry": result.entry, "samples": result.samples,
+                   "fragments": result.fragments, "size": result.bytes, "received": received,
+                   "seconds": round(seconds, 3), "stopped": stopped, "droppedSignature": result.dropped_signature})
+        return
+    out.print(f"recorded {result.samples} samples into {result.output} as {result.entry} ({result.fragments} "
+              f"fragments, {human_size(received)} received in {seconds:.2f} s, "
+              f"{human_size(int(received / seconds)) if seconds else '-'}/s)")
+    if result.dropped_signature:
+        out.print("note: the base package's signature was dropped (it does not cover the recording): sign the "
+                  "recording when it is complete")
+
+
 def register(app: cli.App) -> None:
     app.command()(convert)
+    app.command()(record)

@@ -58,6 +58,7 @@ INPUTS: dict[str, list[str]] = {
     "grant show": ["{in}"],
     "pack": ["{in}", "-o", "{out}"],  # its input is a directory
     "convert": ["{in}", "-o", "{out}"],
+    "record": ["{in}", "-o", "{out}", "--name", "live"],
     "scene export": ["{in}", "-o", "{out}"],
     "scene import": ["{in}"],
     # the registry client: every path is checked before anything is sent (no server needed)
@@ -112,6 +113,7 @@ WRITERS: dict[str, list[str]] = {
     "tracks extract": ["{pkg}", "smile", "-o", "{out}"],
     "grant export": ["{pkg}", "--key", "bob", "-o", "{out}"],
     "convert": ["{pkg}", "-o", "{out}"],
+    "record": ["{pkg}", "-o", "{out}", "--name", "live", "--input", "{json}"],  # not an AAU stream: refused
     "scene export": ["{pkg}", "-o", "{out}"],
     "pull": ["alice/avatar@1.0.0", "-o", "{out}"],  # refused before the registry is asked
 }

@@ -7,12 +7,15 @@ chose is here, to be corrected in one place once the DIS text is available.
 from __future__ import annotations
 
 __all__ = ["BRAND", "COMPATIBLE", "CONTENT_TYPES", "DOCUMENT_ITEM", "HANDLER", "HANDLER_NAME",
-           "ITEM_TYPE", "MAGIC_OFFSET", "content_type"]
+           "ITEM_TYPE", "MAGIC_OFFSET", "RECORDING", "content_type"]
 
 #: Major brand and first compatible brand: "ARF, version 1".
 BRAND = "arf1"
 #: `isom`: a plain ISOBMFF file, so general tools (ffprobe, MP4Box) read the box structure.
 COMPATIBLE = ("arf1", "isom")
+#: A compatible brand of a recording (decision I18): tracks whose samples arrived live, in movie
+#: fragments after the items, with no item of their own until the file is converted.
+RECORDING = "arfr"
 #: Handler of the file-level `meta` box: "ARF document".
 HANDLER = "arfd"
 HANDLER_NAME = "ARF avatar"

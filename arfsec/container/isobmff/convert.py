@@ -12,7 +12,7 @@ from __future__ import annotations
 import io
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +31,7 @@ from arfsec.container.writer import SIGNATURE_ENTRY, ZipWriter, canonical_order
 from arfsec.errors import ContainerNotCanonical, MalformedError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
-__all__ = ["ContainerKind", "ConvertResult", "container_kind", "convert_package", "rebuild_zip"]
+__all__ = ["ContainerKind", "ConvertResult", "container_kind", "convert_package", "plans_for", "rebuild_zip"]
 
 ContainerKind = Literal["zip", "isobmff"]
 #: Named sequences of stored tracks (ARF.md section 4; `arfsec.package.STREAM_INDEX`).
@@ -99,16 +99,18 @@ def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS, canonical: b
     zip form (`ContainerNotCanonical` at the first differing offset otherwise): the twin of the
     zip form's canonical-layout rule (S1), so no byte of a signed ISOBMFF file (a box, a sample
     table, padding) can differ from what the signature pins, and no other reader of the file
-    can be shown other tracks or items. A rewriter (`PackageRewrite`) reads items only and
-    skips the check."""
+    can be shown other tracks or items. An unsigned file (no envelope item: a recording, I18,
+    or any other) has nothing to pin: it is not checked, and verification then reports it
+    unsigned. A rewriter (`PackageRewrite`) reads items only and skips the check."""
     out: BinaryIO = tempfile.TemporaryFile()  # noqa: SIM115 (the caller closes it)
     try:
         # the reader bounds the items' total by `max_total_size` at open, before a byte is copied
         with IsobmffReader(source, limits=limits) as reader:
             _write_zip(reader, out, limits)
             fragmented = reader.fragmented
+            signed = SIGNATURE_ENTRY in reader
         out.seek(0)
-        if canonical:
+        if canonical and signed:
             _check_canonical(source, out, fragmented, limits)
             out.seek(0)
         return out
@@ -184,11 +186,21 @@ def _entry(reader: ZipReader, name: str, size: int) -> SizedChunks:
 
 
 def _plans(reader: ZipReader, limits: Limits) -> list[TrackPlan]:
-    """A track per `.aau` entry that is a CONFIG-first stream, sequences from the stream index."""
+    names = reader.names()
+    wanted = [n for n in names if n.endswith(".aau") and reader.info(n).size <= limits.max_aau_units * 16]
+    wanted += [n for n in (STREAM_INDEX, lay.DOCUMENT_ITEM) if n in reader]
+    return plans_for({n: reader.read(n) for n in wanted}, limits)
+
+
+def plans_for(entries: Mapping[str, bytes], limits: Limits = DEFAULT_LIMITS) -> list[TrackPlan]:
+    """The tracks the ISOBMFF form gives these entries: one per `.aau` entry that is a
+    CONFIG-first stream (I9; in the CENC form when the document protects it so, I17), its
+    sequences from the stream index. A pure function of the entries, so the converter, the
+    verifier and the recorder derive the same boxes."""
     seqs: list[tuple[str, str, int, int]] = []
-    if STREAM_INDEX in reader:
+    if STREAM_INDEX in entries:
         try:
-            listed = strictjson.loads(reader.read(STREAM_INDEX), limits=limits)
+            listed = strictjson.loads(entries[STREAM_INDEX], limits=limits)
         except MalformedError:
             listed = []
         for s in listed if isinstance(listed, list) else []:
@@ -196,23 +208,23 @@ def _plans(reader: ZipReader, limits: Limits) -> list[TrackPlan]:
                                            (("name", str), ("uri", str), ("start", int), ("end", int))):
                 seqs.append((s["uri"], s["name"], s["start"], s["end"]))
     plans = []
-    protected = _cenc_kids(reader, limits)
-    for name in canonical_order(n for n in reader.names() if n.endswith(".aau")):
-        if reader.info(name).size > limits.max_aau_units * 16:
+    protected = _cenc_kids(entries.get(lay.DOCUMENT_ITEM, b""), limits)
+    for name in canonical_order(n for n in entries if n.endswith(".aau")):
+        if len(entries[name]) > limits.max_aau_units * 16:
             continue
-        plan = plan_track(name, reader.read(name), [(n, a, b) for uri, n, a, b in seqs if uri == name],
+        plan = plan_track(name, entries[name], [(n, a, b) for uri, n, a, b in seqs if uri == name],
                           kid=protected.get(name))
         if plan is not None:
             plans.append(plan)
     return plans
 
 
-def _cenc_kids(reader: ZipReader, limits: Limits) -> dict[str, bytes]:
+def _cenc_kids(document: bytes, limits: Limits) -> dict[str, bytes]:
     """uri -> kid of the items the document protects as `arfsec-cenc-v1` (decision I17). Read
     from the JSON as it stands (the converter and the verifier must derive the same boxes from
     the zip form alone); anything not shaped as the model says protects nothing here."""
     try:
-        doc = strictjson.loads(reader.read(lay.DOCUMENT_ITEM), limits=limits)
+        doc = strictjson.loads(document, limits=limits)
         configs = doc["structure"].get("protectionConfigurations") or []
         kids = {c["id"]: bytes.fromhex(c["kid"]) for c in configs
                 if isinstance(c, dict) and c.get("scheme") == CENC_SCHEME and isinstance(c.get("kid"), str)}

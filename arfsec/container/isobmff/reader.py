@@ -275,8 +275,10 @@ class IsobmffReader:
         for kind, offset in self._top:
             if kind not in ("ftyp", "meta", "mdat", "moov", "moof", "free", "skip"):
                 raise StrayBytes(f"top-level box {kind!r} is not part of an ARF package", entry=kind, offset=offset)
+        # extents in mdat payloads (a recorded track's CONFIG is its `arfC` payload, in moov: I18)
         covered = sorted((start, start + length) for it in self._items.values() if it.construction_method == 0
-                         for start, length in it.extents)
+                         for start, length in it.extents
+                         if any(lo <= start < hi for lo, hi in self._mdats))
         spans = iter(covered)
         nxt = next(spans, None)
         for lo, hi in self._mdats:
@@ -359,8 +361,52 @@ class IsobmffReader:
         self._parse_meta(meta, data, mdats, counter)
         self._meta_at, self._meta_bytes = meta.offset, data
         # Sample tables are read on first use of `tracks`: opening for items (Package.open,
-        # a LOD over HTTP Range) must not pay for an hour of sample tables.
+        # a LOD over HTTP Range) must not pay for an hour of sample tables. A recording's
+        # (brand `arfr`) are read now: its recorded tracks are entries (decision I18).
         self._moov = moov
+        if lay.RECORDING in self._brands:
+            self._add_recorded()
+
+    def _add_recorded(self) -> None:
+        """Each track of a recording without an item of its own is the entry its handler
+        names: CONFIG (the `arfC` payload) then the samples in order, as extents of the file,
+        under the item-name rules, inside `animations/`, ending `.aau`, sharing no name."""
+        names = NameIndex()
+        for name in self._items:
+            names.add(name, False)
+        total = sum(it.size for it in self._items.values())
+        for t in self.tracks:
+            if t.item in self._items:
+                continue
+            where = self._moov.offset if self._moov is not None else 0
+            check_name(t.item, self._limits, offset=where)
+            if not (t.item.startswith("animations/") and t.item.endswith(".aau")) or t.item.count("/") != 1:
+                raise IsobmffError(f"a recorded track names {t.item!r}, not animations/NAME.aau", box="moov",
+                                   entry=t.item, offset=where)
+            names.add(t.item, False, offset=where)
+            extents = [(t.config_at, len(t.config))]
+            for offset, size in zip(t.offsets, t.sizes, strict=True):
+                last = extents[-1]
+                if last[0] + last[1] == offset and len(extents) > 1:
+                    extents[-1] = (last[0], last[1] + size)  # back to back in one fragment's mdat
+                else:
+                    extents.append((offset, size))
+            item = ItemInfo(0, t.item, "application/octet-stream", tuple(extents), 0)
+            if item.size > self._limits.max_entry_size:
+                raise LimitExceeded("max_entry_size", item.size, self._limits.max_entry_size,
+                                    where=f"recorded track {t.item!r}")
+            total += item.size
+            if total > self._limits.max_total_size:
+                raise LimitExceeded("max_total_size", total, self._limits.max_total_size)
+            self._items[t.item] = item
+        # as for items (I6): no byte is read as two entries (the recorded samples are checked
+        # to lie in an mdat; here, that no other entry's extent holds them)
+        spans = sorted((start, start + length, it.name) for it in self._items.values()
+                       for start, length in it.extents if it.construction_method == 0 and length)
+        for (_, a_end, a), (b_start, _, b) in itertools.pairwise(spans):
+            if b_start < a_end:
+                raise OverlappingExtents(f"{b!r} shares bytes from {b_start} with {a!r}", box="moof", entry=b,
+                                         offset=b_start)
 
     def _parse_ftyp(self, b: Box) -> tuple[str, ...]:
         payload = self._read_at(b.start, b.payload_size)

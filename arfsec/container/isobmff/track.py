@@ -77,6 +77,9 @@ class TrackInfo:
     sequences: dict[str, tuple[int, int]]
     #: CENC on the samples (decision I17): kid, IVs and subsamples; None for a clear track.
     protection: cencform.TrackProtection | None = None
+    #: File offset of the CONFIG unit's bytes (the `arfC` payload): a recorded track's entry
+    #: begins there (decision I18).
+    config_at: int = 0
 
     @property
     def sample_count(self) -> int:
@@ -356,7 +359,8 @@ def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: B
         names[track_id] = _group_names(read, stbl.get("sgpd"), limits)
         sequences = _sequences(read, names[track_id], sbgps, count, limits)
         tracks.append(TrackInfo(track_id, name_raw.decode("utf-8", "replace"), timescale,
-                                read(cfg.start, cfg.payload_size), offsets, sizes, times, sequences, protection))
+                                read(cfg.start, cfg.payload_size), offsets, sizes, times, sequences, protection,
+                                cfg.start))
     if moofs and not fragmented:
         raise IsobmffError("movie fragments without mvex in moov", box=moofs[0].path, offset=moofs[0].offset)
     if fragmented:

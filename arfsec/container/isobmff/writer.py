@@ -111,12 +111,17 @@ def _iinf(big: bool, names: list[str]) -> bytes:
 
 
 def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: Limits = DEFAULT_LIMITS,
-                  tracks: Sequence[TrackPlan] = (), fragmented: bool = False) -> int:
+                  tracks: Sequence[TrackPlan] = (), fragmented: bool = False,
+                  recorded: Sequence[TrackPlan] = ()) -> int:
     """Write the layout above to `out` (needs only `write`); returns the bytes written.
 
     `tracks` add a `moov` after `mdat` whose samples point into the named stream items; with
     `fragmented`, the sample tables stay empty and movie fragments after `moov` list the
-    samples (decision I15)."""
+    samples (decision I15). `recorded` (no samples yet, no item) makes the head of a
+    recording (decision I18): brand `arfr`, and those tracks after `tracks` in `moov`, whose
+    fragments the recorder appends."""
+    if recorded and not fragmented:
+        raise UsageError("a recording is fragmented: its samples arrive in movie fragments")
     if lay.DOCUMENT_ITEM not in entries:
         raise UsageError(f"an ISOBMFF package needs {lay.DOCUMENT_ITEM} (its primary item)")
     if len(entries) > limits.max_entries:
@@ -138,7 +143,8 @@ def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: L
     big = len(names) > _U16_MAX
     version = 2 if big else 1
 
-    ftyp = box("ftyp", lay.BRAND.encode(), struct.pack(">I", 0), *(b.encode() for b in lay.COMPATIBLE))
+    brands = (*lay.COMPATIBLE, lay.RECORDING) if recorded else lay.COMPATIBLE
+    ftyp = box("ftyp", lay.BRAND.encode(), struct.pack(">I", 0), *(b.encode() for b in brands))
     hdlr = full_box("hdlr", 0, 0, struct.pack(">I", 0), lay.HANDLER.encode(), bytes(12),
                     lay.HANDLER_NAME.encode() + b"\0")
     pitm = full_box("pitm", 1 if big else 0, 0, struct.pack(">I" if big else ">H", 1))
@@ -170,9 +176,9 @@ def build_isobmff(out: BinaryIO, entries: Mapping[str, ItemSource], *, limits: L
     for name in names[1:]:
         for chunk in _chunks(name, entries[name], sizes[name]):
             out.write(chunk)
-    if tracks:
+    if tracks or recorded:
         placed = [(t, where[t.item]) for t in tracks]
-        moov = build_moov(placed, fragmented=fragmented, at=pos)
+        moov = build_moov([*placed, *((r, 0) for r in recorded)], fragmented=fragmented, at=pos)
         out.write(moov)
         pos += len(moov)
         if fragmented:
