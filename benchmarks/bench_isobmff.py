@@ -7,7 +7,11 @@
    AAU per sample, a 10 s sequence in the middle): open + sample tables + that sequence's
    samples, bytes read against (the `meta` and `moov` boxes + the sequence's samples), and the time against
    the baseline of the zip form (read the whole stream, decode it, keep the sequence's units);
-3. verifying a signed `--verify-mib` package in the ISOBMFF form against the zip form.
+3. verifying a signed `--verify-mib` package in the ISOBMFF form against the zip form;
+4. recording (decision I18) the `--minutes` track as it would arrive live, one unit per call,
+   a fragment per second (60 samples), fsynced, against the baseline of the same run: the
+   same units appended to a file with a write and an fsync per 60 units (what any durable
+   recorder must do); and the recording then played back as an entry.
 
     .venv/bin/python benchmarks/bench_isobmff.py [--size-mib 1024] [--minutes 60] [--runs 5]
 """
@@ -26,7 +30,7 @@ from pathlib import Path
 
 from _counting import CountingRaw  # benchmarks run as scripts from this directory
 
-from arfsec import IsobmffReader, Package, convert_package
+from arfsec import IsobmffReader, Package, TrackRecorder, convert_package
 from arfsec.container import ZipReader, ZipWriter, canonical_order
 from arfsec.limits import MiB
 from arfsec.sample.build import SampleOptions, generate_sample
@@ -187,6 +191,39 @@ def main() -> None:
         print(f"3. verify a signed {signed_zip.stat().st_size / MiB:,.0f} MiB package: zip form {t_zip:.2f} s, "
               f"ISOBMFF form {t_mp4:.2f} s ({t_mp4 / t_zip:.1f}x the zip form: its zip form rebuilt, its ISOBMFF form "
               "generated again and compared, then the zip steps)")
+        # 4. recording a live stream (format decision I18) against appending it to a file
+        units, pos = [], 0
+        while pos < len(stream):
+            length = int.from_bytes(stream[pos + 1:pos + 5], "big")
+            units.append(stream[pos:pos + 5 + length])
+            pos += 5 + length
+
+        def baseline() -> None:
+            out = tmp / "append.aau"
+            with open(out, "wb") as f:
+                batch = []
+                for i, u in enumerate(units):
+                    batch.append(u)
+                    if i % RATE == 0:
+                        f.write(b"".join(batch))
+                        f.flush()
+                        os.fsync(f.fileno())
+                        batch.clear()
+                f.write(b"".join(batch))
+            out.unlink()
+
+        def record() -> None:
+            out = tmp / "rec.mp4"
+            with TrackRecorder(sample, out, "live", flush_every=RATE) as rec:
+                for u in units:
+                    rec.append(u)
+            out.unlink()
+
+        runs = max(1, args.runs // 2)
+        t_base, t_rec = _median(baseline, runs), _median(record, runs)
+        print(f"4. record {len(units) - 1:,} units ({len(stream) / MiB:.1f} MiB) one by one, a fragment per "
+              f"{RATE} samples, fsynced: {t_rec:.2f} s ({(len(units) - 1) / t_rec:,.0f} units/s, "
+              f"{t_rec / t_base:.2f}x appending them to a file with the same fsyncs: {t_base:.2f} s)")
     print("(machine shared with other jobs: compare ratios, not absolute times)")
 
 
