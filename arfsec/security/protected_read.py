@@ -68,9 +68,12 @@ def protection_configuration(pkg: Package, item: DataItem) -> Any:
     return config
 
 
-def _bound(pkg: Package, item: DataItem, key: ItemKey) -> tuple[Any, str]:
-    """The configuration (whose kid must be the key's, constant time) and the avatar id."""
+def _bound(pkg: Package, item: DataItem, key: ItemKey, scheme: str) -> tuple[Any, str]:
+    """The configuration (naming `scheme`, its kid the key's: constant time) and the avatar id."""
     config = protection_configuration(pkg, item)
+    if config.scheme != scheme:
+        raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}) is protected with {config.scheme}, not "
+                                     f"{scheme} (item_reader picks the reader)")
     if not hmac.compare_digest(key.kid.encode(), str(config.kid).encode()):
         raise UsageError(f"the key given is for kid {key.kid}, data item {item.id} is protected under {config.kid}")
     avatar_id = pkg.document.metadata.id
@@ -114,10 +117,7 @@ class ProtectedItemReader:
     """
 
     def __init__(self, pkg: Package, item: DataItem, key: ItemKey) -> None:
-        config, avatar_id = _bound(pkg, item, key)
-        if config.scheme != SCHEME:
-            raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}) is protected with {config.scheme}, not "
-                                         f"{SCHEME} (item_reader picks the reader)")
+        config, avatar_id = _bound(pkg, item, key, SCHEME)
         self.item = item
         self.kid = config.kid
         self._key = key
@@ -203,10 +203,7 @@ class CencItemReader:
     """
 
     def __init__(self, pkg: Package, item: DataItem, key: ItemKey) -> None:
-        config, avatar_id = _bound(pkg, item, key)
-        if config.scheme != cenc.SCHEME:
-            raise ProtectedItemMalformed(f"data item {item.id} ({item.uri}) is protected with {config.scheme}, not "
-                                         f"{cenc.SCHEME}")
+        config, avatar_id = _bound(pkg, item, key, cenc.SCHEME)
         self.item = item
         self.kid = config.kid
         self._key = key
