@@ -112,7 +112,11 @@ def read_stream(pkg: Package, stream: str, keys: Any = None) -> tuple[bytes, str
                 from arfsec.security.contentkeys import KeyRing
 
                 keys = KeyRing()
-            return bytes(keys.open_item(pkg, stored.item)), stored.entry
+            plain = keys.open_item(pkg, stored.item)
+            data = bytes(plain)
+            if isinstance(plain, bytearray):
+                plain[:] = bytes(len(plain))  # the copy is playback's; the buffer is wiped
+            return data, stored.entry
         return extract_track(pkg, stored.entry), stored.entry
     path = Path(stream)
     if ("/" in stream or os.sep in stream) and path.suffix in (".aau", ".bin") and path.is_file():

@@ -31,7 +31,11 @@ At open, in order (every error names the box path and a byte offset):
   `max_total_size` (`LimitExceeded`);
 - every `infe` item has a location, and no two extents of any items share a byte
   (`OverlappingExtents`: one byte read as two items is the zip overlap bomb's twin);
-- `pitm` names an item, and that item is `arf.json` (`IsobmffError`).
+- `pitm` names an item, and that item is `arf.json` (`IsobmffError`);
+- a recording (compatible brand `arfr`, decision I18) has its tracks read now, and each track
+  with no item of its own is the entry its handler names: a safe name `animations/NAME.aau`
+  colliding with no item, within `max_entry_size` and `max_total_size`, and sharing no byte with
+  another entry (`OverlappingExtents`).
 
 On first use of `tracks`: the sample tables of `moov`, then the movie fragments after it
 (`moof`, the fragmented layout: `track.parse_moov`'s checks; a `moof` before `moov` is refused

@@ -12,7 +12,9 @@ Reading (`parse_moov`), in order, each error naming the box and offset: `moov` a
 walked by `boxes`; per track `tkhd`, `mdhd`, `hdlr`, `stsd`, `stsz`, `stco`/`co64`, `stts` present
 and single; the sample count (`stsz`) at most `Limits.max_aau_units` and fitting its box before
 anything is allocated; `co64` and `stts` agree with it; every sample lies inside an `mdat`
-payload (`ExtentOutOfBounds`); `sgpd`/`sbgp` runs never cover more samples than the track has.
+payload (`ExtentOutOfBounds`); `sgpd`/`sbgp` runs never cover more samples than the track has;
+for an `encm` sample entry (CENC on the samples, decision I17) the checks of `cencform`, on the
+sample tables' `senc`/`saiz`/`saio` or each fragment's.
 """
 
 from __future__ import annotations
