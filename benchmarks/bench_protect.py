@@ -164,6 +164,9 @@ def cenc_stream(args: argparse.Namespace, console: Console) -> None:
     for name, t in times.items():
         table.add_row(name, f"{t:.3f}", f"{len(stream) / t / 1e6:.0f}", f"{ratios[name]:.1f}")
     console.print(table)
+    base, cenc_t = next(iter(times.values())), times["decrypt_cenc (framing, tag, keystream)"]
+    print(f"(g) CENC stream decrypt: {cenc_t:.3f} s = {ratios['decrypt_cenc (framing, tag, keystream)']:.1f}x raw "
+          f"AES-128-CTR ({base:.3f} s)")
 
 
 def detail(args: argparse.Namespace, console: Console) -> None:
