@@ -25,6 +25,7 @@ ever left half written.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import struct
@@ -33,12 +34,13 @@ from pathlib import Path
 from typing import BinaryIO
 
 from arfsec.container._names import check_name, decode_name
+from arfsec.container.isobmff import _layout as lay
 from arfsec.container.isobmff import cencform
 from arfsec.container.isobmff.boxes import box, box_header, full_box
-from arfsec.container.isobmff.convert import plans_for
+from arfsec.container.isobmff.convert import STREAM_INDEX, plans_for
 from arfsec.container.isobmff.detect import Source, open_container
 from arfsec.container.isobmff.track import FRAGMENT_SAMPLES, TrackPlan, plan_track
-from arfsec.container.isobmff.writer import ItemSource, build_isobmff
+from arfsec.container.isobmff.writer import ItemSource, SizedChunks, build_isobmff
 from arfsec.container.writer import SIGNATURE_ENTRY
 from arfsec.errors import ArfError, LimitExceeded, StreamError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -46,6 +48,11 @@ from arfsec.limits import DEFAULT_LIMITS, Limits
 __all__ = ["RecordResult", "TrackRecorder"]
 
 _HEADER = 5
+
+
+def _plans_read(name: str) -> bool:
+    """Whether the converter's track planning (`plans_for`) reads this entry."""
+    return name.endswith(".aau") or name in (STREAM_INDEX, lay.DOCUMENT_ITEM)
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,28 +165,28 @@ class TrackRecorder:
             self._refuse(StreamError("the stream must open with a CONFIG unit whose timescale is a whole number",
                                      offset=0, unit=0))
             return
-        entries: dict[str, ItemSource] = {}
         with open_container(self._base, limits=self._limits) as reader:
             if self.entry in reader:
                 raise UsageError(f"the base package already holds {self.entry}; record under another name")
             self._dropped = SIGNATURE_ENTRY in reader
-            names = [e.name for e in reader.entries if not e.is_dir and e.name != SIGNATURE_ENTRY]
-            data = {n: reader.read(n) for n in names}  # the base is small next to a recording
-        for n, b in data.items():
-            entries[n] = b
-        tracks = plans_for(data, self._limits)
-        self._config = config
-        self._track_id = len(tracks) + 1
-        self._sequence = sum(-(-len(t.samples) // FRAGMENT_SAMPLES) for t in tracks)  # the base's fragments
-        out = open(self._path, "xb")  # noqa: SIM115 (kept open while recording)
-        try:
-            build_isobmff(out, entries, limits=self._limits, tracks=tracks, fragmented=True,
-                          recorded=[TrackPlan(self.entry, plan.timescale, config, [])])
-            self._sync(out)
-        except BaseException:
-            out.close()
-            self._path.unlink(missing_ok=True)
-            raise
+            infos = [e for e in reader.entries if not e.is_dir and e.name != SIGNATURE_ENTRY]
+            # items stream from the base (bounded memory for any size); the converter's track
+            # planning reads only the streams, the stream index and the document
+            entries: dict[str, ItemSource] = {
+                e.name: SizedChunks(e.size, functools.partial(reader.iter_data, e.name)) for e in infos}
+            tracks = plans_for({e.name: reader.read(e.name) for e in infos if _plans_read(e.name)}, self._limits)
+            self._config = config
+            self._track_id = len(tracks) + 1
+            self._sequence = sum(-(-len(t.samples) // FRAGMENT_SAMPLES) for t in tracks)  # the base's fragments
+            out = open(self._path, "xb")  # noqa: SIM115 (kept open while recording)
+            try:
+                build_isobmff(out, entries, limits=self._limits, tracks=tracks, fragmented=True,
+                              recorded=[TrackPlan(self.entry, plan.timescale, config, [])])
+                self._sync(out)
+            except BaseException:
+                out.close()
+                self._path.unlink(missing_ok=True)
+                raise
         self._out = out
         self._good = out.tell()
 
