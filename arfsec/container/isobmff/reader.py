@@ -253,7 +253,9 @@ class IsobmffReader:
 
     def read_samples(self, item: str, sequence: str | None = None) -> Iterator[tuple[int, bytes]]:
         """(timestamp, AAU bytes) of a track's samples, or only of one named sequence: found by
-        sample-group and sample-table lookups, reading nothing but those samples."""
+        sample-group and sample-table lookups, reading nothing but those samples. A protected
+        track's (`TrackInfo.protection`) are its CENC samples as stored: their heads in clear,
+        their entries encrypted (the key is `arfsec.security.cenc.track_key`'s)."""
         t = self.track(item)
         first, count = 0, t.sample_count
         if sequence is not None:
