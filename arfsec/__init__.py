@@ -52,6 +52,7 @@ _EXPORTS: dict[str, str] = {
     "load_scene": "arfsec.exchange.scene",
     "open_frame_writer": "arfsec.framesink",
     "ConvertResult": "arfsec.container.isobmff.convert",
+    "container_kind": "arfsec.container.isobmff.convert",
     "convert_package": "arfsec.container.isobmff.convert",
     "IsobmffReader": "arfsec.container.isobmff.reader",
     "RecordResult": "arfsec.container.isobmff.recorder",
@@ -97,6 +98,7 @@ __all__ = [
     "atomic_write",
     "build_package",
     "choose_skinning_backend",
+    "container_kind",
     "convert_package",
     "document_schema",
     "export_libarf",
@@ -125,7 +127,7 @@ if TYPE_CHECKING:
     from arfsec._internal.strictjson import loads as parse_strict_json
     from arfsec.animate.skin import choose_backend as choose_skinning_backend
     from arfsec.avatar import Avatar
-    from arfsec.container.isobmff.convert import ConvertResult, convert_package
+    from arfsec.container.isobmff.convert import ConvertResult, container_kind, convert_package
     from arfsec.container.isobmff.reader import IsobmffReader
     from arfsec.container.isobmff.recorder import RecordResult, TrackRecorder
     from arfsec.container.isobmff.writer import write_isobmff

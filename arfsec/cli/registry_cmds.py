@@ -171,7 +171,14 @@ def publish_cmd(
                                           "list) or gated (download with a licence after approval). Default: "
                                           "the package's current one, public for a new package."),
 ) -> None:
-    """Upload a signed package (resumable, chunked); the name and version are the signed ones."""
+    """Upload a signed package (resumable, chunked); the name and version are the signed ones.
+
+    A package in the ISOBMFF form is uploaded as its zip form, which the registry stores: the
+    same signed bytes (format decision I13), so what is pulled back verifies with the same keys.
+    """
+    import tempfile
+
+    from arfsec import container_kind, convert_package
     from arfsec.security import check_package
 
     if visibility is not None and visibility not in ("public", "private", "gated"):
@@ -181,10 +188,14 @@ def publish_cmd(
         raise result.error
     assert result.manifest is not None
     name, version = result.manifest.name, result.manifest.version
-    with _session(registry, passphrase_file) as s:
+    with _session(registry, passphrase_file) as s, tempfile.TemporaryDirectory(prefix="arf-publish-") as tmp:
         api = s.authenticated()
+        upload = package
+        if container_kind(package) == "isobmff":
+            upload = Path(tmp) / f"{package.stem}.arf"
+            convert_package(package, upload, to="zip")
         with _transfer(f"publish {name}@{version}", not as_json) as progress:
-            answer = api.publish(package, name=name, version=version, progress=progress, visibility=visibility)
+            answer = api.publish(upload, name=name, version=version, progress=progress, visibility=visibility)
     if as_json:
         emit_json({"ok": True, **answer})
     else:

@@ -168,6 +168,24 @@ def test_a_bad_token_is_refused_and_nothing_is_stored(registry: Server, home: Pa
     assert not (home / "registries").exists() or not any((home / "registries").iterdir())
 
 
+def test_a_package_in_the_isobmff_form_is_published_as_its_signed_zip_form(registry: Server, signed: Path,
+                                                                           home: Path, tmp_path: Path) -> None:
+    """The registry stores the zip form; `arf publish PKG.mp4` uploads it (the same signed
+    bytes, decision I13), and what is pulled back is that zip, verified with alice's key."""
+    mp4 = tmp_path / "avatar.mp4"
+    assert arf("convert", str(signed), "-o", str(mp4)).exit_code == 0
+    login(registry)
+    ok_json("keys", "register", "alice")
+    pub = ok_json("publish", str(mp4))
+    assert pub["uploadSha256"] == hashlib.sha256(signed.read_bytes()).hexdigest()
+    ok_json("pull", "alice/avatar@1.0.0", "-o", str(tmp_path / "back.arf"))
+    back = tmp_path / "back.arf"
+    assert arf("convert", str(back), "-o", str(tmp_path / "back.mp4")).exit_code == 0
+    alice_pem = tmp_path / "alice.pem"
+    alice_pem.write_text(arf("keys", "export", "alice").stdout)
+    assert arf("verify", str(tmp_path / "back.mp4"), "--trust", str(alice_pem)).exit_code == 0
+
+
 def test_a_wrong_passphrase_cannot_unseal_the_token(registry: Server, signed: Path, home: Path,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     login(registry)
