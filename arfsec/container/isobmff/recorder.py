@@ -133,6 +133,9 @@ class TrackRecorder:
         if len(unit) < _HEADER or len(unit) != _HEADER + int.from_bytes(unit[1:5], "big"):
             self._refuse(StreamError(f"a unit of {len(unit)} bytes whose header gives another length", offset=at,
                                      unit=unit_no))
+        if len(unit) - _HEADER > self._limits.max_aau_payload:
+            self._refuse(LimitExceeded("max_aau_payload", len(unit) - _HEADER, self._limits.max_aau_payload,
+                                       where=f"the unit at byte offset {at} of the recording"))
         kind = unit[0] >> 1
         if self._config is None:
             self._start(unit)

@@ -152,6 +152,12 @@ def test_an_oversized_unit_is_refused_before_it_is_buffered(animated_sample: Pat
     with pytest.raises(LimitExceeded, match="max_aau_payload"):
         rec.feed(bytes([2]) + struct.pack(">I", DEFAULT_LIMITS.max_aau_payload + 1))
     rec.close()
+    small = DEFAULT_LIMITS.with_(max_aau_payload=64)
+    whole = TrackRecorder(animated_sample, tmp_path / "rec2.mp4", "live", durable=False, limits=small)
+    whole.append(_units(face)[0])
+    with pytest.raises(LimitExceeded, match="max_aau_payload"):
+        whole.append(bytes([2]) + struct.pack(">I", 65) + bytes(65))  # a whole unit, given whole
+    whole.close()
 
 
 def test_a_stream_cut_inside_a_unit_keeps_the_whole_units(animated_sample: Path, face: bytes, tmp_path: Path) -> None:
