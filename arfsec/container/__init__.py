@@ -30,7 +30,6 @@ if TYPE_CHECKING:
     from arfsec.container.isobmff.reader import IsobmffReader
 
 
-
 def open_container(source: Any, *, limits: Limits = DEFAULT_LIMITS) -> ZipReader | IsobmffReader:
     """The validated reader of `source`'s container, told by its first bytes (format decision
     I7): a `ZipReader`, or an `IsobmffReader` for the ISOBMFF form (imported only then)."""

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 import zlib
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
@@ -171,12 +170,12 @@ class PackageRewrite(contextlib.AbstractContextManager["PackageRewrite"]):
             zip_form: BinaryIO = handle
             self.isobmff = self.fragmented = False
             if is_isobmff_source(handle):  # rewritten through its zip form, written back as ISOBMFF
-                from arfsec.container.isobmff.convert import rebuild_zip
+                from arfsec.container.isobmff.convert import zip_form_of
                 from arfsec.container.isobmff.reader import IsobmffReader
 
                 with IsobmffReader(handle, limits=self._limits) as r:
                     self.isobmff, self.fragmented = True, r.fragmented
-                zip_form = self._stack.enter_context(rebuild_zip(handle, limits=self._limits, canonical=False))
+                    zip_form = self._stack.enter_context(zip_form_of(r, limits=self._limits))
             self.reader = self._stack.enter_context(ZipReader(zip_form, limits=self._limits))
         except BaseException:
             self._stack.close()
@@ -201,18 +200,12 @@ class PackageRewrite(contextlib.AbstractContextManager["PackageRewrite"]):
         if not self.isobmff:
             return write_rewrite(self.reader, target, replace_entries=replace_entries, drop=drop, security=security,
                                  store=store, unchanged=self.unchanged, what=str(self.path), limits=self._limits)
-        from arfsec.container.isobmff.convert import convert_package
+        from arfsec.container.isobmff.convert import through_zip_form
 
-        fd, name = tempfile.mkstemp(prefix=".arfsec-rewrite-", suffix=".arf", dir=target.parent)
-        os.close(fd)
-        zipped = Path(name)
-        try:
+        with through_zip_form(target, fragmented=self.fragmented, limits=self._limits) as zipped:
             outcome = write_rewrite(self.reader, zipped, replace_entries=replace_entries, drop=drop,
                                     security=security, store=store, unchanged=self.unchanged, what=str(self.path),
                                     limits=self._limits)
             if not self.unchanged():
                 raise PackageChanged(f"{self.path} changed while it was being rewritten; nothing was written")
-            convert_package(zipped, target, to="isobmff", fragmented=self.fragmented, limits=self._limits)
-        finally:
-            zipped.unlink(missing_ok=True)
         return replace(outcome, path=target)

@@ -43,7 +43,6 @@ import errno
 import io
 import logging
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -146,24 +145,17 @@ def _sign_isobmff(f: BinaryIO, dst: Path, key: PrivateKey, name: str | None, ver
     there as any zip package, and converted back over `dst`, so the envelope is an item and the
     signature covers the zip form a verifier rebuilds. The source must be the same file when
     the result is written, or nothing is."""
-    from arfsec.container.isobmff.convert import convert_package
+    from arfsec.container.isobmff.convert import through_zip_form, write_zip_form
     from arfsec.container.isobmff.reader import IsobmffReader
 
     before = FileIdentity.of(f)
-    with IsobmffReader(f, limits=limits) as r:  # the signed file keeps the layout it had (I15)
-        fragmented = r.fragmented
-    fd, tmp_name = tempfile.mkstemp(prefix=".arfsec-sign-", suffix=".arf", dir=dst.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        convert_package(f, tmp, to="zip", limits=limits)
+    # the signed file keeps the layout it had (I15)
+    with IsobmffReader(f, limits=limits) as r, through_zip_form(dst, fragmented=r.fragmented, limits=limits) as tmp:
+        write_zip_form(r, tmp, limits=limits)
         signed = sign_package(tmp, key, name=name, version=version, replace=replace, now=now, limits=limits,
                               workers=workers)
         if FileIdentity.of(f) != before:
             raise UsageError("the package changed while it was being signed; nothing was written")
-        convert_package(tmp, dst, to="isobmff", fragmented=fragmented, limits=limits)
-    finally:
-        tmp.unlink(missing_ok=True)
     logger.info("signed %s (ISOBMFF, through its zip form)", dst)
     return dataclasses.replace(signed, path=dst, in_place=False)
 

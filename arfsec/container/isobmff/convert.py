@@ -31,7 +31,8 @@ from arfsec.container.writer import SIGNATURE_ENTRY, ZipWriter, canonical_order
 from arfsec.errors import ContainerNotCanonical, MalformedError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
-__all__ = ["ContainerKind", "ConvertResult", "container_kind", "convert_package", "plans_for", "rebuild_zip"]
+__all__ = ["ContainerKind", "ConvertResult", "container_kind", "convert_package", "plans_for", "rebuild_zip",
+           "through_zip_form", "write_zip_form", "zip_form_of"]
 
 ContainerKind = Literal["zip", "isobmff"]
 #: Named sequences of stored tracks (ARF.md section 4; `arfsec.package.STREAM_INDEX`).
@@ -75,10 +76,33 @@ def convert_package(source: Source, output: str | os.PathLike[str], *, to: Conta
             write_isobmff(output, items, limits=limits, tracks=_plans(reader, limits), fragmented=fragmented)
         else:
             assert isinstance(reader, IsobmffReader)
-            with atomic_write(output, mode=0o644) as out:
-                _write_zip(reader, out, limits)
+            write_zip_form(reader, output, limits=limits)
     return ConvertResult(kind, target, os.fspath(output), len(infos), sum(e.size for e in infos),
                          Path(output).stat().st_size)
+
+
+def write_zip_form(reader: IsobmffReader, output: str | os.PathLike[str], *, limits: Limits = DEFAULT_LIMITS) -> None:
+    """The zip form of an open ISOBMFF package into `output`, atomically (`_write_zip`)."""
+    with atomic_write(output, mode=0o644) as out:
+        _write_zip(reader, out, limits)
+
+
+@contextmanager
+def through_zip_form(dst: str | os.PathLike[str], *, fragmented: bool,
+                     limits: Limits = DEFAULT_LIMITS) -> Iterator[Path]:
+    """A temporary zip path beside `dst` for a rewriter of the ISOBMFF form (`PackageRewrite`,
+    signing): when the body returns, what it left there is written over `dst` in the ISOBMFF
+    form and layout (`fragmented`) the package had (decisions I13, I15, I16); the temporary
+    file is removed either way, so a failed body leaves `dst` untouched."""
+    target = Path(dst)
+    fd, name = tempfile.mkstemp(prefix=".arfsec-zip-form-", suffix=".arf", dir=target.parent)
+    os.close(fd)
+    zipped = Path(name)
+    try:
+        yield zipped
+        convert_package(zipped, target, to="isobmff", fragmented=fragmented, limits=limits)
+    finally:
+        zipped.unlink(missing_ok=True)
 
 
 def _write_zip(reader: IsobmffReader, out: BinaryIO, limits: Limits) -> None:
@@ -102,17 +126,27 @@ def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS, canonical: b
     can be shown other tracks or items. An unsigned file (no envelope item: a recording, I18,
     or any other) has nothing to pin: it is not checked, and verification then reports it
     unsigned. A rewriter (`PackageRewrite`) reads items only and skips the check."""
-    out: BinaryIO = tempfile.TemporaryFile()  # noqa: SIM115 (the caller closes it)
+    # the reader bounds the items' total by `max_total_size` at open, before a byte is copied
+    with IsobmffReader(source, limits=limits) as reader:
+        out = zip_form_of(reader, limits=limits)
+        fragmented, signed = reader.fragmented, SIGNATURE_ENTRY in reader
     try:
-        # the reader bounds the items' total by `max_total_size` at open, before a byte is copied
-        with IsobmffReader(source, limits=limits) as reader:
-            _write_zip(reader, out, limits)
-            fragmented = reader.fragmented
-            signed = SIGNATURE_ENTRY in reader
-        out.seek(0)
         if canonical and signed:
             _check_canonical(source, out, fragmented, limits)
             out.seek(0)
+        return out
+    except BaseException:
+        out.close()
+        raise
+
+
+def zip_form_of(reader: IsobmffReader, *, limits: Limits = DEFAULT_LIMITS) -> BinaryIO:
+    """The zip form of an open ISOBMFF package in an anonymous temporary file at 0 (the caller
+    closes it), with no canonical check: for rewriters, which read items only."""
+    out: BinaryIO = tempfile.TemporaryFile()  # noqa: SIM115 (the caller closes it)
+    try:
+        _write_zip(reader, out, limits)
+        out.seek(0)
         return out
     except BaseException:
         out.close()
