@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _timing import median_seconds  # benchmarks run as scripts from this directory
 
 from arfsec.animate.blend import BlendshapeKernel
 from arfsec.animate.pose import PoseSolver
@@ -322,15 +323,6 @@ def bench_parallel(V: int, J: int, repeat: int) -> None:
     row("arfsec numba parallel (prange)", par, None, None, f"{V / par / 1e6:.1f} Mverts/s, {ser / par:.2f}x serial")
 
 
-def _median_wall(fn: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def bench_cli(vertices: int, repeat: int) -> None:
     """`arf animate` from a fresh process against the same request in this process."""
     import json
@@ -366,10 +358,10 @@ def bench_cli(vertices: int, repeat: int) -> None:
                     res = subprocess.run(cmd, capture_output=True, check=True, env=env)
                     chose.append(json.loads(res.stdout)["backend"])
 
-                t_cli = _median_wall(cli, repeat)
+                t_cli = median_seconds(cli, repeat)
                 req = AnimateRequest(pkg, str(track), out, backend=backend)  # type: ignore[arg-type]
                 run_animation(req)  # warm: what a notebook has after its first call
-                t_in = _median_wall(lambda req=req: run_animation(req), repeat)
+                t_in = median_seconds(lambda req=req: run_animation(req), repeat)
                 print(f"{frames:6d} {backend:8} {chose[-1]:6} {t_cli:7.2f} {t_in:9.2f} {frames / t_cli:8.0f} "
                       f"{frames / t_in:11.0f} {t_in / t_cli:10.2f}x")
 

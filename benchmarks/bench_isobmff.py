@@ -21,14 +21,12 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import statistics
 import struct
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 from _counting import CountingRaw  # benchmarks run as scripts from this directory
+from _timing import median_seconds
 
 from arfsec import IsobmffReader, Package, TrackRecorder, convert_package
 from arfsec.container import ZipReader, ZipWriter, canonical_order
@@ -95,15 +93,6 @@ def _top_level(path: Path) -> dict[str, int]:
     return out
 
 
-def _median(run: Callable[[], object], runs: int) -> float:
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size-mib", type=int, default=1024)
@@ -137,7 +126,7 @@ def main() -> None:
             return f.bytes_read
 
         got = one_lod()
-        ms = _median(one_lod, args.runs) * 1e3
+        ms = median_seconds(one_lod, args.runs) * 1e3
         ratio = got / (wanted + meta)
         print(f"1. {big_mp4.stat().st_size / MiB:,.0f} MiB ISOBMFF package, LOD {sel.lod.name!r}: {len(names)} items "
               f"({wanted:,} B) + meta ({meta:,} B); read {got:,} B = {ratio:.3f}x items + meta "
@@ -172,8 +161,8 @@ def main() -> None:
             assert sum(1 for u in units[1:] if first <= u.timestamp <= last) == count
 
         read = from_groups()
-        seek_ms = _median(from_groups, args.runs) * 1e3
-        zip_ms = _median(from_zip, max(1, args.runs // 2)) * 1e3
+        seek_ms = median_seconds(from_groups, args.runs) * 1e3
+        zip_ms = median_seconds(from_zip, max(1, args.runs // 2)) * 1e3
         print(f"2. {args.minutes} min track at {RATE} Hz ({t.sample_count:,} samples, {len(stream) / MiB:.1f} MiB), "
               f"sequence of {count} samples ({seq_bytes:,} B), meta {meta:,} B, moov {moov:,} B: read {read:,} B "
               f"= {read / (meta + moov + seq_bytes):.3f}x meta + moov + sequence; {seek_ms:.1f} ms against "
@@ -186,8 +175,8 @@ def main() -> None:
         sign_package(signed_zip, key, name="bench/avatar", version="1.0.0")
         convert_package(signed_zip, signed_mp4)
         policy = TrustPolicy([key.public_key])
-        t_zip = _median(lambda: verify_package(signed_zip, policy=policy), args.runs)
-        t_mp4 = _median(lambda: verify_package(signed_mp4, policy=policy), args.runs)
+        t_zip = median_seconds(lambda: verify_package(signed_zip, policy=policy), args.runs)
+        t_mp4 = median_seconds(lambda: verify_package(signed_mp4, policy=policy), args.runs)
         print(f"3. verify a signed {signed_zip.stat().st_size / MiB:,.0f} MiB package: zip form {t_zip:.2f} s, "
               f"ISOBMFF form {t_mp4:.2f} s ({t_mp4 / t_zip:.1f}x the zip form: its zip form rebuilt, its ISOBMFF form "
               "generated again and compared, then the zip steps)")
@@ -220,7 +209,7 @@ def main() -> None:
             out.unlink()
 
         runs = max(1, args.runs // 2)
-        t_base, t_rec = _median(baseline, runs), _median(record, runs)
+        t_base, t_rec = median_seconds(baseline, runs), median_seconds(record, runs)
         print(f"4. record {len(units) - 1:,} units ({len(stream) / MiB:.1f} MiB) one by one, a fragment per "
               f"{RATE} samples, fsynced: {t_rec:.2f} s ({(len(units) - 1) / t_rec:,.0f} units/s, "
               f"{t_rec / t_base:.2f}x appending them to a file with the same fsyncs: {t_base:.2f} s)")

@@ -64,6 +64,7 @@ from typing import BinaryIO, cast
 
 import numpy as np
 from _counting import CountingRaw  # benchmarks run as scripts from this directory
+from _timing import median_seconds
 from cryptography.hazmat.primitives.ciphers.aead import AESGCM
 from rich.console import Console
 from rich.table import Table
@@ -94,16 +95,6 @@ def document() -> bytes:
         "data": [{"id": 0, "name": "blob", "type": "application/mpeg.arf.dense", "uri": URI}],
     }
     return (json.dumps(doc, indent=2) + "\n").encode()
-
-
-def median_time(fn: Callable[[], object], runs: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -202,7 +193,7 @@ def detail(args: argparse.Namespace, console: Console) -> None:
         def raw_one_call(message: bytes = one) -> None:
             aead.decrypt_into(nonce, message, b"", out)
 
-        raw_s = median_time(raw_one_call, args.runs)
+        raw_s = median_seconds(raw_one_call, args.runs, warm_up=True)
         del one, raw_one_call  # 1 GiB less to hold
         # (a') the same records, one decrypt_into each, nonces and AADs precomputed: crypto + call cost.
         seg = args.segment
@@ -219,17 +210,17 @@ def detail(args: argparse.Namespace, console: Console) -> None:
                 plen = min(seg, size - i * seg)
                 aead.decrypt_into(nonces[i], mv[off : off + plen + TAG_SIZE], aads[i], ov[i * seg : i * seg + plen])
 
-        rec_s = median_time(per_record, args.runs)
+        rec_s = median_seconds(per_record, args.runs, warm_up=True)
 
         # (b) decrypt_stream into the reused buffer: from memory, then from the package file.
         def stream_memory() -> None:
             decrypt_stream(lambda o, s: mv[o : o + s], len(ct), secret, avatar_id=avatar_id, uri=URI, kid=kid, out=out)
 
-        mem_s = median_time(stream_memory, args.runs)
+        mem_s = median_seconds(stream_memory, args.runs, warm_up=True)
         assert out == plain
         with Package.open(paid) as pkg:
             reader = ProtectedItemReader.open(pkg, 0, ring)
-            file_s = median_time(lambda: reader.read_all(out), args.runs)
+            file_s = median_seconds(lambda: reader.read_all(out), args.runs, warm_up=True)
         assert out == plain
 
         # (c) random access: 1 MiB from the middle, through a counting file.
@@ -365,7 +356,7 @@ def whole_process(argv: list[str], runs: int, env: dict[str, str]) -> float:
     def once() -> None:
         subprocess.run(argv, check=True, env=env, stdout=subprocess.DEVNULL)
 
-    return median_time(once, runs)
+    return median_seconds(once, runs, warm_up=True)
 
 
 def slope(sizes_mib: list[int], seconds: list[float]) -> tuple[float, float]:

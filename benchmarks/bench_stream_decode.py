@@ -33,10 +33,10 @@ import statistics
 import struct
 import sys
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from _timing import median_seconds  # benchmarks run as scripts from this directory
 
 from arfsec.stream import (
     BlendshapeUnit,
@@ -148,15 +148,6 @@ def naive_decode(buf: bytes, max_units: int) -> tuple[dict[int, list[Any]], int,
 
 
 # --- timing -------------------------------------------------------------------------------------
-def median_time(fn: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def live_latency_us(data: bytes, n: int) -> float:
     """Median per-unit time when every unit arrives in its own chunk (the 60-90 Hz live case)."""
     p = LiveParser()
@@ -298,9 +289,9 @@ def main(argv: list[str] | None = None) -> int:
         tn = time.perf_counter() - t
         naive_rate = ne / tn
         rows = [("naive", tn, nu, ne, nb)]
-        tr = median_time(functools.partial(decode_stream, data), args.repeat)
+        tr = median_seconds(functools.partial(decode_stream, data), args.repeat)
         rows.append(("per-unit", tr, units, entries, len(data)))
-        tb = median_time(functools.partial(decode_track, data), args.repeat)
+        tb = median_seconds(functools.partial(decode_track, data), args.repeat)
         rows.append(("batch", tb, units, entries, len(data)))
         for dec, secs, nu_, ne_, nb_ in rows:
             ratio = (ne_ / secs) / naive_rate
