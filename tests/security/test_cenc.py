@@ -67,50 +67,60 @@ def test_each_sample_is_a_cenc_subsample_any_aes_ctr_decryptor_reads(stream: byt
     assert bytes(cenc.decrypt_cenc(item, KEY, **CTX)) == stream
 
 
-def _refused(item: bytes, error: type[Exception] = DecryptionError, **ctx: object) -> None:
+def _refused(item: bytes, error: type[Exception] = DecryptionError, **ctx: object) -> str:
+    """The error's message, after checking that nothing was decrypted into the caller's buffer."""
     out = bytearray(len(item))
-    with pytest.raises(error):
+    with pytest.raises(error) as err:
         cenc.decrypt_cenc(item, ctx.pop("key", KEY), **{**CTX, **ctx}, out=out)  # type: ignore[arg-type]
-    assert out == bytearray(len(item))  # nothing was decrypted into the caller's buffer
+    assert out == bytearray(len(item))
+    return str(err.value)
+
+
+NOT_A_KEY = b"not 32 bytes: deriving from it would raise ValueError"
 
 
 def test_a_changed_ciphertext_byte_is_refused(item: bytes) -> None:
     bad = bytearray(item)
     bad[_units(item)[5][0] + 20] ^= 1
-    _refused(bytes(bad))
+    assert "tag does not match" in _refused(bytes(bad))
 
 
 def test_a_changed_clear_timestamp_is_refused(item: bytes) -> None:
     bad = bytearray(item)
     bad[_units(item)[5][0] + 8] ^= 1  # the sample head's timestamp, in clear
-    _refused(bytes(bad))
+    assert "tag does not match" in _refused(bytes(bad))
 
 
 def test_a_dropped_sample_is_refused(item: bytes) -> None:
     pos, n = _units(item)[3]
-    _refused(item[:pos] + item[pos + n:])  # the framing still holds: the tag catches it
+    dropped = item[:pos] + item[pos + n:]
+    assert len(cenc.cenc_layout(dropped).samples) == len(_units(item)) - 3  # the framing still holds
+    assert "tag does not match" in _refused(dropped)  # the tag catches it
 
 
 def test_swapped_samples_are_refused(item: bytes) -> None:
     (a, n), (b, m) = _units(item)[2:4]
-    _refused(item[:a] + item[b:b + m] + item[a:a + n] + item[b + m:])
+    swapped = item[:a] + item[b:b + m] + item[a:a + n] + item[b + m:]
+    assert swapped != item and "tag does not match" in _refused(swapped)
 
 
 def test_a_unit_after_the_tag_is_refused_before_any_key_is_used(item: bytes) -> None:
     pos, n = _units(item)[1]
-    _refused(item + item[pos:pos + n], ProtectedItemMalformed)
+    message = _refused(item + item[pos:pos + n], ProtectedItemMalformed, key=NOT_A_KEY)
+    assert "tag unit" in message  # refused on its framing: the unusable key was never touched
 
 
 def test_a_truncated_item_is_refused_before_any_key_is_used(item: bytes) -> None:
-    _refused(item[:-1], ProtectedItemMalformed)
-    _refused(item[:len(item) - cenc.TAG_UNIT_SIZE], ProtectedItemMalformed)  # the tag unit dropped
+    assert "tag unit" in _refused(item[:-1], ProtectedItemMalformed, key=NOT_A_KEY)
+    dropped_tag = item[:len(item) - cenc.TAG_UNIT_SIZE]
+    assert "tag unit" in _refused(dropped_tag, ProtectedItemMalformed, key=NOT_A_KEY)
 
 
 def test_an_item_moved_to_another_uri_avatar_or_kid_is_refused(item: bytes) -> None:
-    _refused(item, uri="animations/face.aau")
-    _refused(item, avatar_id="avatar-2")
-    _refused(item, kid=bytes(16))
-    _refused(item, key=bytes(32))
+    assert bytes(cenc.decrypt_cenc(item, KEY, **CTX)) != item  # the right context opens it
+    for change in ({"uri": "animations/face.aau"}, {"avatar_id": "avatar-2"}, {"kid": bytes(16)},
+                   {"key": bytes(32)}):
+        assert "tag does not match" in _refused(item, **change), change
 
 
 def test_a_stream_that_does_not_start_with_config_cannot_be_protected(stream: bytes) -> None:
