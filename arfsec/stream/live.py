@@ -14,14 +14,15 @@ After an error the parser refuses all further input: resynchronising on a hostil
 mean guessing where the next unit starts.
 
 Speed (<= 5 us per unit, issue 15): a complete sample unit inside a chunk first goes through a
-fast path that runs the same checks in the same order but only confirms the good case, with one
-numpy call per column, finiteness read from the floats' first bytes (one strided bytes slice
-each, no arithmetic) or one `isfinite` for wide entries, and the index range checked once per
-distinct index list of a track. Whenever a check would fail or report (reserved bits, an unknown set,
-a non-finite value, an index out of range, a decreasing timestamp, a size mismatch, no CONFIG
-yet), it returns nothing and the reference reader decodes that unit, so errors, warnings and
-offsets are the reference's by construction. CONFIG, unknown and split units always take the
-reference path.
+fast path that runs the same checks in the same order but only confirms the good case. Per
+(type, flags, entry count) it builds one decoder with everything bound in (entry dtype, columns,
+a finiteness scratch per column, the slot setters), kept in a bounded table; a unit is then one
+strided view, one `astype` per column, one `isfinite` per float column into its scratch, and the
+index range checked once per distinct index list of a track. Whenever a check would fail or
+report (reserved bits, an unknown set, a non-finite value, an index out of range, a decreasing
+timestamp, a size mismatch, no CONFIG yet), it returns nothing and the reference reader decodes
+that unit, so errors, warnings and offsets are the reference's by construction. CONFIG, unknown
+and split units always take the reference path.
 
 ```python
 >>> from arfsec.stream import ConfigUnit, LiveParser, encode_stream
@@ -53,7 +54,9 @@ _F32 = np.dtype(np.float32)
 _HEADER = layout.HEADER.unpack_from
 _HEAD = layout.SAMPLE_HEAD.unpack_from
 _HSIZE = layout.HEADER_SIZE
-_SAMPLE_MIN = layout.HEADER_SIZE + layout.SAMPLE_HEAD_SIZE
+_SAMPLE_HEAD_SIZE = layout.SAMPLE_HEAD_SIZE
+_SAMPLE_MIN = layout.HEADER_SIZE + _SAMPLE_HEAD_SIZE
+_TYPE_SHIFT = layout.TYPE_SHIFT
 _ENTRIES_AT = layout.SAMPLE_PREFIX_SIZE
 _SAMPLE_TYPES = layout.SAMPLE_TYPES
 _RESERVED = layout.RESERVED_HEADER_MASK
@@ -61,8 +64,10 @@ _ISFINITE = np.isfinite
 # `ndarray(count, dtype, buffer, offset)` is the view `frombuffer` makes, without its argument
 # parsing: 0.3 us against 1.3 per unit (the caller has checked that the entries fit).
 _VIEW = np.ndarray
-_TOPS_MAX = 4  # floats per entry up to which finiteness is checked on the bytes (a slice each)
 _U16_MAX = 0xFFFF
+# Fast decoders kept per parser (one per type, flags and entry count seen; a live stream has a
+# few). The table is emptied when full, so a stream varying its counts cannot grow it.
+_MAX_DECODERS = 64
 
 
 class LiveParser:
@@ -99,7 +104,8 @@ class LiveParser:
         #: The fast path for complete sample units (module docstring); off only to measure
         #: or test the reference path against it.
         self.fast = self._reader.max_units is None
-        self._plans: dict[int, Any] = {}  # code << 8 | flags -> `_plan`, or None
+        # (code << 8 | flags) << 16 | count - 1 -> the fast decoder of such units (`_decoder`)
+        self._decoders: dict[int, _Decoder] = {}
         self._checked: dict[int, bytes] = {}  # code << 16 | set id -> last index list in range
 
     # --- reports ---------------------------------------------------------------------------
@@ -149,7 +155,7 @@ class LiveParser:
             # no loop, no list growing, straight to the fast path.
             h, length = _HEADER(data, 0)
             if len(data) == _HSIZE + length and length <= self._reader.cap and not h & _RESERVED:
-                unit = self._fast_sample(data, 0, h >> layout.TYPE_SHIFT, length)
+                unit = self._fast_sample(data, 0, h >> _TYPE_SHIFT, length)
                 if unit is not None:
                     self._reader.count += 1
                     self._start += _HSIZE + length
@@ -218,7 +224,7 @@ class LiveParser:
                 h, length = _HEADER(data, i)
                 end = i + _HSIZE + length
                 if end <= n and length <= reader.cap and not h & _RESERVED:
-                    unit = self._fast_sample(data, i, h >> layout.TYPE_SHIFT, length)
+                    unit = self._fast_sample(data, i, h >> _TYPE_SHIFT, length)
                     if unit is not None:
                         out.append(unit)
                         reader.count += 1
@@ -254,107 +260,160 @@ class LiveParser:
         """The unit at buf[pos:] when it is a sample that passes every check without a report;
         None (and no state changed) for anything else, which the reference reader then decodes."""
         reader = self._reader
-        if code not in _SAMPLE_TYPES or reader.config is None or length < layout.SAMPLE_HEAD_SIZE:
+        if reader.config is None or length < _SAMPLE_HEAD_SIZE:
             return None
         ts, sid, flags, cm1 = _HEAD(buf, pos + _HSIZE)
-        key = code << 8 | flags
-        plan = self._plans.get(key, False)
-        if plan is False:
-            plan = self._plans[key] = _plan(code, flags)
-        if plan is None:
-            return None
-        dtype, itemsize, columns, make = plan
-        n = cm1 + layout.COUNT_BIAS
-        if length != layout.SAMPLE_HEAD_SIZE + n * itemsize:
-            return None
+        key = (code << 8 | flags) << 16 | cm1
+        decoder = self._decoders.get(key)
+        if decoder is None:
+            decoder = _decoder(code, flags, cm1 + layout.COUNT_BIAS, length, reader.constraints, self._checked)
+            if decoder is None:
+                return None  # a size mismatch: nothing built, and the reference refuses it
+            if len(self._decoders) >= _MAX_DECODERS:
+                self._decoders.clear()
+            self._decoders[key] = decoder
+        if length != decoder[0]:
+            return None  # not a sample type, reserved flags, or a size mismatch
         track = code << 16 | sid
         last = reader.last.get(track)
         if last is not None and ts < last:
             return None
-        constraints = reader.constraints
-        view = _VIEW(n, dtype, buf, pos + _ENTRIES_AT)
-        indices = view["index"].astype(_U16)
-        if constraints is not None:
-            # A live track usually repeats its index list: one bytes comparison with the last
-            # list this track passed with stands in for the set look-up and the maximum.
-            raw = indices.tobytes()
-            if self._checked.get(track) != raw:
-                count = constraints.count_for_code(code, sid)
-                if count is None or (count <= _U16_MAX and int(indices.max()) >= count):
-                    return None
-                self._checked[track] = raw
-        a = b = c = None
-        entries, end = pos + _ENTRIES_AT, pos + _HSIZE + length
-        for k, name, tops in columns:
-            if tops:
-                # Big-endian: a float is infinite or NaN only if its first byte is 0x7F or 0xFF
-                # (sign, then an exponent of all ones). The first bytes of a column are one
-                # strided slice; neither value among them proves every value finite without
-                # arithmetic (which would raise floating-point flags on hostile bits).
-                for t in tops:
-                    firsts = buf[entries + t : end : itemsize]
-                    if b"\x7f" in firsts or b"\xff" in firsts:
-                        return None  # a huge value or a non-finite one: the reference decides
-                col = view[name].astype(_F32)
-            else:
-                col = view[name].astype(_F32)
-                if not _ISFINITE(col).all():
-                    return None
-            if k == 0:
-                a = col
-            elif k == 1:
-                b = col
-            else:
-                c = col
-        reader.last[track] = ts
-        return make(ts, sid, indices, a, b, c)  # type: ignore[no-any-return]
+        unit: Unit | None = decoder[1](buf, pos + _ENTRIES_AT, ts, sid, track)
+        if unit is not None:
+            reader.last[track] = ts
+        return unit
 
 
-_Plan = tuple[np.dtype[Any], int, tuple[tuple[int, str, tuple[int, ...]], ...], Any]
+#: the unit's payload length, and `decode(buf, entries_at, ts, sid, track)`
+_Decoder = tuple[int, Any]
 
 
-def _plan(code: int, flags: int) -> _Plan | None:
-    """Per (type, flags): the entry dtype, its size, the float columns present (position among
-    the unit's value fields, dtype field, the offsets in an entry of its floats' first bytes when
-    they are few), and a builder filling the slots directly. None for reserved flags, which the
-    reference reader reports."""
+def _decoder(
+    code: int,
+    flags: int,
+    n: int,
+    length: int,
+    constraints: StreamConstraints | None,
+    checked: dict[int, bytes],
+) -> _Decoder | None:
+    """The fast decoder of `n`-entry units of one (type, flags), everything it needs bound in:
+    the entry dtype, the float columns present with a finiteness scratch each, the constraint
+    check and a builder filling the unit's slots directly. A payload length of -1 (matching no
+    unit) for what the reference reader decodes: a type that is not a sample, reserved flags.
+    None when `length` is not that of `n` entries: nothing is built for a unit that does not
+    carry them, so the scratch arrays are never larger than a quarter of a unit that arrived."""
+    if code not in _SAMPLE_TYPES:
+        return -1, None
     shape = _shape(code, flags)
     if shape.reserved:
+        return -1, None
+    if length != layout.SAMPLE_HEAD_SIZE + n * shape.itemsize:
         return None
-    fields: dict[str, Any] = dict(shape.dtype.fields or {})
-    columns: list[tuple[int, str, tuple[int, ...]]] = []
-    for k, name in enumerate(shape.columns):
-        if name:
-            sub, offset = fields[name][0], fields[name][1]
-            floats = int(np.prod(sub.shape)) if sub.shape else 1
-            tops = tuple(offset + 4 * f for f in range(floats)) if floats <= _TOPS_MAX else ()
-            columns.append((k, name, tops))
-    new, cls = object.__new__, shape.cls
-    setters = shape.setters
-    if shape.landmark:
-        s_ts, s_sid, s_3d, s_idx, s_a, s_b, s_c = setters
+    dtype = shape.dtype
+    # Value slots after the index list, in the dataclass's order: (dtype field, scratch) or None.
+    slots: list[tuple[str, Any, bytearray] | None] = []
+    for name in shape.columns:
+        if not name:
+            slots.append(None)
+            continue
+        sub = dtype.fields[name][0]  # type: ignore[index]
+        cells = (n, *sub.shape)
+        # `isfinite` into a scratch array backed by a bytearray, then one C search for a False
+        # byte: 0.6 us for a joint unit's 1,040 floats against 2.1 for `isfinite(col).all()`
+        # (the reduction's Python-level wrapper costs more than the test itself), and no
+        # arithmetic on the values (which would raise floating-point flags on hostile bits).
+        backing = bytearray(int(np.prod(cells)))
+        slots.append((name, np.ndarray(cells, np.bool_, backing), backing))
+    new, cls, setters = object.__new__, shape.cls, shape.setters
+    head: tuple[Any, ...] = (shape.is_3d,) if shape.landmark else ()
+    first = next(slot for slot in slots if slot is not None)  # the main column is never optional
+    single = sum(slot is not None for slot in slots) == 1 and slots[0] is first
+    count_for = constraints.count_for_code if constraints is not None else None
+
+    def in_range(indices: Any, sid: int, track: int) -> bool:
+        # A live track usually repeats its index list: one bytes comparison with the last list
+        # this track passed with stands in for the set look-up and the maximum.
+        raw = indices.tobytes()
+        if checked.get(track) == raw:
+            return True
+        assert count_for is not None
+        count = count_for(code, sid)
+        if count is None or (count <= _U16_MAX and int(indices.max()) >= count):
+            return False
+        checked[track] = raw
+        return True
+
+    def build(values: tuple[Any, ...]) -> Any:
+        obj = new(cls)
+        for setter, value in zip(setters, values, strict=True):
+            setter(obj, value)
+        return obj
+
+    if single and shape.landmark:
+        # The common cases spelled out: one value column (coordinates here).
+        name, ok, ok_bytes = first
+        l_ts, l_sid, l_3d, l_idx, l_col, l_vel, l_conf = setters
         is_3d = shape.is_3d
 
-        def make(ts: int, sid: int, idx: Any, a: Any, b: Any, c: Any) -> Any:
+        def decode_landmark(buf: bytes, at: int, ts: int, sid: int, track: int) -> Any:
+            view = _VIEW(n, dtype, buf, at)
+            indices = view["index"].astype(_U16)
+            if count_for is not None and not in_range(indices, sid, track):
+                return None
+            col = view[name].astype(_F32)
+            _ISFINITE(col, out=ok)
+            if 0 in ok_bytes:
+                return None  # a non-finite value: the reference reports it
+            obj = new(cls)
+            l_ts(obj, ts)
+            l_sid(obj, sid)
+            l_3d(obj, is_3d)
+            l_idx(obj, indices)
+            l_col(obj, col)
+            l_vel(obj, None)
+            l_conf(obj, None)
+            return obj
+
+        return length, decode_landmark
+
+    if single:  # weights (blendshape, texture) or matrices (joint)
+        name, ok, ok_bytes = first
+        s_ts, s_sid, s_idx, s_col, s_opt = setters
+
+        def decode(buf: bytes, at: int, ts: int, sid: int, track: int) -> Any:
+            view = _VIEW(n, dtype, buf, at)
+            indices = view["index"].astype(_U16)
+            if count_for is not None and not in_range(indices, sid, track):
+                return None
+            col = view[name].astype(_F32)
+            _ISFINITE(col, out=ok)
+            if 0 in ok_bytes:
+                return None
             obj = new(cls)
             s_ts(obj, ts)
             s_sid(obj, sid)
-            s_3d(obj, is_3d)
-            s_idx(obj, idx)
-            s_a(obj, a)
-            s_b(obj, b)
-            s_c(obj, c)
-            return obj
-    else:
-        t_ts, t_sid, t_idx, t_a, t_b = setters
-
-        def make(ts: int, sid: int, idx: Any, a: Any, b: Any, c: Any) -> Any:
-            obj = new(cls)
-            t_ts(obj, ts)
-            t_sid(obj, sid)
-            t_idx(obj, idx)
-            t_a(obj, a)
-            t_b(obj, b)
+            s_idx(obj, indices)
+            s_col(obj, col)
+            s_opt(obj, None)
             return obj
 
-    return shape.dtype, shape.itemsize, tuple(columns), make
+        return length, decode
+
+    def decode_all(buf: bytes, at: int, ts: int, sid: int, track: int) -> Any:
+        view = _VIEW(n, dtype, buf, at)
+        indices = view["index"].astype(_U16)
+        if count_for is not None and not in_range(indices, sid, track):
+            return None
+        values: list[Any] = []
+        for slot in slots:
+            if slot is None:
+                values.append(None)
+                continue
+            col = view[slot[0]].astype(_F32)
+            _ISFINITE(col, out=slot[1])
+            if 0 in slot[2]:
+                return None
+            values.append(col)
+        return build((ts, sid, *head, indices, *values))
+
+    return length, decode_all

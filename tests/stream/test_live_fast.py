@@ -12,7 +12,16 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from arfsec.errors import ArfError
-from arfsec.stream import BlendshapeUnit, JointUnit, LandmarkUnit, LiveParser, StreamConstraints, encode_unit
+from arfsec.stream import (
+    BlendshapeUnit,
+    JointUnit,
+    LandmarkUnit,
+    LiveParser,
+    StreamConstraints,
+    TextureUnit,
+    encode_unit,
+    layout,
+)
 from tests.stream.helpers import CONFIG
 from tests.stream.test_properties import FAST, streams
 
@@ -101,3 +110,54 @@ def test_a_repeated_index_list_is_still_checked_when_it_changes() -> None:
     with pytest.raises(ArfError) as f:
         q.feed(encode_unit(BlendshapeUnit(2, 0, [0, 3, 2], np.zeros(3, np.float32))))
     assert str(e.value) == str(f.value)
+
+
+def _kinds() -> list[Any]:
+    """A unit of every sample shape the fast path specialises or loops over."""
+    w = np.linspace(0, 1, 5, dtype=np.float32)
+    mats = np.tile(np.eye(4, dtype=np.float32).reshape(16), (3, 1))
+    pts = np.arange(12, dtype=np.float32).reshape(4, 3)
+    return [
+        BlendshapeUnit(1, 0, range(5), w),
+        BlendshapeUnit(1, 1, range(5), w, confidences=w[::-1].copy()),
+        TextureUnit(1, 0, range(5), w),
+        JointUnit(1, 0, range(3), mats),
+        JointUnit(1, 1, range(3), mats, velocities=np.ones((3, 16), np.float32)),
+        LandmarkUnit(1, 0, True, range(4), pts),
+        LandmarkUnit(1, 1, False, range(4), pts[:, :2].copy()),
+        LandmarkUnit(1, 2, True, range(4), pts, velocities=np.full(4, 2.0, np.float32),
+                     confidences=np.full(4, 0.5, np.float32)),
+    ]
+
+
+@pytest.mark.parametrize("unit", _kinds(), ids=lambda u: f"{type(u).__name__}-{u.flags:#x}")
+def test_every_sample_shape_takes_the_fast_path_and_matches_the_reference(unit: Any) -> None:
+    raw = encode_unit(unit)
+    p = LiveParser()
+    p.feed(encode_unit(CONFIG))
+    got = p._fast_sample(raw, 0, raw[0] >> layout.TYPE_SHIFT, len(raw) - 5)  # the fast path, no fallback
+    assert got is not None and got == unit
+    ref = _run([encode_unit(CONFIG), raw], False, None)
+    fast = _run([encode_unit(CONFIG), raw], True, None)
+    assert fast == ref and fast[0] == [CONFIG, unit]
+
+
+def test_the_decoder_table_stays_bounded_when_counts_vary() -> None:
+    from arfsec.stream.live import _MAX_DECODERS
+
+    p = LiveParser()
+    p.feed(encode_unit(CONFIG))
+    for count in range(1, 3 * _MAX_DECODERS):
+        units = p.feed(encode_unit(BlendshapeUnit(count, 0, range(count), np.zeros(count, np.float32))))
+        assert len(units) == 1 and units[0].count == count
+        assert len(p._decoders) <= _MAX_DECODERS
+
+
+def test_a_unit_shorter_than_its_count_builds_no_decoder() -> None:
+    raw = bytearray(encode_unit(BlendshapeUnit(1, 0, range(4), np.zeros(4, np.float32))))
+    raw[12] = 0xFF  # count - 1 now 65,283: far more entries than the unit has bytes for
+    p = LiveParser()
+    p.feed(encode_unit(CONFIG))
+    with pytest.raises(ArfError, match="byte offset"):
+        p.feed(bytes(raw))
+    assert p._decoders == {}
