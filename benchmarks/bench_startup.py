@@ -28,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _timing import machine_speed  # benchmarks run as scripts from this directory
+
 BIN = Path(sys.executable).parent
 BUDGET_MS = 100.0
 
@@ -105,6 +107,7 @@ def main() -> None:
             for name, argv in rows:
                 times[name].append(_time(argv, env))
     base = statistics.median(times["python -c pass"]) * 1000
+    print(machine_speed())
     print(f"start-up, whole process, median of {args.repeat} interleaved runs "
           f"({'bytecode allowed' if args.bytecode else 'PYTHONDONTWRITEBYTECODE=1'}; {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f})")

@@ -36,7 +36,7 @@ import time
 from typing import Any
 
 import numpy as np
-from _timing import median_seconds  # benchmarks run as scripts from this directory
+from _timing import machine_speed, median_seconds  # benchmarks run as scripts from this directory
 
 from arfsec.stream import (
     BlendshapeUnit,
@@ -277,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     streams = build_streams(args.units)
-    print(f"built streams in {time.perf_counter() - t0:.1f} s (numpy {np.__version__})\n")
+    print(f"built streams in {time.perf_counter() - t0:.1f} s (numpy {np.__version__}); {machine_speed()}\n")
     header = f"{'stream':16} {'decoder':9} {'units':>8} {'MB':>7} {'time s':>8} {'M entries/s':>12}"
     header += f" {'M units/s':>10} {'MB/s':>8} {'x naive':>8}"
     print(header)

@@ -27,9 +27,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from _timing import machine_speed
 from bench_registry_support import Registry, upload  # type: ignore[import-not-found]
 
-ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-dev-shm-usage"]
+ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-dev-shm-usage",
+        "--disable-gpu-compositing"]
 FCP = """() => new Promise((resolve) => {
     const report = (fcp) => resolve([performance.getEntriesByType('navigation')[0].responseEnd,
                                      fcp ? fcp.startTime : NaN]);
@@ -102,6 +104,7 @@ def main() -> None:
           f"({med['fcp'] / med['base']:.2f}x the baseline page), preview interactive {med['ready']:.0f} ms; "
           f"cold server: responseEnd {rows[0][1]:.0f} ms, FCP {rows[0][2]:.0f} ms")
     print("targets: package page first render < 300 ms, preview interactive < 2000 ms")
+    print(machine_speed())
 
 
 if __name__ == "__main__":

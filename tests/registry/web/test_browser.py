@@ -34,8 +34,11 @@ ROOT = Path(__file__).resolve().parents[3]
 CHROMIUM = os.environ.get("ARFSEC_CHROMIUM", "/usr/bin/chromium")
 # headless Chromium as root needs --no-sandbox; WebGL runs on SwiftShader (no GPU here): both
 # `--use-angle=swiftshader --enable-unsafe-swiftshader` and `--use-gl=swiftshader` worked on
-# Chromium 156; the ANGLE form is the one newer builds keep
-ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-dev-shm-usage"]
+# Chromium 156; the ANGLE form is the one newer builds keep. Pages are composited in software,
+# as Chrome does by itself on a machine without a usable GPU: SwiftShader compositing is what
+# no user's browser does, and it cost every page ~70 ms of first paint here (docs/registry.md).
+ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-dev-shm-usage",
+        "--disable-gpu-compositing"]
 SAMPLE = "admin/sample-avatar"
 HOSTILE = "admin/hostile"
 
