@@ -189,10 +189,13 @@ def live_cpu_us(data: bytes, n: int, fast: bool, constraints: StreamConstraints 
 
 
 def live_table(streams: dict[str, tuple[bytes, int, int]], n: int, repeat: int) -> float:
-    """Prints fast vs reference per unit; returns the worst fast-path median."""
+    """Prints fast vs reference per unit, then the fast path per unit kind; returns the worst
+    fast-path median. The minimum of the interleaved runs is printed beside each median: the
+    machine's slow spells only ever add time, so the minimum is the code's own cost and the
+    median what a run on a busy host sees (the verdict reads the median)."""
     cons = StreamConstraints({("blendshape", 0): N_BLEND, ("joint", 0): N_JOINT, ("landmark", 0): N_LANDMARK})
-    print(f"\nlive per-unit decode, one unit per chunk, {n} units, median of {repeat} (CPU us per unit)")
-    print(f"{'stream':16} {'constraints':11} {'reference':>10} {'fast':>8} {'speed-up':>9}")
+    print(f"\nlive per-unit decode, one unit per chunk, {n} units, median (min) of {repeat} (CPU us per unit)")
+    print(f"{'stream':16} {'constraints':11} {'reference':>16} {'fast':>14} {'speed-up':>9}")
     worst = 0.0
     for name in ("homogeneous", "mixed"):
         for label, c in (("none", None), ("avatar", cons)):
@@ -202,7 +205,15 @@ def live_table(streams: dict[str, tuple[bytes, int, int]], n: int, repeat: int) 
                 fast.append(live_cpu_us(streams[name][0], n, True, c))
             r, f = statistics.median(ref), statistics.median(fast)
             worst = max(worst, f)
-            print(f"{name:16} {label:11} {r:10.2f} {f:8.2f} {r / f:8.2f}x")
+            print(f"{name:16} {label:11} {r:8.2f} ({min(ref):5.2f}) {f:6.2f} ({min(fast):5.2f}) {r / f:8.2f}x")
+    rng = np.random.default_rng(1)
+    config = ConfigUnit(0, "urn:mpeg:avatar:animation:face:2024", 90.0)
+    print(f"fast path per unit kind, avatar constraints, median (min) of {repeat}:", end="")
+    for kind, make in (("blendshape (52)", _blend), ("joint (65)", _joint), ("landmark (68)", _landmark)):
+        data = encode_stream([config, *(make(rng, t) for t in range(n))])
+        runs = [live_cpu_us(data, n, True, cons) for _ in range(repeat)]
+        print(f"  {kind} {statistics.median(runs):.2f} ({min(runs):.2f})", end="")
+    print(" us")
     return worst
 
 

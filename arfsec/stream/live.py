@@ -330,12 +330,10 @@ def _decoder(
     single = sum(slot is not None for slot in slots) == 1 and slots[0] is first
     count_for = constraints.count_for_code if constraints is not None else None
 
-    def in_range(indices: Any, sid: int, track: int) -> bool:
-        # A live track usually repeats its index list: one bytes comparison with the last list
-        # this track passed with stands in for the set look-up and the maximum.
-        raw = indices.tobytes()
-        if checked.get(track) == raw:
-            return True
+    # A live track usually repeats its index list: each decoder compares the list's bytes with
+    # the last list this track passed with, inline, and calls `admit` (the set look-up and the
+    # maximum) only when it differs.
+    def admit(indices: Any, raw: bytes, sid: int, track: int) -> bool:
         assert count_for is not None
         count = count_for(code, sid)
         if count is None or (count <= _U16_MAX and int(indices.max()) >= count):
@@ -358,8 +356,10 @@ def _decoder(
         def decode_landmark(buf: bytes, at: int, ts: int, sid: int, track: int) -> Any:
             view = _VIEW(n, dtype, buf, at)
             indices = view["index"].astype(_U16)
-            if count_for is not None and not in_range(indices, sid, track):
-                return None
+            if count_for is not None:
+                raw = indices.tobytes()
+                if checked.get(track) != raw and not admit(indices, raw, sid, track):
+                    return None
             col = view[name].astype(_F32)
             _ISFINITE(col, out=ok)
             if 0 in ok_bytes:
@@ -383,8 +383,10 @@ def _decoder(
         def decode(buf: bytes, at: int, ts: int, sid: int, track: int) -> Any:
             view = _VIEW(n, dtype, buf, at)
             indices = view["index"].astype(_U16)
-            if count_for is not None and not in_range(indices, sid, track):
-                return None
+            if count_for is not None:
+                raw = indices.tobytes()
+                if checked.get(track) != raw and not admit(indices, raw, sid, track):
+                    return None
             col = view[name].astype(_F32)
             _ISFINITE(col, out=ok)
             if 0 in ok_bytes:
@@ -402,8 +404,10 @@ def _decoder(
     def decode_all(buf: bytes, at: int, ts: int, sid: int, track: int) -> Any:
         view = _VIEW(n, dtype, buf, at)
         indices = view["index"].astype(_U16)
-        if count_for is not None and not in_range(indices, sid, track):
-            return None
+        if count_for is not None:
+            raw = indices.tobytes()
+            if checked.get(track) != raw and not admit(indices, raw, sid, track):
+                return None
         values: list[Any] = []
         for slot in slots:
             if slot is None:
