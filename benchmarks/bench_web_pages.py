@@ -5,7 +5,8 @@ the same server measured in the same run.
 
 The demo's sample avatar (`arf sample --seed 7 --with-animation`: 30k vertices, two LODs, stored
 tracks) is published on `arf registry serve` (SQLite and files) on loopback; Debian's chromium
-(`/usr/bin/chromium`, SwiftShader WebGL) is driven by Playwright. Each repetition opens a fresh
+(`/usr/bin/chromium`, SwiftShader WebGL, software compositing as Chrome does without a GPU) is
+driven by Playwright. Each repetition opens a fresh
 browser context (nothing cached) and measures, in ms from navigation start:
 
 - the package page's first contentful paint and its HTML's `responseEnd`, warm server (the
@@ -13,7 +14,10 @@ browser context (nothing cached) and measures, in ms from navigation start:
 - the 3D preview's interactive time (the first frame of the model drawn, orbit controls and
   play buttons live), with the viewer's stages (three.js parsed, GLB loaded);
 - the baseline: the login page's first contentful paint (1.5 KB of HTML, one stylesheet, no
-  viewer): what this browser on this machine needs to paint any page of the site.
+  viewer): what this browser on this machine needs to paint any page of the site;
+- the package page's first contentful paint when reached by a click on a search result (the
+  search page first, same origin, same context): no new renderer process for its
+  Cross-Origin-Opener-Policy, and the stylesheet revalidated rather than fetched.
 
 Targets (issue 16): package page first render under 300 ms on loopback, preview interactive
 under 2 s. Medians are printed with the ratio of the package page to the baseline.
@@ -88,20 +92,31 @@ def main() -> None:
                         marks = page.evaluate(MARKS)
                         wall = (time.perf_counter() - t) * 1000
                         context.close()
-                        rows.append((base_fcp, response_end, fcp, ready, marks, wall))
+                        # the way most visits arrive: a click on a search result, same origin
+                        context = browser.new_context(viewport={"width": 1280, "height": 900})
+                        page = context.new_page()
+                        page.goto(reg.url + "/search?q=sample")
+                        page.evaluate(FCP)
+                        with page.expect_navigation():
+                            page.click("a[href='/admin/sample-avatar']")
+                        _, from_search = page.evaluate(FCP)
+                        context.close()
+                        rows.append((base_fcp, response_end, fcp, ready, from_search, marks, wall))
                         label = "cold" if i == 0 else f"run {i}"
                         print(f"{label}: baseline FCP {base_fcp:.0f} ms; package page responseEnd {response_end:.0f} "
-                              f"FCP {fcp:.0f}; preview three.js parsed {marks.get('arf-viewer-start', 0):.0f}, GLB "
+                              f"FCP {fcp:.0f} ({from_search:.0f} from the search page); preview three.js parsed "
+                              f"{marks.get('arf-viewer-start', 0):.0f}, GLB "
                               f"{marks.get('arf-glb-loaded', 0):.0f}, interactive {ready:.0f} ms")
                 finally:
                     browser.close()
         finally:
             reg.stop()
     warm = rows[1:]
-    med = {k: statistics.median(r[j] for r in warm) for j, k in enumerate(("base", "resp", "fcp", "ready"))}
+    med = {k: statistics.median(r[j] for r in warm) for j, k in enumerate(("base", "resp", "fcp", "ready", "search"))}
     print(f"median of {len(warm)} (fresh browser context each, warm server): baseline FCP {med['base']:.0f} ms, "
           f"package page responseEnd {med['resp']:.0f} ms, FCP {med['fcp']:.0f} ms "
-          f"({med['fcp'] / med['base']:.2f}x the baseline page), preview interactive {med['ready']:.0f} ms; "
+          f"({med['fcp'] / med['base']:.2f}x the baseline page; {med['search']:.0f} ms reached from the search page), "
+          f"preview interactive {med['ready']:.0f} ms; "
           f"cold server: responseEnd {rows[0][1]:.0f} ms, FCP {rows[0][2]:.0f} ms")
     print("targets: package page first render < 300 ms, preview interactive < 2000 ms")
     print(machine_speed())
