@@ -347,38 +347,17 @@ def _decoder(
             setter(obj, value)
         return obj
 
-    if single and shape.landmark:
-        # The common cases spelled out: one value column (coordinates here).
+    if single:
+        # The common case spelled out: one value column (weights, matrices or coordinates); a
+        # landmark unit also has its 3-D flag and a second optional column.
         name, ok, ok_bytes = first
-        l_ts, l_sid, l_3d, l_idx, l_col, l_vel, l_conf = setters
-        is_3d = shape.is_3d
-
-        def decode_landmark(buf: bytes, at: int, ts: int, sid: int, track: int) -> Any:
-            view = _VIEW(n, dtype, buf, at)
-            indices = view["index"].astype(_U16)
-            if count_for is not None:
-                raw = indices.tobytes()
-                if checked.get(track) != raw and not admit(indices, raw, sid, track):
-                    return None
-            col = view[name].astype(_F32)
-            _ISFINITE(col, out=ok)
-            if 0 in ok_bytes:
-                return None  # a non-finite value: the reference reports it
-            obj = new(cls)
-            l_ts(obj, ts)
-            l_sid(obj, sid)
-            l_3d(obj, is_3d)
-            l_idx(obj, indices)
-            l_col(obj, col)
-            l_vel(obj, None)
-            l_conf(obj, None)
-            return obj
-
-        return length, decode_landmark
-
-    if single:  # weights (blendshape, texture) or matrices (joint)
-        name, ok, ok_bytes = first
-        s_ts, s_sid, s_idx, s_col, s_opt = setters
+        landmark, is_3d = shape.landmark, shape.is_3d
+        s_3d: Any = None
+        s_opt2: Any = None
+        if landmark:
+            s_ts, s_sid, s_3d, s_idx, s_col, s_opt, s_opt2 = setters
+        else:
+            s_ts, s_sid, s_idx, s_col, s_opt = setters
 
         def decode(buf: bytes, at: int, ts: int, sid: int, track: int) -> Any:
             view = _VIEW(n, dtype, buf, at)
@@ -390,13 +369,17 @@ def _decoder(
             col = view[name].astype(_F32)
             _ISFINITE(col, out=ok)
             if 0 in ok_bytes:
-                return None
+                return None  # a non-finite value: the reference reports it
             obj = new(cls)
             s_ts(obj, ts)
             s_sid(obj, sid)
+            if landmark:
+                s_3d(obj, is_3d)
             s_idx(obj, indices)
             s_col(obj, col)
             s_opt(obj, None)
+            if landmark:
+                s_opt2(obj, None)
             return obj
 
         return length, decode
