@@ -12,6 +12,7 @@ CAP = re.compile(r"^(_?MAX_[A-Z0-9_]+)(?:, *_?MAX_[A-Z0-9_]+)* *(?::[^=]+)?= *(.
 NOT_INPUT_CAPS = {
     ("stream/batch.py", "_MAX_PERIOD"),  # a search depth of the batch decoder, not a size
     ("stream/batch.py", "_MAX_HISTORY"),
+    ("stream/live.py", "_MAX_DECODERS"),  # a cache of the live fast path: past it units still decode
     ("security/_hashing.py", "MAX_WORKERS"),  # threads, chosen by us
     ("security/protect.py", "MAX_SEGMENT"),  # the scheme's segment size range (ARF.md section 5)
     ("security/protect.py", "MAX_RECORDS"),  # a uint32 record index: the format's own bound

@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -214,11 +215,22 @@ def test_the_3d_preview_draws_the_avatar_and_play_changes_the_frame(site, page, 
     wave = page.locator('button.play[data-sequence="wave"]')
     assert wave.is_enabled()
     wave.click()
-    page.wait_for_function("""() => { const v = document.getElementById('viewer');
-        return v.dataset.state === 'done' || Number(v.dataset.time) >= 0.8; }""", timeout=60_000)
-    moving = _canvas(page)
-    changed = float((np.abs(moving - rest).sum(axis=2) > 40).mean())
-    assert changed > 0.002, f"playing wave changed only {changed:.3%} of the pixels"
+    # The wave ends where it began (the arm back at rest), so frames are compared while it plays:
+    # the arm is up from 0.67 s to 1.7 s of its 2 s. A busy machine makes frames and screenshots
+    # slow, so every frame seen playing past 0.5 s is compared until one differs.
+    changed, seen = 0.0, []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and changed <= 0.002:
+        state, at = page.evaluate("""() => { const v = document.getElementById('viewer');
+            return [v.dataset.state, Number(v.dataset.time || 0)]; }""")
+        seen.append((state, at))
+        if state == "done":
+            break
+        if at >= 0.5:
+            changed = max(changed, float((np.abs(_canvas(page) - rest).sum(axis=2) > 40).mean()))
+        else:
+            page.wait_for_timeout(40)
+    assert changed > 0.002, f"playing wave changed only {changed:.3%} of the pixels (last seen {seen[-5:]})"
     _timings(shots, previewInteractiveMs=ready_ms, previewMarksMs=marks, webglRenderer=renderer, drawnFraction=drawn,
              waveChangedFraction=changed)
     assert page.errors == []
