@@ -260,8 +260,8 @@ class LiveParser:
         """The unit at buf[pos:] when it is a sample that passes every check without a report;
         None (and no state changed) for anything else, which the reference reader then decodes."""
         reader = self._reader
-        if reader.config is None or length < _SAMPLE_HEAD_SIZE:
-            return None
+        if code not in _SAMPLE_TYPES or reader.config is None or length < _SAMPLE_HEAD_SIZE:
+            return None  # (unknown units never reach the decoder table, so cannot churn it)
         ts, sid, flags, cm1 = _HEAD(buf, pos + _HSIZE)
         key = (code << 8 | flags) << 16 | cm1
         decoder = self._decoders.get(key)
@@ -273,7 +273,7 @@ class LiveParser:
                 self._decoders.clear()
             self._decoders[key] = decoder
         if length != decoder[0]:
-            return None  # not a sample type, reserved flags, or a size mismatch
+            return None  # reserved flags, or a size mismatch
         track = code << 16 | sid
         last = reader.last.get(track)
         if last is not None and ts < last:
@@ -299,11 +299,9 @@ def _decoder(
     """The fast decoder of `n`-entry units of one (type, flags), everything it needs bound in:
     the entry dtype, the float columns present with a finiteness scratch each, the constraint
     check and a builder filling the unit's slots directly. A payload length of -1 (matching no
-    unit) for what the reference reader decodes: a type that is not a sample, reserved flags.
-    None when `length` is not that of `n` entries: nothing is built for a unit that does not
-    carry them, so the scratch arrays are never larger than a quarter of a unit that arrived."""
-    if code not in _SAMPLE_TYPES:
-        return -1, None
+    unit) for reserved flags, which the reference reader reports. None when `length` is not
+    that of `n` entries: nothing is built for a unit that does not carry them, so the scratch
+    arrays are never larger than a quarter of a unit that arrived."""
     shape = _shape(code, flags)
     if shape.reserved:
         return -1, None

@@ -161,3 +161,16 @@ def test_a_unit_shorter_than_its_count_builds_no_decoder() -> None:
     with pytest.raises(ArfError, match="byte offset"):
         p.feed(bytes(raw))
     assert p._decoders == {}
+
+
+def test_unknown_units_leave_the_decoder_table_alone() -> None:
+    from arfsec.stream import UnknownUnit
+
+    p = LiveParser(keep_unknown=True)
+    p.feed(encode_unit(CONFIG))
+    p.feed(encode_unit(BlendshapeUnit(1, 0, range(3), np.zeros(3, np.float32))))
+    table = dict(p._decoders)
+    for k in range(200):  # payloads that would read as 200 different (flags, count) heads
+        got = p.feed(encode_unit(UnknownUnit(100, -1, k.to_bytes(2, "big") * 8)))
+        assert len(got) == 1 and isinstance(got[0], UnknownUnit)
+    assert p._decoders == table and len(table) == 1
