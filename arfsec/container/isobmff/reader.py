@@ -50,7 +50,7 @@ from __future__ import annotations
 import io
 import itertools
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import BinaryIO
 
@@ -121,6 +121,7 @@ class IsobmffReader:
         self._items: dict[str, ItemInfo] = {}
         self._top: list[tuple[str, int]] = []
         self._mdats: list[tuple[int, int]] = []
+        self._in_moov: set[tuple[int, int]] = set()  # recorded tracks' CONFIG extents (`_add_recorded`)
         # The meta box, kept after open as the zip reader keeps its central directory.
         self._meta_at, self._meta_bytes = 0, b""
         self._tracks: list[TrackInfo] | None = None
@@ -281,10 +282,9 @@ class IsobmffReader:
         for kind, offset in self._top:
             if kind not in ("ftyp", "meta", "mdat", "moov", "moof", "free", "skip"):
                 raise StrayBytes(f"top-level box {kind!r} is not part of an ARF package", entry=kind, offset=offset)
-        # extents in mdat payloads (a recorded track's CONFIG is its `arfC` payload, in moov: I18)
+        # every item extent but a recorded track's CONFIG (its `arfC` payload, in moov: I18)
         covered = sorted((start, start + length) for it in self._items.values() if it.construction_method == 0
-                         for start, length in it.extents
-                         if any(lo <= start < hi for lo, hi in self._mdats))
+                         for start, length in it.extents if (start, length) not in self._in_moov)
         spans = iter(covered)
         nxt = next(spans, None)
         for lo, hi in self._mdats:
@@ -391,6 +391,7 @@ class IsobmffReader:
                                    entry=t.item, offset=where)
             names.add(t.item, False, offset=where)
             extents = [(t.config_at, len(t.config))]
+            self._in_moov.add(extents[0])
             for offset, size in zip(t.offsets, t.sizes, strict=True):
                 last = extents[-1]
                 if last[0] + last[1] == offset and len(extents) > 1:
@@ -407,12 +408,12 @@ class IsobmffReader:
             self._items[t.item] = item
         # as for items (I6): no byte is read as two entries (the recorded samples are checked
         # to lie in an mdat; here, that no other entry's extent holds them)
-        spans = sorted((start, start + length, it.name) for it in self._items.values()
-                       for start, length in it.extents if it.construction_method == 0 and length)
-        for (_, a_end, a), (b_start, _, b) in itertools.pairwise(spans):
-            if b_start < a_end:
-                raise OverlappingExtents(f"{b!r} shares bytes from {b_start} with {a!r}", box="moof", entry=b,
-                                         offset=b_start)
+        shared = _first_overlap(((it.name, it.extents) for it in self._items.values() if it.construction_method == 0),
+                                empty=False)
+        if shared is not None:
+            a, b, b_start = shared
+            raise OverlappingExtents(f"{b!r} shares bytes from {b_start} with {a!r}", box="moof", entry=b,
+                                     offset=b_start)
 
     def _parse_ftyp(self, b: Box) -> tuple[str, ...]:
         payload = self._read_at(b.start, b.payload_size)
@@ -653,13 +654,23 @@ def _parse_infe(read: ReadAt, b: Box, limits: Limits) -> tuple[int, str, str]:
 
 def _check_overlaps(locations: dict[int, tuple[int, tuple[tuple[int, int], ...]]],
                     infos: dict[int, tuple[str, str]], iloc_offset: int) -> None:
-    spans = sorted((start, start + length, item_id) for item_id, (_, extents) in locations.items()
-                   for start, length in extents)
-    for (_, a_end, a_id), (b_start, _, b_id) in itertools.pairwise(spans):
+    shared = _first_overlap((infos[item_id][0], extents) for item_id, (_, extents) in locations.items())
+    if shared is not None:
+        a, b, b_start = shared
+        raise OverlappingExtents(f"item {b!r} shares bytes from {b_start} with item {a!r}", box="meta/iloc",
+                                 entry=b, offset=iloc_offset)
+
+
+def _first_overlap(named: Iterable[tuple[str, Sequence[tuple[int, int]]]], *,
+                   empty: bool = True) -> tuple[str, str, int] | None:
+    """The first two entries sharing a byte, by file order (a, b, where b's shared bytes start);
+    `empty=False` leaves out zero-length extents."""
+    spans = sorted((start, start + length, name) for name, extents in named for start, length in extents
+                   if empty or length)
+    for (_, a_end, a), (b_start, _, b) in itertools.pairwise(spans):
         if b_start < a_end:
-            raise OverlappingExtents(f"item {infos[b_id][0]!r} shares bytes from {b_start} with item "
-                                     f"{infos[a_id][0]!r}", box="meta/iloc", entry=infos[b_id][0],
-                                     offset=iloc_offset)
+            return a, b, b_start
+    return None
 
 
 class _ChunkStream(io.RawIOBase):

@@ -19,6 +19,7 @@ sample tables' `senc`/`saiz`/`saio` or each fragment's.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import struct
 from collections.abc import Sequence
@@ -296,6 +297,7 @@ def _u32s(read: ReadAt, b: Box, at: int, count: int, width: int, what: str, limi
 def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: BoxCounter,
                limits: Limits, moofs: Sequence[Box] = ()) -> list[TrackInfo]:
     tracks, fragmented, names = [], False, {}
+    payloads = _Payloads(mdats)
     for trak in iter_children(read, moov.start, moov.end, moov.path, 1, counter):
         if trak.type == "mvex":
             fragmented = True
@@ -340,7 +342,7 @@ def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: B
             raise UnsupportedBox("only one sample per chunk is read", box=co.path, offset=co.offset)
         offsets = _u32s(read, co, co.start + 8, count, 8 if co.type == "co64" else 4, "chunk", limits)
         for i, (o, s) in enumerate(zip(offsets, sizes, strict=True)):
-            if not any(lo <= o and o + s <= hi for lo, hi in mdats):
+            if not payloads.hold(o, s):
                 raise ExtentOutOfBounds(f"sample {i} at {o}..{o + s} lies outside every mdat payload",
                                         box=co.path, offset=co.offset)
         stts = _need(stbl, "stts", stbl_box)
@@ -368,8 +370,22 @@ def parse_moov(read: ReadAt, moov: Box, mdats: list[tuple[int, int]], counter: B
     if fragmented:
         by_id = {t.track_id: t for t in tracks}
         for moof in moofs:
-            _fragment(read, moof, by_id, names, mdats, counter, limits)
+            _fragment(read, moof, by_id, names, payloads, counter, limits)
     return tracks
+
+
+class _Payloads:
+    """The file's `mdat` payloads, in file order, asked whether one holds a sample: by bisection,
+    since a recording has one per fragment (a scan per sample made opening an hour recorded in
+    fragments of 60 samples take 10 s)."""
+
+    def __init__(self, mdats: list[tuple[int, int]]) -> None:
+        self._mdats = sorted(mdats)
+        self._starts = [lo for lo, _ in self._mdats]
+
+    def hold(self, offset: int, size: int) -> bool:
+        k = bisect.bisect_right(self._starts, offset) - 1
+        return k >= 0 and offset + size <= self._mdats[k][1]
 
 
 def _field(read: ReadAt, at: int, width: int) -> int:
@@ -377,7 +393,7 @@ def _field(read: ReadAt, at: int, width: int) -> int:
 
 
 def _fragment(read: ReadAt, moof: Box, tracks: dict[int, TrackInfo], names: dict[int, list[str]],
-              mdats: list[tuple[int, int]], counter: BoxCounter, limits: Limits) -> None:
+              payloads: _Payloads, counter: BoxCounter, limits: Limits) -> None:
     """One `moof` (decision I15): each `traf` appends its `trun`'s samples to its track, after
     the same checks as the sample tables (counts bounded before allocation, every sample inside
     an `mdat` payload, time never going back) plus its `sbgp` runs to the sequences."""
@@ -432,7 +448,7 @@ def _fragment(read: ReadAt, moof: Box, tracks: dict[int, TrackInfo], names: dict
         first, offset, now = len(t.sizes), base + data_offset, start_time
         for i, (size, duration) in enumerate(zip(sizes, durations, strict=True)):
             assert size is not None and duration is not None
-            if not any(lo <= offset and offset + size <= hi for lo, hi in mdats):
+            if not payloads.hold(offset, size):
                 raise ExtentOutOfBounds(f"sample {first + i} at {offset}..{offset + size} lies outside every mdat "
                                         "payload", box=trun.path, offset=trun.offset)
             t.offsets.append(offset)

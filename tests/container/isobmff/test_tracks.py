@@ -229,3 +229,16 @@ def test_sample_group_past_the_samples_is_refused(pair: tuple[Path, Path]) -> No
 def test_tracks_are_limited_like_streams(pair: tuple[Path, Path]) -> None:
     with pytest.raises(LimitExceeded, match="max_aau_units"):
         _ = IsobmffReader(pair[1], limits=DEFAULT_LIMITS.with_(max_aau_units=10)).tracks
+
+
+def test_a_sample_is_inside_an_mdat_payload_only_when_wholly_inside_one() -> None:
+    from arfsec.container.isobmff.track import _Payloads
+
+    payloads = _Payloads([(300, 400), (100, 200), (500, 500)])  # any order; an empty payload too
+    assert payloads.hold(100, 100) and payloads.hold(150, 1) and payloads.hold(300, 100)
+    assert not payloads.hold(99, 1)  # before the first
+    assert not payloads.hold(199, 2)  # runs past the end of its payload
+    assert not payloads.hold(200, 1) and not payloads.hold(250, 10)  # between two payloads
+    assert not payloads.hold(350, 60)  # straddles the end of the last full one
+    assert not payloads.hold(500, 1) and not payloads.hold(10**9, 1)
+    assert _Payloads([]).hold(0, 0) is False
