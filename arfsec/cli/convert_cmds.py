@@ -50,7 +50,8 @@ def record(
     output: Path = cli.Option(..., "-o", "--output", callback=output_file,
                                  help="Recording to write (.mp4; must not exist)."),
     name: str = cli.Option(..., "--name", help="Track name: the entry animations/NAME.aau."),
-    source: str = cli.Option("-", "--input", help="AAU bytes to record: a file or a FIFO, '-' for stdin."),
+    source: Path = cli.Option(Path("-"), "--input", callback=input_file,
+                              help="AAU bytes to record: a file or a FIFO, '-' for stdin."),
     flush_every: int = cli.Option(60, "--flush-every", help="Samples per movie fragment (each fragment is "
                                   "written and fsynced as it fills)."),
     as_json: bool = cli.Option(False, "--json", help="Machine-readable output on stdout."),
@@ -64,10 +65,12 @@ def record(
 
     from arfsec import TrackRecorder, UsageError
     from arfsec.cli._output import progress
+    from arfsec.tracks import check_track_name
 
+    check_track_name(name)  # the rule of `arf tracks add`
     if output.exists():
         raise UsageError(f"{output} exists; a recording is never written over another file", field="output")
-    stream = sys.stdin.buffer if source == "-" else open(source, "rb")  # noqa: SIM115 (closed below)
+    stream = sys.stdin.buffer if str(source) == "-" else open(source, "rb")  # noqa: SIM115 (closed below)
     started, received, stopped = time.perf_counter(), 0, False
     try:
         with TrackRecorder(package, output, name, flush_every=flush_every) as rec, \

@@ -31,15 +31,15 @@ import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, NoReturn
 
-from arfsec.container._names import check_name, decode_name
+from arfsec.container._names import check_name
 from arfsec.container.isobmff import _layout as lay
 from arfsec.container.isobmff import cencform
 from arfsec.container.isobmff.boxes import box, box_header, full_box
 from arfsec.container.isobmff.convert import STREAM_INDEX, plans_for
 from arfsec.container.isobmff.detect import Source, open_container
-from arfsec.container.isobmff.track import FRAGMENT_SAMPLES, TrackPlan, plan_track
+from arfsec.container.isobmff.track import _CONFIG_TYPE, FRAGMENT_SAMPLES, TrackPlan, plan_track
 from arfsec.container.isobmff.writer import ItemSource, SizedChunks, build_isobmff
 from arfsec.container.writer import SIGNATURE_ENTRY
 from arfsec.errors import ArfError, LimitExceeded, StreamError, UsageError
@@ -81,10 +81,12 @@ class TrackRecorder:
                  durable: bool = True, limits: Limits = DEFAULT_LIMITS) -> None:
         if not 1 <= flush_every <= 65_536:
             raise UsageError(f"flush_every must be 1 .. 65536 samples, not {flush_every}")
+        # the item-name rules every reader applies to a recorded track (I18); `arf record` also
+        # holds the name to the track-name rule of `arf tracks add` (arfsec.tracks.check_track_name)
+        if not name or "/" in name or not _encodable(name):
+            raise UsageError(f"track name {name!r}: a non-empty UTF-8 name without '/'", field="name")
         self.entry = f"animations/{name}.aau"
-        decode_name(self.entry.encode("utf-8"), True, offset=0)
-        if "/" in name or check_name(self.entry, limits):
-            raise UsageError(f"track name {name!r}: letters, digits, '.', '_' or '-', no '/'")
+        check_name(self.entry, limits)
         self._limits, self._flush_every, self._durable = limits, flush_every, durable
         self._base = base
         self._path = Path(output)
@@ -141,7 +143,7 @@ class TrackRecorder:
             self._start(unit)
             self._at += len(unit)
             return
-        if kind == 0:
+        if kind == _CONFIG_TYPE:
             self._refuse(StreamError("a second CONFIG unit (a recorded track has one, in its sample entry)",
                                      offset=at, unit=unit_no))
         if kind == cencform.TAG_TYPE or len(unit) < _HEADER + 4:
@@ -163,11 +165,10 @@ class TrackRecorder:
 
     def _start(self, config: bytes) -> None:
         """The head of the recording, once CONFIG gives the timescale."""
-        plan = plan_track(self.entry, config, ())
-        if config[0] >> 1 != 0 or plan is None:
+        plan = plan_track(self.entry, config, ())  # None unless a CONFIG with a whole-number timescale
+        if plan is None:
             self._refuse(StreamError("the stream must open with a CONFIG unit whose timescale is a whole number",
                                      offset=0, unit=0))
-            return
         with open_container(self._base, limits=self._limits) as reader:
             if self.entry in reader:
                 raise UsageError(f"the base package already holds {self.entry}; record under another name")
@@ -247,7 +248,7 @@ class TrackRecorder:
                                     self._good, self._dropped)
         return self._result
 
-    def _refuse(self, error: ArfError) -> None:
+    def _refuse(self, error: ArfError) -> NoReturn:
         """End the recording at a bad unit: the whole units before it become the last fragment."""
         if not self._failed:
             try:
@@ -281,3 +282,13 @@ class TrackRecorder:
         if self._out is not None:
             self._out.close()
             self._out = None
+
+
+def _encodable(name: str) -> bool:
+    """Whether `name` is text UTF-8 can write (a command-line argument that was not valid UTF-8
+    arrives with surrogates in it)."""
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True

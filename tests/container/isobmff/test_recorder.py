@@ -173,8 +173,9 @@ def test_a_stream_cut_inside_a_unit_keeps_the_whole_units(animated_sample: Path,
 
 
 def test_names_and_inputs_a_recorder_refuses(animated_sample: Path, face: bytes, tmp_path: Path) -> None:
-    with pytest.raises(UsageError):
-        TrackRecorder(animated_sample, tmp_path / "a.mp4", "../x")
+    for bad in ("../x", "", "a\udcff"):  # the last: a command-line argument that was not UTF-8
+        with pytest.raises(UsageError, match="track name"):
+            TrackRecorder(animated_sample, tmp_path / "a.mp4", bad)
     with pytest.raises(UsageError, match="already holds"):
         TrackRecorder(animated_sample, tmp_path / "b.mp4", "face", durable=False).feed(face)
     assert not (tmp_path / "b.mp4").exists()
@@ -243,6 +244,14 @@ def test_cli_record_then_animate(animated_sample: Path, face: bytes, tmp_path: P
     assert (got["samples"], got["fragments"], got["received"]) == (n, -(-n // 8), len(face))
     res = runner.invoke(app, ["record", str(animated_sample), "-o", str(out), "--name", "live", "--input", str(src)])
     assert res.exit_code == 2 and "exists" in res.output
+    for name in ("a b", "x.y", "a\udcff"):  # the track-name rule of `arf tracks add`
+        other = tmp_path / "other.mp4"
+        res = runner.invoke(app, ["record", str(animated_sample), "-o", str(other), "--name", name, "--input",
+                                  str(src), "--json"])
+        assert res.exit_code == 2 and json.loads(res.stdout)["error"] == "usage" and not other.exists(), res.output
+    res = runner.invoke(app, ["record", str(animated_sample), "-o", str(tmp_path / "o2.mp4"), "--name", "live",
+                              "--input", str(tmp_path / "missing.aau"), "--json"])
+    assert res.exit_code == 2 and json.loads(res.stdout)["error"] == "path_not_found"
     res = runner.invoke(app, ["animate", str(out), "live", "-o", str(tmp_path / "o.npz"), "--json"],
                         catch_exceptions=False)
     assert res.exit_code == 0 and json.loads(res.stdout)["frames"] == n
