@@ -188,14 +188,15 @@ def publish_cmd(
         raise result.error
     assert result.manifest is not None
     name, version = result.manifest.name, result.manifest.version
-    with _session(registry, passphrase_file) as s, tempfile.TemporaryDirectory(prefix="arf-publish-") as tmp:
-        api = s.authenticated()
+    with tempfile.TemporaryDirectory(prefix="arf-publish-") as tmp:
         upload = package
-        if container_kind(package) == "isobmff":
+        if container_kind(package) == "isobmff":  # the registry stores the zip form (the same signed bytes)
             upload = Path(tmp) / f"{package.stem}.arf"
             convert_package(package, upload, to="zip")
-        with _transfer(f"publish {name}@{version}", not as_json) as progress:
-            answer = api.publish(upload, name=name, version=version, progress=progress, visibility=visibility)
+        with _session(registry, passphrase_file) as s:
+            api = s.authenticated()
+            with _transfer(f"publish {name}@{version}", not as_json) as progress:
+                answer = api.publish(upload, name=name, version=version, progress=progress, visibility=visibility)
     if as_json:
         emit_json({"ok": True, **answer})
     else:

@@ -23,6 +23,7 @@ from arfsec._internal.atomic import atomic_write
 from arfsec.container.isobmff import _layout as lay
 from arfsec.container.isobmff.cencform import SCHEME as CENC_SCHEME
 from arfsec.container.isobmff.detect import Source, open_container
+from arfsec.container.isobmff.magic import is_isobmff_source
 from arfsec.container.isobmff.reader import IsobmffReader
 from arfsec.container.isobmff.track import TrackPlan, plan_track
 from arfsec.container.isobmff.writer import ItemSource, SizedChunks, build_isobmff, write_isobmff
@@ -49,10 +50,10 @@ class ConvertResult:
     size: int
 
 
-def container_kind(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> ContainerKind:
-    """`zip` or `isobmff`, after the container's own open-time checks."""
-    with open_container(source, limits=limits) as reader:
-        return "isobmff" if isinstance(reader, IsobmffReader) else "zip"
+def container_kind(source: Source) -> ContainerKind:
+    """`zip` or `isobmff`, by the first 8 bytes, as `open_container` picks its reader (nothing
+    else is checked: opening the package does that)."""
+    return "isobmff" if is_isobmff_source(source) else "zip"
 
 
 def convert_package(source: Source, output: str | os.PathLike[str], *, to: ContainerKind | None = None,
@@ -116,22 +117,22 @@ def _write_zip(reader: IsobmffReader, out: BinaryIO, limits: Limits) -> None:
     writer.close()
 
 
-def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS, canonical: bool = True) -> BinaryIO:
+def rebuild_zip(source: Source, *, limits: Limits = DEFAULT_LIMITS) -> BinaryIO:
     """The zip form of the ISOBMFF package `source` in an anonymous temporary file, positioned
-    at 0 (the caller closes it). With `canonical` (for verification: `magic.zip_form`), after
-    checking that `source` is byte for byte the ISOBMFF form this converter writes from that
+    at 0 (the caller closes it), for verification (`magic.zip_form`), after checking that a
+    signed `source` is byte for byte the ISOBMFF form this converter writes from that
     zip form (`ContainerNotCanonical` at the first differing offset otherwise): the twin of the
     zip form's canonical-layout rule (S1), so no byte of a signed ISOBMFF file (a box, a sample
     table, padding) can differ from what the signature pins, and no other reader of the file
     can be shown other tracks or items. An unsigned file (no envelope item: a recording, I18,
     or any other) has nothing to pin: it is not checked, and verification then reports it
-    unsigned. A rewriter (`PackageRewrite`) reads items only and skips the check."""
+    unsigned. A rewriter reads items only: `zip_form_of`."""
     # the reader bounds the items' total by `max_total_size` at open, before a byte is copied
     with IsobmffReader(source, limits=limits) as reader:
         out = zip_form_of(reader, limits=limits)
         fragmented, signed = reader.fragmented, SIGNATURE_ENTRY in reader
     try:
-        if canonical and signed:
+        if signed:
             _check_canonical(source, out, fragmented, limits)
             out.seek(0)
         return out
