@@ -102,9 +102,13 @@ def read_stream(pkg: Package, stream: str, keys: Any = None) -> tuple[bytes, str
     A protected track is decrypted with `keys` (an `ItemKeys`, e.g. a `KeyRing`); without
     them it is `NotLicensed`.
     """
+    return _read(pkg, stream, _stored(pkg, stream), keys)
+
+
+def _read(pkg: Package, stream: str, stored: StoredStream | None, keys: Any) -> tuple[bytes, str]:
+    """`read_stream` once `stream` has been looked up among the package's tracks (`_stored`)."""
     import os
 
-    stored = _stored(pkg, stream)
     if stored is not None:
         if stored.protected:
             assert stored.item is not None
@@ -115,7 +119,9 @@ def read_stream(pkg: Package, stream: str, keys: Any = None) -> tuple[bytes, str
             plain = keys.open_item(pkg, stored.item)
             data = bytes(plain)
             if isinstance(plain, bytearray):
-                plain[:] = bytes(len(plain))  # the copy is playback's; the buffer is wiped
+                from arfsec.security.protect import wipe
+
+                wipe(plain)  # the copy is playback's; the buffer is wiped
             return data, stored.entry
         return extract_track(pkg, stored.entry), stored.entry
     path = Path(stream)
@@ -193,7 +199,7 @@ def open_animation(req: AnimateRequest) -> Playback:
                     stored is not None and stored.protected):
                 decisions.append(req.policy.require(metadata, "get-key").to_dict())
         keys = req.key_source(pkg.document) if req.key_source is not None else req.keys
-        data, source = read_stream(pkg, req.stream, keys)
+        data, source = _read(pkg, req.stream, stored, keys)
         window = _sequence_range(pkg, source, req.sequence) if req.sequence else None
         avatar = Avatar.load(pkg, asset=asset, lod=lod, keys=keys)
     animator = Animator(avatar, mesh=req.mesh, backend=_backend(req, avatar, data))

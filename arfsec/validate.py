@@ -204,7 +204,7 @@ def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool
             continue
         if item.protection is not None:
             # Encrypted bytes: only their structure can be checked without the key.
-            ok = _check_protected(pkg, item, path, report) and ok
+            ok = _check_protected(pkg, item, path, report, limits) and ok
             continue
         check = _ITEM_CHECKS.get(item.type)
         if check is None:
@@ -222,12 +222,13 @@ def _check_items(pkg: Package, report: ValidationReport, limits: Limits) -> bool
     return ok
 
 
-def _check_protected(pkg: Package, item: DataItem, path: str, report: ValidationReport) -> bool:
+def _check_protected(pkg: Package, item: DataItem, path: str, report: ValidationReport, limits: Limits) -> bool:
     """Report one protected item; check what needs no key (scheme, header or framing, exact size)."""
     # only packages with protected items need these
     from arfsec.security.cenc import SCHEME as CENC
     from arfsec.security.cenc import cenc_layout
     from arfsec.security.protect import SCHEME, parse_header
+    from arfsec.security.protected_read import SCHEMES
 
     config = pkg.index.protections.get(item.protection) if item.protection is not None else None
     scheme = config.scheme if config is not None else None
@@ -236,7 +237,7 @@ def _check_protected(pkg: Package, item: DataItem, path: str, report: Validation
                              "scheme": scheme, "kid": config.kid if config is not None else None})
     if config is None:
         return False  # a dangling configuration is a document error, already reported
-    if scheme not in (SCHEME, CENC):
+    if scheme not in SCHEMES:
         report.warnings.append(Problem(f"{path}.protection", f"protection scheme {str(scheme)[:64]!r} is not "
                                        f"{SCHEME} or {CENC}; {item.uri} cannot be checked", "warning",
                                        "unknown_scheme"))
@@ -248,7 +249,7 @@ def _check_protected(pkg: Package, item: DataItem, path: str, report: Validation
         if start + total > info.size:
             raise ArfError(f"declares bytes {start}..{start + total} of a {info.size}-byte entry")
         if scheme == CENC:  # the whole stream's framing (its samples' heads are clear)
-            cenc_layout(pkg.reader.read(item.uri)[start:start + total])
+            cenc_layout(pkg.read_item(item), limits=limits)
         else:
             head = (pkg.reader.read_range(item.uri, start, start + min(total, 28)) if info.is_stored
                     else pkg.reader.read(item.uri)[start : start + 28])

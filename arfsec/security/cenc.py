@@ -59,7 +59,7 @@ from arfsec.limits import DEFAULT_LIMITS, Limits
 __all__ = ["CLEAR_BYTES", "IV_SIZE", "SCHEME", "TAG_UNIT_SIZE", "CencLayout", "cenc_layout", "decrypt_cenc",
            "encrypt_cenc", "track_key"]
 
-_HEADER = 5
+_TAG_HEAD = TAG_UNIT_SIZE - TAG_SIZE  # the tag unit's own 5-byte header
 
 
 def _derive(content_key: bytes, label: bytes, avatar_id: str, uri: str, kid: bytes, size: int) -> bytes:
@@ -126,12 +126,14 @@ def _xor_keystream(buf: bytearray | memoryview, layout: CencLayout, key: bytes) 
 def encrypt_cenc(stream: bytes | bytearray | memoryview, content_key: bytes, *, avatar_id: str, uri: str,
                  kid: bytes, limits: Limits = DEFAULT_LIMITS) -> bytes:
     """The protected form of a CONFIG-first AAU stream (`ProtectedItemMalformed` for another)."""
-    framed = bytes(stream) + bytes([TAG_TYPE << 1]) + TAG_SIZE.to_bytes(4, "big") + bytes(TAG_SIZE)
-    layout = cenc_layout(framed, limits=limits)  # the same checks a reader makes
-    out = bytearray(framed[:layout.tag_at])
+    out = bytearray(stream)
+    out += bytes([TAG_TYPE << 1]) + TAG_SIZE.to_bytes(4, "big") + bytes(TAG_SIZE)  # the tag, filled below
+    layout = cenc_layout(out, limits=limits)  # the same checks a reader makes
     _xor_keystream(out, layout, track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid))
-    tag = hmac.new(_mac_key(content_key, avatar_id, uri, kid), out, hashlib.sha256).digest()
-    out += framed[layout.tag_at:layout.tag_at + _HEADER] + tag
+    body = memoryview(out)[:layout.tag_at]
+    out[layout.tag_at + _TAG_HEAD:] = hmac.new(_mac_key(content_key, avatar_id, uri, kid), body,
+                                               hashlib.sha256).digest()
+    body.release()
     return bytes(out)
 
 
@@ -149,7 +151,7 @@ def decrypt_cenc(item: bytes | bytearray | memoryview, content_key: bytes, *, av
     """
     layout = layout if layout is not None else cenc_layout(item, limits=limits)
     body = memoryview(item)[:layout.tag_at]
-    tag = bytes(memoryview(item)[layout.tag_at + _HEADER:])
+    tag = bytes(memoryview(item)[layout.tag_at + _TAG_HEAD:])
     expected = hmac.new(_mac_key(content_key, avatar_id, uri, kid), body, hashlib.sha256).digest()
     if not hmac.compare_digest(tag, expected):
         raise DecryptionError(f"{uri}: the {SCHEME} tag does not match (wrong key, wrong item or avatar, or the "

@@ -208,8 +208,8 @@ class CencItemReader:
         self.kid = config.kid
         self._key = key
         self._avatar_id = avatar_id
-        base, total = _span(pkg, item)
-        self._data = pkg.reader.read(item.uri)[base:base + total]
+        _, total = _span(pkg, item)
+        self._data = pkg.read_item(item)  # the span `_span` checked
         self.total_size = total
         self.bytes_fetched = total
         self.records_decrypted = 0

@@ -215,3 +215,12 @@ def test_cli_protect_animate_and_unprotect(animated_sample: Path, tmp_path: Path
     assert code == 0 and (tmp_path / "u.arf").read_bytes() == pkg.read_bytes()
     code, out = arf("validate", str(tmp_path / "p.arf"), "--json")
     assert code == 0 and json.loads(out)["warnings"] == []
+
+
+def test_validation_checks_a_cenc_stream_under_the_callers_limits(protected: tuple[Path, KeyRing]) -> None:
+    from arfsec import DEFAULT_LIMITS, validate_package
+
+    path, _ = protected
+    assert validate_package(path).ok
+    tight = validate_package(path, limits=DEFAULT_LIMITS.with_(max_aau_units=3))
+    assert not tight.ok and any("max_aau_units" in str(e) for e in tight.errors), tight.errors
