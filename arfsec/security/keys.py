@@ -25,7 +25,6 @@ Example:
 from __future__ import annotations
 
 import base64
-import binascii
 import hashlib
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, cast, get_args
@@ -250,9 +249,7 @@ class PublicKey:
 
     def to_pem(self) -> bytes:
         """SubjectPublicKeyInfo PEM, as OpenSSL writes it (64-character base64 lines)."""
-        body = base64.b64encode(_SPKI_PREFIX[self.type] + self.raw)
-        lines = [body[i:i + 64] for i in range(0, len(body), 64)]
-        return b"\n".join([_PEM_BEGIN, *lines, _PEM_END]) + b"\n"
+        return _spki_pem(self.type, self.raw)
 
     def to_jwk(self) -> dict[str, str]:
         kty, crv = _JWK_CURVE[self.type]
@@ -422,24 +419,29 @@ def _p256_point_valid(raw: bytes) -> bool:
     return (y * y - (x * x * x - 3 * x + _P256_B)) % _P256_PRIME == 0
 
 
+def _spki_pem(kt: KeyType, raw: bytes) -> bytes:
+    body = base64.b64encode(_SPKI_PREFIX[kt] + raw)
+    lines = [body[i:i + 64] for i in range(0, len(body), 64)]
+    return b"\n".join([_PEM_BEGIN, *lines, _PEM_END]) + b"\n"
+
+
 def _known_spki_pem(data: bytes) -> tuple[KeyType, bytes] | None:
     """(type, raw) when `data` is exactly the PEM `to_pem` writes for some key, else None.
 
-    Only that one spelling is read here (armour lines, canonical base64, the DER prefix of
-    the type and the key's size); anything else, valid or not, is left to OpenSSL's parser.
+    Only that one spelling is read here (armour lines, the DER prefix of the type and the
+    key's size, and then byte for byte what `to_pem` writes); anything else, valid or not, is
+    left to OpenSSL's parser.
     """
     lines = data.strip().split(b"\n")
     if len(lines) < 3 or lines[0] != _PEM_BEGIN or lines[-1] != _PEM_END:
         return None
-    body = b"".join(lines[1:-1])
     try:
-        der = base64.b64decode(body, validate=True)
-    except (binascii.Error, ValueError):
-        return None
-    if base64.b64encode(der) != body:
+        der = base64.b64decode(b"".join(lines[1:-1]), validate=True)
+    except ValueError:  # binascii.Error is one
         return None
     for kt in KEY_TYPES:
         prefix = _SPKI_PREFIX[kt]
         if der.startswith(prefix) and len(der) == len(prefix) + _RAW_PUBLIC_SIZE[kt]:
-            return kt, der[len(prefix):]
+            raw = der[len(prefix):]
+            return (kt, raw) if _spki_pem(kt, raw) == data.strip() + b"\n" else None
     return None

@@ -67,6 +67,11 @@ def test_public_keys_read_without_openssl_agree_with_it(key_type: str) -> None:
     crlf = openssl_pem.replace(b"\n", b"\r\n")
     via_openssl = PublicKey.from_pem(crlf)
     assert via_openssl == pub and via_openssl._obj is not None
+    lines = openssl_pem.split(b"\n")
+    one_line = b"\n".join([lines[0], b"".join(lines[1:-2]), *lines[-2:]])  # the body unwrapped
+    if one_line != openssl_pem:  # (an ed25519 or x25519 body is one line already)
+        other = PublicKey.from_pem(one_line)
+        assert other == pub and other._obj is not None  # not to_pem's spelling: OpenSSL read it
     with pytest.raises(KeyFormatError):
         PublicKey.from_pem(openssl_pem.replace(b"PUBLIC KEY-----\nM", b"PUBLIC KEY-----\nN"))
 
