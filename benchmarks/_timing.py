@@ -1,6 +1,7 @@
 """What the benchmarks share (they run as scripts, so this module is imported from the
-benchmarks directory): the median timing loop, and a measure of how fast this machine is right
-now, for the few targets that are absolute times rather than ratios."""
+benchmarks directory): the median timing loop, cases timed in interleaved rounds, an AAU
+stream split into its units, and a measure of how fast this machine is right now, for the few
+targets that are absolute times rather than ratios."""
 
 from __future__ import annotations
 
@@ -13,12 +14,7 @@ def median_seconds(fn: Callable[[], object], runs: int, *, warm_up: bool = False
     """Median of `runs` timed calls of `fn`, after one untimed call when `warm_up`."""
     if warm_up:
         fn()
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return statistics.median(_timed(fn) for _ in range(runs))
 
 
 def machine_speed() -> str:
@@ -42,3 +38,28 @@ def _timed(fn: Callable[[], object]) -> float:
     start = time.perf_counter()
     fn()
     return time.perf_counter() - start
+
+
+def interleaved(cases: dict[str, Callable[[], object]], runs: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Median time of each case, and the median per-round ratio of each case to the first one:
+    the cases alternate round by round, so a change in the machine's load moves them alike."""
+    for fn in cases.values():
+        fn()  # warm-up
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(runs):
+        for name, fn in cases.items():
+            times[name].append(_timed(fn))
+    first = next(iter(cases))
+    ratios = {name: statistics.median(t / b for t, b in zip(ts, times[first], strict=True))
+              for name, ts in times.items()}
+    return {name: statistics.median(ts) for name, ts in times.items()}, ratios
+
+
+def split_units(stream: bytes) -> list[bytes]:
+    """An AAU stream's units (5-byte header: type, then the payload's length), in order."""
+    units, pos = [], 0
+    while pos < len(stream):
+        end = pos + 5 + int.from_bytes(stream[pos + 1:pos + 5], "big")
+        units.append(stream[pos:end])
+        pos = end
+    return units

@@ -39,15 +39,11 @@ from arfsec.animate.skin import SkinKernel, numba_available
 from arfsec.animate.transforms import compose_trs, global_transforms
 
 
-def _timed(fn: Callable[[], object], repeat: int) -> float:
-    return median_seconds(fn, repeat, warm_up=True)
-
-
 def read_floor(nbytes: int, repeat: int) -> float:
     """Time to stream `nbytes` through one core here (a dot product of a buffer with itself):
     the memory-bandwidth floor for a kernel that must read that much, at that size's cache level."""
     a = np.ones(max(1, nbytes // 4), np.float32)
-    return _timed(lambda: a @ a, repeat)
+    return median_seconds(lambda: a @ a, repeat, warm_up=True)
 
 
 _C_LBS = r"""
@@ -118,16 +114,16 @@ def bench_blend(V: int, K: int, repeat: int) -> None:
                 for k in range(K):
                     s += wl[k] * sub[k][v][c]
 
-    t_naive = _timed(naive, 3) * V / n
+    t_naive = median_seconds(naive, 3, warm_up=True) * V / n
 
     def loop() -> None:
         np.copyto(out, base)
         for k in range(K):
             out[...] += w[k] * dense[k]
 
-    t_loop = _timed(loop, repeat)
+    t_loop = median_seconds(loop, repeat, warm_up=True)
     kernel = BlendshapeKernel(base, dense)
-    t_dense = _timed(lambda: kernel.apply(w, out), repeat)
+    t_dense = median_seconds(lambda: kernel.apply(w, out), repeat, warm_up=True)
     floor = read_floor(K * V * 12 + 2 * V * 12, repeat)  # read the table and base once, write out
     print(f"-- blendshapes V={V} K={K}")
     row("naive Python (scaled from 300 vertices)", t_naive, None, None)
@@ -140,8 +136,8 @@ def bench_blend(V: int, K: int, repeat: int) -> None:
     rk = BlendshapeKernel(base, region)
     sparse_w = np.zeros(K, np.float32)
     sparse_w[rng.choice(K, 6, replace=False)] = 0.7
-    t_region = _timed(lambda: rk.apply(w, out), repeat)
-    t_few = _timed(lambda: rk.apply(sparse_w, out), repeat)
+    t_region = median_seconds(lambda: rk.apply(w, out), repeat, warm_up=True)
+    t_few = median_seconds(lambda: rk.apply(sparse_w, out), repeat, warm_up=True)
     rfloor = read_floor(K * len(face) * 12 + 2 * V * 12, repeat)
     row(f"arfsec {rk.kind} kernel (10% face region)", t_region, t_naive, rfloor)
     row("arfsec region kernel, 6 active shapes", t_few, t_naive, None)
@@ -167,7 +163,7 @@ def bench_skin(V: int, J: int, repeat: int) -> None:
                 for r in range(3):
                     acc[r] += wt * (m[4 * r] * x + m[4 * r + 1] * y + m[4 * r + 2] * z + m[4 * r + 3])
 
-    t_naive = _timed(naive, 3) * V / n
+    t_naive = median_seconds(naive, 3, warm_up=True) * V / n
     m34 = skin.reshape(J, 3, 4)
 
     def plain() -> None:
@@ -175,7 +171,7 @@ def bench_skin(V: int, J: int, repeat: int) -> None:
         np.einsum("vij,vj->vi", blended[:, :, :3], pos, out=out)
         out[...] += blended[:, :, 3]
 
-    t_plain = _timed(plain, max(3, repeat // 3))
+    t_plain = median_seconds(plain, max(3, repeat // 3), warm_up=True)
     floor = read_floor(V * 48, repeat)  # positions, joints, weights in, positions out
     print(f"-- linear blend skinning V={V} J={J} k=4")
     row("naive Python (scaled from 2000 vertices)", t_naive, None, floor, f"{V / t_naive / 1e6:.2f} Mverts/s")
@@ -237,8 +233,8 @@ def bench_hierarchy(J: int, repeat: int) -> None:
             g[j] = local[j] if parents[j] < 0 else g[parents[j]] @ local[j]
         g @ ibm
 
-    t_loop = _timed(loop, repeat)
-    t = _timed(solver.solve, repeat)
+    t_loop = median_seconds(loop, repeat, warm_up=True)
+    t = median_seconds(solver.solve, repeat, warm_up=True)
     print(f"-- humanoid skeleton J={J} ({len(solver.levels)} levels): globals + skin matrices")
     row("plain numpy: loop over joints", t_loop, None, None)
     row("arfsec PoseSolver (batched per depth level)", t, t_loop, None, "target <= 0.12 ms"
@@ -283,7 +279,7 @@ def bench_avatar_frame(vertices: int, repeat: int) -> None:
         parser = LiveParser(constraints=animator.constraints())
         for u in parser.feed(encode_unit(ConfigUnit(0, ARKIT_URN, 30.0))):
             animator.apply(u)
-        t = _timed(_frame_loop(animator, parser, frames), repeat)
+        t = median_seconds(_frame_loop(animator, parser, frames), repeat, warm_up=True)
         label = f"sample avatar frame ({avatar.meshes[0].vertex_count} v, 52 shapes, {J} joints) {backend}"
         row(label, t, None, None, "decode+blend+pose+skin+landmarks, target <= 1.5 ms"
             + (" PASS" if t <= 1.5e-3 else " MISS"))

@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 from _counting import CountingRaw  # benchmarks run as scripts from this directory
-from _timing import median_seconds
+from _timing import interleaved, median_seconds, split_units
 
 from arfsec import IsobmffReader, Package, TrackRecorder, convert_package
 from arfsec.container import ZipReader, ZipWriter, canonical_order
@@ -181,11 +181,7 @@ def main() -> None:
               f"ISOBMFF form {t_mp4:.2f} s ({t_mp4 / t_zip:.1f}x the zip form: its zip form rebuilt, its ISOBMFF form "
               "generated again and compared, then the zip steps)")
         # 4. recording a live stream (format decision I18) against appending it to a file
-        units, pos = [], 0
-        while pos < len(stream):
-            length = int.from_bytes(stream[pos + 1:pos + 5], "big")
-            units.append(stream[pos:pos + 5 + length])
-            pos += 5 + length
+        units = split_units(stream)
 
         def baseline() -> None:
             out = tmp / "append.aau"
@@ -208,11 +204,11 @@ def main() -> None:
                     rec.append(u)
             out.unlink()
 
-        runs = max(1, args.runs // 2)
-        t_base, t_rec = median_seconds(baseline, runs), median_seconds(record, runs)
+        times, ratios = interleaved({"append": baseline, "record": record}, max(1, args.runs // 2))
+        t_base, t_rec = times["append"], times["record"]
         print(f"4. record {len(units) - 1:,} units ({len(stream) / MiB:.1f} MiB) one by one, a fragment per "
               f"{RATE} samples, fsynced: {t_rec:.2f} s ({(len(units) - 1) / t_rec:,.0f} units/s, "
-              f"{t_rec / t_base:.2f}x appending them to a file with the same fsyncs: {t_base:.2f} s)")
+              f"{ratios['record']:.2f}x appending them to a file with the same fsyncs: {t_base:.2f} s)")
     print("(machine shared with other jobs: compare ratios, not absolute times)")
 
 

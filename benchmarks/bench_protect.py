@@ -58,13 +58,13 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO, cast
 
 import numpy as np
 from _counting import CountingRaw  # benchmarks run as scripts from this directory
-from _timing import median_seconds
+from _timing import interleaved, median_seconds
 from cryptography.hazmat.primitives.ciphers.aead import AESGCM
 from rich.console import Console
 from rich.table import Table
@@ -334,22 +334,6 @@ def bytecode() -> Iterator[None]:
     finally:
         for d in set(package.rglob("__pycache__")) - before:
             shutil.rmtree(d, ignore_errors=True)
-
-
-def interleaved(cases: dict[str, Callable[[], object]], runs: int) -> tuple[dict[str, float], dict[str, float]]:
-    """Median time of each case, and the median per-round ratio of each case to the first one."""
-    for fn in cases.values():
-        fn()  # warm-up
-    times: dict[str, list[float]] = {name: [] for name in cases}
-    for _ in range(runs):
-        for name, fn in cases.items():
-            start = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - start)
-    first = next(iter(cases))
-    ratios = {name: statistics.median(t / b for t, b in zip(ts, times[first], strict=True))
-              for name, ts in times.items()}
-    return {name: statistics.median(ts) for name, ts in times.items()}, ratios
 
 
 def whole_process(argv: list[str], runs: int, env: dict[str, str]) -> float:

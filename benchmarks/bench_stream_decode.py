@@ -36,7 +36,7 @@ import time
 from typing import Any
 
 import numpy as np
-from _timing import machine_speed, median_seconds  # benchmarks run as scripts from this directory
+from _timing import machine_speed, median_seconds, split_units  # benchmarks run as scripts from this directory
 
 from arfsec.stream import (
     BlendshapeUnit,
@@ -151,14 +151,8 @@ def naive_decode(buf: bytes, max_units: int) -> tuple[dict[int, list[Any]], int,
 def live_latency_us(data: bytes, n: int) -> float:
     """Median per-unit time when every unit arrives in its own chunk (the 60-90 Hz live case)."""
     p = LiveParser()
-    config_len = 5 + int.from_bytes(data[1:5], "big")
-    p.feed(data[:config_len])
-    chunks: list[bytes] = []
-    pos = config_len
-    while pos < len(data) and len(chunks) < n:
-        length = int.from_bytes(data[pos + 1 : pos + 5], "big")
-        chunks.append(data[pos : pos + 5 + length])
-        pos += 5 + length
+    config, chunks = _unit_chunks(data, n)
+    p.feed(config)
     t0 = time.perf_counter()
     for c in chunks:
         p.feed(c)
@@ -166,14 +160,8 @@ def live_latency_us(data: bytes, n: int) -> float:
 
 
 def _unit_chunks(data: bytes, n: int) -> tuple[bytes, list[bytes]]:
-    config_len = 5 + int.from_bytes(data[1:5], "big")
-    chunks: list[bytes] = []
-    pos = config_len
-    while pos < len(data) and len(chunks) < n:
-        length = int.from_bytes(data[pos + 1 : pos + 5], "big")
-        chunks.append(data[pos : pos + 5 + length])
-        pos += 5 + length
-    return data[:config_len], chunks
+    config, *units = split_units(data)
+    return config, units[:n]
 
 
 def live_cpu_us(data: bytes, n: int, fast: bool, constraints: StreamConstraints | None) -> float:
@@ -197,6 +185,7 @@ def live_table(streams: dict[str, tuple[bytes, int, int]], n: int, repeat: int) 
     print(f"\nlive per-unit decode, one unit per chunk, {n} units, median (min) of {repeat} (CPU us per unit)")
     print(f"{'stream':16} {'constraints':11} {'reference':>16} {'fast':>14} {'speed-up':>9}")
     worst = 0.0
+    blend_runs: list[float] = []
     for name in ("homogeneous", "mixed"):
         for label, c in (("none", None), ("avatar", cons)):
             ref, fast = [], []
@@ -205,11 +194,14 @@ def live_table(streams: dict[str, tuple[bytes, int, int]], n: int, repeat: int) 
                 fast.append(live_cpu_us(streams[name][0], n, True, c))
             r, f = statistics.median(ref), statistics.median(fast)
             worst = max(worst, f)
+            if (name, label) == ("homogeneous", "avatar"):
+                blend_runs = fast  # the blendshape row of the per-kind line below
             print(f"{name:16} {label:11} {r:8.2f} ({min(ref):5.2f}) {f:6.2f} ({min(fast):5.2f}) {r / f:8.2f}x")
     rng = np.random.default_rng(1)
     config = ConfigUnit(0, "urn:mpeg:avatar:animation:face:2024", 90.0)
     print(f"fast path per unit kind, avatar constraints, median (min) of {repeat}:", end="")
-    for kind, make in (("blendshape (52)", _blend), ("joint (65)", _joint), ("landmark (68)", _landmark)):
+    print(f"  blendshape (52) {statistics.median(blend_runs):.2f} ({min(blend_runs):.2f})", end="")
+    for kind, make in (("joint (65)", _joint), ("landmark (68)", _landmark)):
         data = encode_stream([config, *(make(rng, t) for t in range(n))])
         runs = [live_cpu_us(data, n, True, cons) for _ in range(repeat)]
         print(f"  {kind} {statistics.median(runs):.2f} ({min(runs):.2f})", end="")
