@@ -73,8 +73,8 @@ def convert_package(source: Source, output: str | os.PathLike[str], *, to: Conta
         infos = [e for e in reader.entries if not e.is_dir]
         if target == "isobmff":
             assert isinstance(reader, ZipReader)
-            items: dict[str, ItemSource] = {e.name: _entry(reader, e.name, e.size) for e in infos}
-            write_isobmff(output, items, limits=limits, tracks=_plans(reader, limits), fragmented=fragmented)
+            items: dict[str, ItemSource] = {e.name: entry_source(reader, e.name, e.size) for e in infos}
+            write_isobmff(output, items, limits=limits, tracks=reader_plans(reader, limits), fragmented=fragmented)
         else:
             assert isinstance(reader, IsobmffReader)
             write_zip_form(reader, output, limits=limits)
@@ -159,9 +159,9 @@ def _check_canonical(source: Source, zip_file: BinaryIO, fragmented: bool, limit
     each byte with `source`."""
     with _reopen(source) as original, ZipReader(zip_file, limits=limits) as reader:
         sink = _Comparing(original)
-        items: dict[str, ItemSource] = {e.name: _entry(reader, e.name, e.size) for e in reader.entries
+        items: dict[str, ItemSource] = {e.name: entry_source(reader, e.name, e.size) for e in reader.entries
                                         if not e.is_dir}
-        build_isobmff(cast(BinaryIO, sink), items, limits=limits, tracks=_plans(reader, limits),
+        build_isobmff(cast(BinaryIO, sink), items, limits=limits, tracks=reader_plans(reader, limits),
                       fragmented=fragmented)
         sink.finish()
     zip_file.seek(0)
@@ -216,11 +216,14 @@ def _reopen(source: Source) -> Iterator[BinaryIO]:
         yield source
 
 
-def _entry(reader: ZipReader, name: str, size: int) -> SizedChunks:
+def entry_source(reader: ZipReader | IsobmffReader, name: str, size: int) -> SizedChunks:
+    """An entry streamed from `reader` when the writer gets to it (bounded memory for any size)."""
     return SizedChunks(size, lambda: reader.iter_data(name))
 
 
-def _plans(reader: ZipReader, limits: Limits) -> list[TrackPlan]:
+def reader_plans(reader: ZipReader | IsobmffReader, limits: Limits) -> list[TrackPlan]:
+    """`plans_for` over the entries it reads: the streams (no larger than a stream of
+    `max_aau_units` could be), the stream index and the document."""
     names = reader.names()
     wanted = [n for n in names if n.endswith(".aau") and reader.info(n).size <= limits.max_aau_units * 16]
     wanted += [n for n in (STREAM_INDEX, lay.DOCUMENT_ITEM) if n in reader]

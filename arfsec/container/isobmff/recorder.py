@@ -25,8 +25,6 @@ ever left half written.
 
 from __future__ import annotations
 
-import functools
-import itertools
 import os
 import struct
 from dataclasses import dataclass
@@ -34,13 +32,19 @@ from pathlib import Path
 from typing import BinaryIO, NoReturn
 
 from arfsec.container._names import check_name
-from arfsec.container.isobmff import _layout as lay
 from arfsec.container.isobmff import cencform
 from arfsec.container.isobmff.boxes import box, box_header, full_box
-from arfsec.container.isobmff.convert import STREAM_INDEX, plans_for
+from arfsec.container.isobmff.convert import entry_source, reader_plans
 from arfsec.container.isobmff.detect import Source, open_container
-from arfsec.container.isobmff.track import _CONFIG_TYPE, FRAGMENT_SAMPLES, TrackPlan, plan_track
-from arfsec.container.isobmff.writer import ItemSource, SizedChunks, build_isobmff
+from arfsec.container.isobmff.track import (
+    _CONFIG_TYPE,
+    FRAGMENT_SAMPLES,
+    TrackPlan,
+    fragment_run,
+    plan_track,
+    sample_deltas,
+)
+from arfsec.container.isobmff.writer import ItemSource, build_isobmff
 from arfsec.container.writer import SIGNATURE_ENTRY
 from arfsec.errors import ArfError, LimitExceeded, StreamError, UsageError
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -48,11 +52,6 @@ from arfsec.limits import DEFAULT_LIMITS, Limits
 __all__ = ["RecordResult", "TrackRecorder"]
 
 _HEADER = 5
-
-
-def _plans_read(name: str) -> bool:
-    """Whether the converter's track planning (`plans_for`) reads this entry."""
-    return name.endswith(".aau") or name in (STREAM_INDEX, lay.DOCUMENT_ITEM)
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,11 +173,9 @@ class TrackRecorder:
                 raise UsageError(f"the base package already holds {self.entry}; record under another name")
             self._dropped = SIGNATURE_ENTRY in reader
             infos = [e for e in reader.entries if not e.is_dir and e.name != SIGNATURE_ENTRY]
-            # items stream from the base (bounded memory for any size); the converter's track
-            # planning reads only the streams, the stream index and the document
-            entries: dict[str, ItemSource] = {
-                e.name: SizedChunks(e.size, functools.partial(reader.iter_data, e.name)) for e in infos}
-            tracks = plans_for({e.name: reader.read(e.name) for e in infos if _plans_read(e.name)}, self._limits)
+            # the base's items and tracks as the converter gives them (the same boxes)
+            entries: dict[str, ItemSource] = {e.name: entry_source(reader, e.name, e.size) for e in infos}
+            tracks = reader_plans(reader, self._limits)
             self._config = config
             self._track_id = len(tracks) + 1
             self._sequence = sum(-(-len(t.samples) // FRAGMENT_SAMPLES) for t in tracks)  # the base's fragments
@@ -199,16 +196,13 @@ class TrackRecorder:
         if self._out is None or not self._samples:
             return
         times = [t for _, t in self._samples]
-        deltas = [b - a for a, b in itertools.pairwise(times)]
-        deltas.append(deltas[-1] if deltas else 1)
+        deltas = sample_deltas(times)
         self._sequence += 1
         sizes = [len(u) for u, _ in self._samples]
-        rows = b"".join(struct.pack(">II", d, n) for d, n in zip(deltas, sizes, strict=True))
 
         def moof(data_offset: int) -> bytes:
-            tfhd = full_box("tfhd", 0, 0x020000, struct.pack(">I", self._track_id))
-            tfdt = full_box("tfdt", 1, 0, struct.pack(">Q", times[0]))
-            trun = full_box("trun", 0, 0x000301, struct.pack(">Ii", len(sizes), data_offset), rows)
+            tfhd = full_box("tfhd", 0, 0x020000, struct.pack(">I", self._track_id))  # base: this moof
+            tfdt, trun = fragment_run(times[0], deltas, sizes, data_offset)
             return box("moof", full_box("mfhd", 0, 0, struct.pack(">I", self._sequence)), box("traf", tfhd, tfdt, trun))
 
         payload = b"".join(u for u, _ in self._samples)

@@ -129,11 +129,24 @@ def plan_track(item: str, data: bytes, sequences: Sequence[tuple[str, int, int]]
     return TrackPlan(item, int(timescale), data[cfg_off:cfg_off + cfg_size], samples, groups, kid)
 
 
-def _durations(times: list[int]) -> list[tuple[int, int]]:
+def sample_deltas(times: Sequence[int]) -> list[int]:
+    """Each sample's duration: the time to the next sample; the last repeats the one before
+    (a single sample lasts 1)."""
     deltas = [b - a for a, b in itertools.pairwise(times)]
     deltas.append(deltas[-1] if deltas else 1)
+    return deltas
+
+
+def fragment_run(start_time: int, deltas: Sequence[int], sizes: Sequence[int], data_offset: int) -> tuple[bytes, bytes]:
+    """A fragment's `tfdt` and `trun` (sample durations and sizes, `data_offset` from the base)."""
+    rows = b"".join(struct.pack(">II", d, n) for d, n in zip(deltas, sizes, strict=True))
+    return (full_box("tfdt", 1, 0, struct.pack(">Q", start_time)),
+            full_box("trun", 0, 0x000301, struct.pack(">Ii", len(sizes), data_offset), rows))
+
+
+def _durations(times: list[int]) -> list[tuple[int, int]]:
     runs: list[tuple[int, int]] = []
-    for d in deltas:
+    for d in sample_deltas(times):
         if runs and runs[-1][1] == d:
             runs[-1] = (runs[-1][0] + 1, d)
         else:
@@ -233,14 +246,12 @@ def build_fragments(plans: Sequence[tuple[TrackPlan, int]], *, at: int = 0) -> b
     out, seq, end = [], 0, at
     for track_id, (plan, base) in enumerate(plans, 1):
         times = [t for _, _, t in plan.samples]
-        deltas = [d for n, d in _durations(times) for _ in range(n)]
+        deltas = sample_deltas(times)
         for first in range(0, len(plan.samples), FRAGMENT_SAMPLES):
             part = plan.samples[first:first + FRAGMENT_SAMPLES]
             seq += 1
             tfhd = full_box("tfhd", 0, 0x000001, struct.pack(">IQ", track_id, base + part[0][0]))
-            tfdt = full_box("tfdt", 1, 0, struct.pack(">Q", part[0][2]))
-            rows = b"".join(struct.pack(">II", deltas[first + i], size) for i, (_, size, _) in enumerate(part))
-            trun = full_box("trun", 0, 0x000301, struct.pack(">Ii", len(part), 0), rows)
+            tfdt, trun = fragment_run(part[0][2], deltas[first:first + len(part)], [size for _, size, _ in part], 0)
             cenc, senc_size = b"", 0
             if plan.kid is not None:
                 cenc, senc_size = cencform.protection_boxes(first, [size for _, size, _ in part])
