@@ -60,9 +60,6 @@ class _FrozenRecord:
         changed = [f"{n}={getattr(self, n)!r}" for n in self._names if getattr(self, n) != self._defaults[n]]
         return f"{type(self).__name__}({', '.join(changed)})"
 
-    def _changed(self, changes: dict[str, Any]) -> Any:
-        return type(self)(**{**self.__dict__, **changes})
-
 
 class Limits(_FrozenRecord):
     # Zip container. 65,535 is the classic zip entry limit; allowing ZIP64 counts beyond it
@@ -256,8 +253,7 @@ class Limits(_FrozenRecord):
 
     def with_(self, **changes: int | float) -> Limits:
         """A copy with some limits changed; named so call sites read as intent."""
-        result: Limits = self._changed(changes)
-        return result
+        return Limits(**{**self.__dict__, **changes})
 
 
 DEFAULT_LIMITS = Limits()
