@@ -216,8 +216,8 @@ def protect_package(
         done: list[ProtectedItem] = []
         streams: dict[str, bytes] = {}
         for item, key, cid in plan.values():
-            size = reader.info(item.uri).size
-            if scheme_of(item) == cenc.SCHEME:
+            size, scheme = reader.info(item.uri).size, scheme_of(item)
+            if scheme == cenc.SCHEME:
                 try:
                     streams[item.uri] = cenc.encrypt_cenc(reader.read(item.uri), key.secret(), avatar_id=avatar_id,
                                                           uri=item.uri, kid=key.kid_bytes, limits=limits)
@@ -231,7 +231,7 @@ def protect_package(
             entry = obj["data"][position[id(item)]]
             entry["protection"] = cid
             entry["byteLength"] = psize
-            done.append(ProtectedItem(item.id, item.uri, cid, key.kid, size, psize, scheme_of(item)))
+            done.append(ProtectedItem(item.id, item.uri, cid, key.kid, size, psize, scheme))
         new_doc = strictjson.dumps_canonical_form(obj)
         parse_document(new_doc, mode="lenient", entry_names=set(names), limits=limits)  # still valid ARF
         # Step 4: write.
