@@ -17,7 +17,14 @@ browser context (nothing cached) and measures, in ms from navigation start:
   viewer): what this browser on this machine needs to paint any page of the site;
 - the package page's first contentful paint when reached by a click on a search result (the
   search page first, same origin, same context): no new renderer process for its
-  Cross-Origin-Opener-Policy, and the stylesheet revalidated rather than fetched.
+  Cross-Origin-Opener-Policy, and the stylesheet revalidated rather than fetched;
+- the package page's first contentful paint in a tab opened in the same instant as its window.
+
+Every page but the last is opened in a browser that has settled: a fresh context opens a new
+window, and for each new window Chrome loads its own address-bar UI (the "WebUI Top Renderer"
+process, ~0.6 s of CPU on this two-core machine) beside the page. A user's browser did that
+when its window opened, long before they navigated, so the tab waits `SETTLE_S` first; the last
+row shows what that competition costs.
 
 Targets (issue 16): package page first render under 300 ms on loopback, preview interactive
 under 2 s. Medians are printed with the ratio of the package page to the baseline.
@@ -30,6 +37,7 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from _timing import machine_speed
 from bench_registry_support import Registry, upload  # type: ignore[import-not-found]
@@ -43,6 +51,7 @@ FCP = """() => new Promise((resolve) => {
         .observe({type: 'paint', buffered: true});
     setTimeout(() => report(null), 10000);
 })"""
+SETTLE_S = 1.5  # after a new window opens, time for Chrome's own UI to load (module docstring)
 MARKS = """() => Object.fromEntries(performance.getEntriesByType('mark').filter((m) => m.name.startsWith('arf-'))
     .map((m) => [m.name, m.startTime]))"""
 
@@ -76,14 +85,19 @@ def main() -> None:
                 browser = p.chromium.launch(executable_path=args.chromium, args=ARGS)
                 try:
                     rows = []
-                    for i in range(args.repeat + 1):
+                    def blank_tab(settle: bool) -> Any:
                         context = browser.new_context(viewport={"width": 1280, "height": 900})
                         page = context.new_page()
+                        if settle:
+                            time.sleep(SETTLE_S)
+                        return context, page
+
+                    for i in range(args.repeat + 1):
+                        context, page = blank_tab(settle=True)
                         page.goto(reg.url + "/-/login")
                         _, base_fcp = page.evaluate(FCP)
                         context.close()
-                        context = browser.new_context(viewport={"width": 1280, "height": 900})
-                        page = context.new_page()
+                        context, page = blank_tab(settle=True)
                         t = time.perf_counter()
                         page.goto(page_url)
                         response_end, fcp = page.evaluate(FCP)
@@ -93,18 +107,22 @@ def main() -> None:
                         wall = (time.perf_counter() - t) * 1000
                         context.close()
                         # the way most visits arrive: a click on a search result, same origin
-                        context = browser.new_context(viewport={"width": 1280, "height": 900})
-                        page = context.new_page()
+                        context, page = blank_tab(settle=True)
                         page.goto(reg.url + "/search?q=sample")
                         page.evaluate(FCP)
                         with page.expect_navigation():
                             page.click("a[href='/admin/sample-avatar']")
                         _, from_search = page.evaluate(FCP)
                         context.close()
-                        rows.append((base_fcp, response_end, fcp, ready, from_search, marks, wall))
+                        context, page = blank_tab(settle=False)
+                        page.goto(page_url)
+                        _, unsettled = page.evaluate(FCP)
+                        context.close()
+                        rows.append((base_fcp, response_end, fcp, ready, from_search, unsettled, marks, wall))
                         label = "cold" if i == 0 else f"run {i}"
                         print(f"{label}: baseline FCP {base_fcp:.0f} ms; package page responseEnd {response_end:.0f} "
-                              f"FCP {fcp:.0f} ({from_search:.0f} from the search page); preview three.js parsed "
+                              f"FCP {fcp:.0f} ({from_search:.0f} from the search page, {unsettled:.0f} as its "
+                              f"window opens); preview three.js parsed "
                               f"{marks.get('arf-viewer-start', 0):.0f}, GLB "
                               f"{marks.get('arf-glb-loaded', 0):.0f}, interactive {ready:.0f} ms")
                 finally:
@@ -112,13 +130,18 @@ def main() -> None:
         finally:
             reg.stop()
     warm = rows[1:]
-    med = {k: statistics.median(r[j] for r in warm) for j, k in enumerate(("base", "resp", "fcp", "ready", "search"))}
+    keys = ("base", "resp", "fcp", "ready", "search", "unsettled")
+    med = {k: statistics.median(r[j] for r in warm) for j, k in enumerate(keys)}
     print(f"median of {len(warm)} (fresh browser context each, warm server): baseline FCP {med['base']:.0f} ms, "
           f"package page responseEnd {med['resp']:.0f} ms, FCP {med['fcp']:.0f} ms "
-          f"({med['fcp'] / med['base']:.2f}x the baseline page; {med['search']:.0f} ms reached from the search page), "
+          f"({med['fcp'] / med['base']:.2f}x the baseline page; {med['search']:.0f} ms reached from the search page, "
+          f"{med['unsettled']:.0f} ms in a tab opened as its window opens), "
           f"preview interactive {med['ready']:.0f} ms; "
           f"cold server: responseEnd {rows[0][1]:.0f} ms, FCP {rows[0][2]:.0f} ms")
-    print("targets: package page first render < 300 ms, preview interactive < 2000 ms")
+    for ok, claim in ((med["fcp"] < 300, "package page first render < 300 ms (blank tab, median)"),
+                      (med["search"] < 300, "package page first render < 300 ms (from a search result, median)"),
+                      (med["ready"] < 2000, "preview interactive < 2000 ms (median)")):
+        print(f"{'PASS' if ok else 'MISS'}  {claim}")
     print(machine_speed())
 
 
