@@ -10,7 +10,8 @@ Start-up is part of the interface (PERF.md: 100 ms; docs/dependencies.md has the
 1. click directly, not typer (`_typed` keeps typer's spelling of options).
 2. Command modules load on first use: `arf keys list` imports `security_cmds` (and
    `registry_cmds`, which adds `keys register`), nothing else; `COMMANDS` says which module
-   holds which command. Each module imports the heavy parts of the library inside the
+   holds which command, and `SUMMARIES` is the command list of `arf --help`, which therefore
+   loads no command module. Each module imports the heavy parts of the library inside the
    command body.
 3. Plugins (entry-point group `arfsec.cli`) are found by reading `entry_points.txt` files,
    without `importlib.metadata`, and only when a name is not built in or the commands are
@@ -22,8 +23,8 @@ Start-up is part of the interface (PERF.md: 100 ms; docs/dependencies.md has the
 from __future__ import annotations
 
 import importlib
+import os
 import sys
-from pathlib import Path
 from typing import Any
 
 import click
@@ -32,7 +33,7 @@ from arfsec import __version__
 from arfsec.cli._boundary import ArfGroup
 from arfsec.cli._typed import App
 
-__all__ = ["COMMANDS", "app", "main"]
+__all__ = ["COMMANDS", "SUMMARIES", "app", "main"]
 
 _EPILOG = ("Exit codes: 0 ok; 1 invalid or malformed input; 2 usage (or a path that cannot be used); "
            "3 valid but untrusted / no match; 4 integrity failure of a signed package; 5 denied by policy; "
@@ -59,6 +60,48 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "record": ("convert_cmds",),
     "trust": ("trust_cmds",),
 }
+# command -> its line in `arf --help`, so listing the commands loads none of their modules (each is
+# the first sentence of the command's help; tests/cli/test_startup.py checks it against them).
+SUMMARIES: dict[str, str] = {
+    "access": ("Who may see and download a package: requests for gated packages, approvals, visibility, "
+               "maintainers and the allow list."),
+    "animate": "Decode the stream, deform the mesh frame by frame, write the frames and a summary.",
+    "auth-features": "Encrypted face/voice features and the user association check.",
+    "cat": "Write one entry's bytes to stdout, reading nothing else of the package.",
+    "convert": "Rewrite a package in the other container: the ARF document and every item byte for byte.",
+    "export": "Export one asset/LOD as a glTF 2.0 binary, or (--profile libarf) as a package libarf reads.",
+    "grant": "Grant files: the content keys you hold, encrypted at rest.",
+    "import": "Convert a glTF/GLB/VRM model into an ARF package.",
+    "info": "Versions (yanked ones marked), signers and their trust, licence summary, LODs and sizes.",
+    "inspect": "Show assets, LODs, components, sizes, protection and warnings (reads only the index).",
+    "keys": "Manage signing (ed25519, p256) and encryption (x25519) keys.",
+    "licence": "Download licences: take one for a version, list, revoke.",
+    "login": "Log in: check the token and the TUF root against the registry, then store both (sealed).",
+    "logout": "Forget the stored token and trusted metadata of a registry.",
+    "pack": "Pack a directory into a canonical, deterministic package (written atomically).",
+    "policy": "Evaluate access policies (deny by default).",
+    "protect": "Encrypt data items in place of their bytes and wrap their keys to recipients.",
+    "publish": "Upload a signed package (resumable, chunked); the name and version are the signed ones.",
+    "pull": "Download through the TUF-signed index, check length and hash, verify the signatures.",
+    "record": "Record a live AAU stream (CONFIG, then samples) into the ISOBMFF form, fragment by fragment.",
+    "recover": "Undo an interrupted in-place signing from its rollback journal.",
+    "sample": "Write a sample humanoid: skinned body, 52 ARKit blendshapes, landmarks, textures, 2 LODs.",
+    "scene": "Place an avatar in a glTF scene (MPEG_node_avatar) and find it again.",
+    "schema": "Print the JSON Schema of the canonical ARF document (it is JSON already; --json wraps it).",
+    "search": "Search package names and descriptions.",
+    "sign": "Sign every entry of a package; signing a signed package adds a countersignature.",
+    "stream": "Encode, dump and validate AAU animation streams.",
+    "token": "API tokens of your registry account: create, list, revoke.",
+    "tracks": "List, add and extract the animation tracks stored in a package.",
+    "trust": "The public keys `arf verify` trusts (the trust store).",
+    "unpack": "Extract every entry safely: nothing is ever written outside the target directory.",
+    "unprotect": "Decrypt protected items with the keys you hold and write a clear package.",
+    "user": "Registry accounts: create (admin), list, verify-age, signup.",
+    "validate": "Check container, document, every data item and every LOD; list every problem.",
+    "verify": "Verify container, signatures, manifest and every entry; report validity and trust apart.",
+    "whoami": "Show the account the stored token belongs to.",
+    "yank": "Yank a version (PEP 592): still downloadable by exact version, skipped otherwise.",
+}
 PLUGIN_GROUP = "arfsec.cli"
 
 
@@ -69,12 +112,12 @@ def _entry_points(group: str) -> dict[str, str]:
     found: dict[str, str] = {}
     for base in sys.path:
         try:
-            dists = [d for d in Path(base or ".").iterdir() if d.name.endswith((".dist-info", ".egg-info"))]
+            dists = [d.path for d in os.scandir(base or ".") if d.name.endswith((".dist-info", ".egg-info"))]
         except OSError:
             continue
         for dist in dists:
             try:
-                with (dist / "entry_points.txt").open(encoding="utf-8") as f:
+                with open(os.path.join(dist, "entry_points.txt"), encoding="utf-8") as f:
                     text = f.read(64 * 1024)
             except OSError:
                 continue
@@ -133,10 +176,8 @@ class _Root(ArfGroup):
         return super().get_command(ctx, cmd_name)
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
-        for modules in COMMANDS.values():  # their docstrings are the list; no command is built
-            for module in modules:
-                self._load(module)
-        rows = [(n, self.app.short_help(n)) for n in sorted({*COMMANDS, *self.app.names()})]
+        rows = [(n, SUMMARIES[n] if n in SUMMARIES else self.app.short_help(n))
+                for n in sorted({*COMMANDS, *self.app.names()})]
         rows += [(n, f"(plugin {v}; arf {n} -h)") for n, v in sorted(self.plugins().items())
                  if n not in self.app.names()]
         with formatter.section("Commands"):

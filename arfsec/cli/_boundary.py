@@ -21,8 +21,6 @@ from __future__ import annotations
 import errno
 import os
 import sys
-import traceback
-from pathlib import Path
 from typing import Any
 
 from click import Abort, Context
@@ -58,7 +56,9 @@ def from_os_error(e: OSError) -> ArfError:
         return PathError(e.strerror or str(e), errno=code)
     shown = os.fsdecode(path)
     if code == errno.ENOENT:
-        parent = str(Path(shown).absolute().parent) if path is not None else None
+        from pathlib import Path  # only on this error path: `arf --help` does not import pathlib
+
+        parent = str(Path(shown).absolute().parent)
         if parent and not Path(parent).is_dir():
             return PathNotFound(f"the folder {parent} does not exist: create it (mkdir -p {parent}) or choose "
                                 "another path", path=parent)
@@ -144,6 +144,8 @@ class ArfGroup(_LazyGroup):
 
     def _trace(self) -> None:
         if _debug():
+            import traceback
+
             traceback.print_exc(file=sys.stderr)
 
     def _interrupted(self, as_json: bool) -> Any:

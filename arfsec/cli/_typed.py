@@ -22,7 +22,6 @@ from __future__ import annotations
 import inspect
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import click
@@ -78,6 +77,8 @@ def _click_type(text: str, info: _Param) -> tuple[Any, bool]:
     if many:
         text = text[len("list["):-1]
     if text == "Path":
+        from pathlib import Path  # when a command is built: `arf --help` does not import pathlib
+
         return click.Path(path_type=Path), many
     if text in ("int", "float") and (info.min is not None or info.max is not None):
         if text == "int":

@@ -30,8 +30,10 @@ def import_(
                                "at every key time; 0 samples at the key times only."),
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Convert a glTF/GLB/VRM model into an ARF package: nodes, skins, meshes, morph targets,
-    VRM meta and licence, animations as stored tracks. Deterministic: same file, same bytes."""
+    """Convert a glTF/GLB/VRM model into an ARF package.
+
+    Nodes, skins, meshes, morph targets, VRM meta and licence, and animations as stored tracks.
+    Deterministic: same file, same bytes."""
     from arfsec.exchange import ImportOptions, import_file
 
     if age != -1 and age < 0:
@@ -77,8 +79,9 @@ def export(
                                      "as the streams (default: the first with joint samples)."),
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Export one asset/LOD as a glTF 2.0 binary with skin, morph targets and the stored
-    tracks as animations, or (--profile libarf) as a package libarf reads."""
+    """Export one asset/LOD as a glTF 2.0 binary, or (--profile libarf) as a package libarf reads.
+
+    The glTF carries the skin, morph targets and the stored tracks as animations."""
     from arfsec.exchange import export_file
 
     if profile not in ("gltf", "libarf"):

@@ -329,8 +329,10 @@ def recover(
                                 help="Package whose in-place write (signing) was interrupted."),
     as_json: bool = JSON_OPT,
 ) -> None:
-    """Restore the last complete state of a package from the rollback journal an interrupted
-    in-place signing left next to it (a no-op when there is none)."""
+    """Undo an interrupted in-place signing from its rollback journal.
+
+    Restores the last complete state of the package from the journal left next to it (a no-op
+    when there is none)."""
     from arfsec.container import recover as recover_package
 
     result = recover_package(path)

@@ -16,13 +16,12 @@ from pathlib import Path
 
 import pytest
 
-from arfsec.cli import COMMANDS, _entry_points
+from arfsec.cli import COMMANDS, SUMMARIES, _entry_points
 from arfsec.cli._typed import App
 
 HEAVY = ("typer", "pydantic", "numpy", "scipy", "numba", "cryptography", "rich", "httpx", "tuf",
          "importlib.metadata", "arfsec.model", "arfsec.security.keystore")
 CMD_MODULES = sorted({m for ms in COMMANDS.values() for m in ms})
-ALL = frozenset(CMD_MODULES)
 
 _DRIVER = r"""
 import json, sys
@@ -41,7 +40,7 @@ with open(out, "w") as f:
 
 # argv -> (the heavy modules it may import, the command modules it may import)
 BUDGET: list[tuple[tuple[str, ...], frozenset[str], frozenset[str]]] = [
-    (("--help",), frozenset(), ALL),  # the list of commands reads every module's docstrings
+    (("--help",), frozenset(), frozenset()),  # the list of commands is `SUMMARIES`
     (("--version",), frozenset(), frozenset()),
     (("verify", "--help"), frozenset(), frozenset({"security_cmds"})),
     (("keys", "-h"), frozenset(), frozenset({"security_cmds", "registry_cmds"})),
@@ -107,6 +106,29 @@ def test_the_command_table_is_what_the_modules_register() -> None:
     from arfsec.cli.security_cmds import keys_app
 
     assert "register" in keys_app.commands  # registry_cmds completes `keys` (COMMANDS["keys"] names both)
+
+
+def test_the_command_list_is_each_commands_own_first_sentence() -> None:
+    """`arf --help` lists `SUMMARIES` without loading a command module: each line must be what
+    the command's own help would give (`App.short_help`), so a docstring edit fails here."""
+    import importlib
+
+    found: dict[str, str] = {}
+    for module in CMD_MODULES:
+        app = App("arf")
+        importlib.import_module(f"arfsec.cli.{module}").register(app)
+        for name in app.names():
+            found.setdefault(name, app.short_help(name))
+    assert SUMMARIES == found
+    assert all(len(line) <= 120 and not line.endswith("...") for line in SUMMARIES.values())
+
+
+def test_the_help_lists_every_command_with_its_summary() -> None:
+    arf = str(Path(sys.executable).parent / "arf")
+    shown = subprocess.run([arf, "--help"], capture_output=True, text=True, check=True, timeout=60).stdout
+    listed = " ".join(shown.split("Commands:", 1)[1].split())
+    for name, line in SUMMARIES.items():
+        assert f"{name} {line}" in listed, name
 
 
 def test_plugins_are_found_without_importlib_metadata() -> None:
