@@ -178,7 +178,7 @@ def bench_skin(V: int, J: int, repeat: int) -> None:
     row("plain numpy: gather matrices + einsum", t_plain, t_naive, floor, f"{V / t_plain / 1e6:.1f} Mverts/s")
     cases: list[tuple[str, Callable[[], object], str]] = []
     k = SkinKernel(joints, w, J, backend="numpy")
-    cases.append(("arfsec numpy (CSR blend + homogeneous apply)", lambda: k.apply(skin, pos, out), "numpy"))
+    cases.append(("arfsec numpy (CSR blend + block-diagonal apply)", lambda: k.apply(skin, pos, out), "numpy"))
     if numba_available():
         from arfsec.animate import _numba_kernels
 

@@ -1,10 +1,15 @@
 """Linear blend skinning with top-k influences: v' = sum_j w_vj S_j v (ARF.md section 8).
 
-The numpy backend blends the skin matrices per vertex with one sparse product (the
-weights as a CSR matrix [V, J] times the [J, 12] affine skin matrices: C loops, no [V, k,
-12] temporaries, into a reused [V, 12] buffer), then applies the [V, 3, 4] blends to
-homogeneous positions [V, 4] (a reused buffer whose last column is 1) in one contiguous
-einsum, so the translation needs no second pass. The optional `numba` backend
+The numpy backend is two sparse products in scipy's C loops (`_csr`: loaded without importing
+`scipy.sparse`, ~300 ms of every `arf animate`), into reused buffers. The first
+blends the skin matrices per vertex: the weights as a CSR matrix [V, J] times the [J, 12]
+affine skin matrices, with no [V, k, 12] temporaries. The second applies the [V, 3, 4] blends:
+they are, as they lie in memory, the data of a block-diagonal matrix [3V, 3V + 1] whose
+structure is fixed (row 3v + i reads x, y, z of vertex v and a constant 1 at the end of the
+position vector), so one matrix-vector product gives every skinned coordinate, translation
+included. That is 0.9 ms at 100k vertices where the `einsum` it replaced took 2.2 ms, and the
+positions are copied contiguously rather than into a homogeneous [V, 4] buffer (0.75 ms).
+The optional `numba` backend
 (`pip install arfsec[fast]`) fuses both steps in one pass over the vertices; its
 single-threaded build is the default (`ARFSEC_NUMBA_PARALLEL=1` picks the `prange` one),
 because on a shared 2-core machine the threaded build measured 4x slower per frame and
@@ -27,20 +32,16 @@ from __future__ import annotations
 import importlib.util
 import os
 import sys
-from typing import Any, Literal, cast
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy import sparse
 
+from arfsec.animate._csr import csr_matvec as _csr_matvec
+from arfsec.animate._csr import csr_matvecs as _csr_matvecs
 from arfsec.errors import UsageError
 
 __all__ = ["AUTO_NUMBA_MIN_WORK", "BACKENDS", "Backend", "SkinKernel", "choose_backend", "numba_available"]
-
-try:  # scipy's C kernel behind `csr @ dense`, which accumulates into a caller's buffer
-    from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
-except ImportError:  # pragma: no cover - older or future scipy: fall back to the public operator
-    _csr_matvecs = None
 
 F32 = npt.NDArray[np.float32]
 Backend = Literal["auto", "numpy", "numba"]
@@ -114,13 +115,22 @@ class SkinKernel:
             self._numba = _numba_kernels.KERNELS["parallel" if parallel else "serial"]
             _numba_kernels.warm_up(self._numba)  # the load happens here, not in the first frame
             return
-        self._csr = sparse.csr_matrix(
-            (self.weights.ravel(), self.joints.ravel(), np.arange(0, V * k + 1, k)), shape=(V, joint_count)
-        )
+        # The weights as a CSR matrix [V, J]: k entries per row, as they lie in memory.
+        index = np.int32 if max(12 * V, V * k) < 2**31 - 1 else np.int64
+        self._weight_rows = np.arange(0, V * k + 1, k, dtype=index)
+        self._weight_cols = self.joints.ravel().astype(index, copy=False)
         # Reused buffers: a fresh 4.8 MB array per frame would cost more in page faults than
         # the product itself (PERF.md section 1).
         self._blended = np.zeros((V, 12), dtype=np.float32)
-        self._homogeneous = np.ones((V, 4), dtype=np.float32)  # [x, y, z, 1]
+        # The block-diagonal application (module docstring): row 3v + i holds the blend's row i
+        # (four values, where `_blended` keeps them) and reads x, y, z of vertex v, then the 1
+        # that ends `_xyz1`.
+        columns = np.empty((V, 3, 4), dtype=index)
+        columns[:, :, :3] = np.arange(0, 3 * V, 3, dtype=index)[:, None, None] + np.arange(3, dtype=index)
+        columns[:, :, 3] = 3 * V
+        self._apply_cols = columns.ravel()
+        self._apply_rows = np.arange(0, 12 * V + 1, 4, dtype=index)
+        self._xyz1 = np.ones(3 * V + 1, dtype=np.float32)  # [x0, y0, z0, x1, ..., 1]
 
     def apply(self, skin: F32, positions: F32, out: F32) -> F32:
         """Skin `positions` [V, 3] with skin matrices `skin` [J, 12] (row-major 3x4) into `out`."""
@@ -130,18 +140,29 @@ class SkinKernel:
         if self._numba is not None:
             self._numba(self.joints, self.weights, skin, np.ascontiguousarray(positions, dtype=np.float32), out)
             return out
-        blended = self._blend(skin).reshape(-1, 3, 4)  # [V, 3, 4]
-        p4 = self._homogeneous
-        p4[:, :3] = positions
-        np.einsum("vij,vj->vi", blended, p4, out=out)
+        blended = self._blend(skin)  # [V, 12]
+        V = self.vertex_count
+        xyz1 = self._xyz1
+        xyz1[:-1].reshape(V, 3)[...] = positions
+        if _csr_matvec is None or out.dtype != np.float32 or not out.flags.c_contiguous:
+            m = blended.reshape(V, 3, 4)
+            np.einsum("vij,vj->vi", m[:, :, :3], xyz1[:-1].reshape(V, 3), out=out)
+            out += m[:, :, 3]
+            return out
+        out.fill(0.0)
+        _csr_matvec(3 * V, 3 * V + 1, self._apply_rows, self._apply_cols, blended.ravel(), xyz1, out.ravel())
         return out
 
     def _blend(self, skin: F32) -> F32:
         """Per-vertex blended matrices [V, 12] = weights (CSR) @ skin matrices, into a reused buffer."""
-        if _csr_matvecs is None:
-            return cast(F32, np.asarray(self._csr @ skin, dtype=np.float32))
+        V, J = self.vertex_count, self.joint_count
         out = self._blended
+        if _csr_matvecs is None:
+            from scipy import sparse
+
+            weights = sparse.csr_matrix((self.weights.ravel(), self._weight_cols, self._weight_rows), shape=(V, J))
+            out[...] = weights @ skin
+            return out
         out.fill(0.0)
-        c = self._csr
-        _csr_matvecs(c.shape[0], c.shape[1], 12, c.indptr, c.indices, c.data, skin.ravel(), out.ravel())
+        _csr_matvecs(V, J, 12, self._weight_rows, self._weight_cols, self.weights.ravel(), skin.ravel(), out.ravel())
         return out

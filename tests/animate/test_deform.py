@@ -86,6 +86,29 @@ def test_skinning_matches_reference(backend, seed):
     assert np.abs(got - np.array(want)).max() < 1e-4
 
 
+def test_numpy_skinning_reuses_its_buffers_and_takes_any_output():
+    """The numpy kernel accumulates into reused buffers: a second frame must not carry the
+    first's sums, and an output that is not a C-contiguous float32 array (the einsum path)
+    gets the same coordinates."""
+    rng = np.random.default_rng(21)
+    parents, local, ibm, joints, w, pos = _random_rig(rng)
+    kernel = SkinKernel(joints, w, len(parents), backend="numpy")
+    frames = []
+    for scale in (1.0, -2.5):
+        skin = PoseSolver(parents, local * scale, None, ibm).solve()
+        mats = np.concatenate([skin.reshape(-1, 3, 4).astype(np.float64), np.tile([[[0, 0, 0, 1.0]]], (12, 1, 1))],
+                              axis=1)
+        want = np.array(ref.skin((pos * scale).tolist(), joints.tolist(), w.tolist(), mats.tolist()))
+        got = kernel.apply(skin, pos * scale, np.empty_like(pos))
+        assert np.abs(got - want).max() < 1e-3
+        strided = np.empty((len(pos), 6), np.float32)[:, ::2]
+        np.testing.assert_allclose(kernel.apply(skin, pos * scale, strided), got, rtol=1e-5, atol=1e-4)
+        as_f64 = kernel.apply(skin, pos * scale, np.empty(pos.shape, np.float64))
+        np.testing.assert_allclose(as_f64, got, rtol=1e-5, atol=1e-4)
+        frames.append(got)
+    assert not np.allclose(frames[0], frames[1])
+
+
 def test_skin_kernel_refuses_bad_input():
     with pytest.raises(ValueError, match="joint indices"):
         SkinKernel(np.array([[0, 5]]), np.array([[0.5, 0.5]], np.float32), 3)
