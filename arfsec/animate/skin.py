@@ -48,12 +48,14 @@ Backend = Literal["auto", "numpy", "numba"]
 BACKENDS: tuple[Backend, ...] = ("auto", "numpy", "numba")
 
 #: Vertex-frames from which numba pays for itself. Its fixed cost in a fresh process is the
-#: import plus the cached kernel's load, 0.5-0.76 s on this machine idle (issue 15; 2.3-2.5 s
-#: under a load of 7 on 2 cores, `bench_deform.py --cli`); it saves 40-45 ns per vertex-frame
-#: over numpy (numpy ~60 ns, numba serial ~17 ns at 100k vertices; the saving scales with the
-#: load as the fixed cost does). 0.6 s / 40 ns = 15 M: the sample's 181 frames x 30k vertices (5.4 M)
-#: stay on numpy, 1,000 frames of it (30 M) go to numba.
-AUTO_NUMBA_MIN_WORK = 15_000_000
+#: import plus the cached kernel's load: 0.5-0.76 s on this machine idle, 1.4 s in a slow spell
+#: (issue 15, `bench_deform.py --cli`). Since the numpy kernel's block-diagonal application, numba
+#: saves 12-20 ns per vertex-frame (the sample's whole frame 1.17 against 0.79 ms at 30k
+#: vertices; 0.61 ms a frame in `arf animate` of 1,000 frames). 0.6 s / 12 ns = 50 M and
+#: 1.4 s / 20 ns = 70 M: 60 M, so the sample's 181 frames (5.4 M vertex-frames) and 1,000 frames
+#: (30 M, where numba measured 4.29 s against numpy's 3.63 from the CLI) stay on numpy, and a
+#: 100k-vertex body goes to numba from 600 frames.
+AUTO_NUMBA_MIN_WORK = 60_000_000
 
 
 def numba_available() -> bool:

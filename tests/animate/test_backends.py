@@ -61,7 +61,8 @@ def test_auto_follows_the_work(monkeypatch):
     monkeypatch.setattr(skin_mod, "_numba_loaded", lambda: False)
     big = "numba" if numba_available() else "numpy"
     assert choose_backend("auto", vertices=30_000, frames=181) == "numpy"  # 5.4 M vertex-frames
-    assert choose_backend("auto", vertices=30_000, frames=1000) == big  # 30 M
+    assert choose_backend("auto", vertices=30_000, frames=1000) == "numpy"  # 30 M: numba measured slower
+    assert choose_backend("auto", vertices=100_000, frames=600) == big  # 60 M
     assert choose_backend("auto", vertices=AUTO_NUMBA_MIN_WORK, frames=None) == big
     assert choose_backend("auto", vertices=AUTO_NUMBA_MIN_WORK - 1, frames=1) == "numpy"
     assert choose_backend("numpy", vertices=10**9, frames=10**6) == "numpy"
