@@ -117,7 +117,8 @@ def _entry_points(group: str) -> dict[str, str]:
             continue
         for dist in dists:
             try:
-                with open(os.path.join(dist, "entry_points.txt"), encoding="utf-8") as f:
+                # os.path, not pathlib: `arf --help` and `arf --version` do not import pathlib
+                with open(os.path.join(dist, "entry_points.txt"), encoding="utf-8") as f:  # noqa: PTH118
                     text = f.read(64 * 1024)
             except OSError:
                 continue

@@ -119,7 +119,7 @@ def test_the_command_list_is_each_commands_own_first_sentence() -> None:
         importlib.import_module(f"arfsec.cli.{module}").register(app)
         for name in app.names():
             found.setdefault(name, app.short_help(name))
-    assert SUMMARIES == found
+    assert found == SUMMARIES
     assert all(len(line) <= 120 and not line.endswith("...") for line in SUMMARIES.values())
 
 
