@@ -75,9 +75,9 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("licence checks held", "docs/registry.md", "at 200 per second from 32 clients for 30 s: held",
           ("bench_registry_access.py",), r"achieved ([\d.]+)/s", r"licence checks at ([\d.]+/s)", 200,
           lower_is_better=False, tolerance=0.01),
-    Claim("package page first paint", "docs/registry.md", "(the login page\n184 ms, 1.30x)",
+    Claim("package page first paint", "docs/registry.md", "(the login page\n196 ms, 1.24x)",
           ("bench_web_pages.py", "--repeat", "9"), r"FCP \d+ ms \(([\d.]+)x the baseline page",
-          r"baseline FCP (\d+ ms), package", 1.30, lower_is_better=True),
+          r"baseline FCP (\d+ ms), package", 1.24, lower_is_better=True),
     # an absolute figure (CPU time): a loaded machine moves it most, hence the tolerance
     Claim("licence check CPU", "docs/registry.md", "1.75 ms of\nserver CPU per check",
           ("bench_registry_access.py",), r"CPU per check: server ([\d.]+) ms", r"load generator ([\d.]+ ms)", 1.75,
