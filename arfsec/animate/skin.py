@@ -121,6 +121,7 @@ class SkinKernel:
         index = np.int32 if max(12 * V, V * k) < 2**31 - 1 else np.int64
         self._weight_rows = np.arange(0, V * k + 1, k, dtype=index)
         self._weight_cols = self.joints.ravel().astype(index, copy=False)
+        self._weights_csr: Any = None  # scipy's public CSR matrix, only where `_csr` found no kernels
         # Reused buffers: a fresh 4.8 MB array per frame would cost more in page faults than
         # the product itself (PERF.md section 1).
         self._blended = np.zeros((V, 12), dtype=np.float32)
@@ -160,10 +161,12 @@ class SkinKernel:
         V, J = self.vertex_count, self.joint_count
         out = self._blended
         if _csr_matvecs is None:
-            from scipy import sparse
+            if self._weights_csr is None:  # built once, on the first frame that needs it
+                from scipy import sparse
 
-            weights = sparse.csr_matrix((self.weights.ravel(), self._weight_cols, self._weight_rows), shape=(V, J))
-            out[...] = weights @ skin
+                self._weights_csr = sparse.csr_matrix(
+                    (self.weights.ravel(), self._weight_cols, self._weight_rows), shape=(V, J))
+            out[...] = self._weights_csr @ skin
             return out
         out.fill(0.0)
         _csr_matvecs(V, J, 12, self._weight_rows, self._weight_cols, self.weights.ravel(), skin.ravel(), out.ravel())
