@@ -84,7 +84,10 @@ def test_seeking_to_a_sequence_reads_only_its_samples(pair: tuple[Path, Path]) -
 def test_ffprobe_lists_each_track_with_its_samples_and_times(pair: tuple[Path, Path]) -> None:
     ffprobe = shutil.which("ffprobe")
     if ffprobe is None:
-        pytest.skip("ffprobe not installed (Debian package ffmpeg; .ci/run installs it)")
+        reason = "ffprobe not installed (Debian package ffmpeg; .ci/run installs it)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"{reason}; CI=true: the independent parsers must run")
+        pytest.skip(reason)
     _, mp4 = pair
     probe = json.loads(subprocess.run(
         [ffprobe, "-v", "error", "-show_streams", "-show_packets", "-of", "json", str(mp4)],

@@ -343,5 +343,5 @@ def test_screenshots_were_written(shots):
     for name in ("home.png", "package.png", "request.png"):
         data = (shots / name).read_bytes() if (shots / name).exists() else b""
         if not data:
-            pytest.skip(f"{name} was not written (an earlier browser test skipped or failed)")
+            _missing(f"{name} was not written (an earlier browser test skipped or failed)")
         assert data[:8] == b"\x89PNG\r\n\x1a\n"
