@@ -40,14 +40,25 @@ def _timed(fn: Callable[[], object]) -> float:
     return time.perf_counter() - start
 
 
-def interleaved(cases: dict[str, Callable[[], object]], runs: int) -> tuple[dict[str, float], dict[str, float]]:
+def interleaved(cases: dict[str, Callable[[], object]], runs: int, *,
+                before: Callable[[], object] | None = None) -> tuple[dict[str, float], dict[str, float]]:
     """Median time of each case, and the median per-round ratio of each case to the first one:
-    the cases alternate round by round, so a change in the machine's load moves them alike."""
+    the cases alternate round by round, so a change in the machine's load moves them alike.
+
+    `before` runs untimed ahead of every call. Cases that write a big file pass one that removes
+    the last case's output, so that every case writes a new file into pages the kernel has just
+    freed: our VMs report free memory to the host (virtio-balloon free page reporting), and a
+    page the host has taken back costs ~11 us to touch again, ~3 s per GiB, so a case that
+    happened to get such pages would be timed on the host's memory, not on its own work."""
     for fn in cases.values():
+        if before is not None:
+            before()
         fn()  # warm-up
     times: dict[str, list[float]] = {name: [] for name in cases}
     for _ in range(runs):
         for name, fn in cases.items():
+            if before is not None:
+                before()
             times[name].append(_timed(fn))
     first = next(iter(cases))
     ratios = {name: statistics.median(t / b for t, b in zip(ts, times[first], strict=True))

@@ -16,8 +16,9 @@ and numba's single-threaded build beside its `prange` one.
 `--cli` (issue 15) times `arf animate` of the sample avatar (30k vertices x --scale) for tracks
 of 181 and 1,000 frames with each backend and `auto`: the whole process (`python -m arfsec`,
 start-up, numba's import and kernel load included) against `run_animation` in this process
-with everything already loaded (the notebook case), medians of `--cli-repeat` runs, and the
-backend `auto` chose. `--only-cli` skips the kernel rows.
+with everything already loaded (the notebook case), alternating round by round, medians of
+`--cli-repeat` rounds, and the backend `auto` chose; the last column is the median of the
+per-round ratios. `--only-cli` skips the kernel rows.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _timing import median_seconds  # benchmarks run as scripts from this directory
+from _timing import interleaved, median_seconds  # benchmarks run as scripts from this directory
 
 from arfsec.animate.blend import BlendshapeKernel
 from arfsec.animate.pose import PoseSolver
@@ -328,7 +329,7 @@ def bench_cli(vertices: int, repeat: int) -> None:
     backends = ["numpy"] + (["numba"] if numba_available() else []) + ["auto"]
     env = {k: v for k, v in os.environ.items() if k not in ("ARFSEC_BACKEND", "ARFSEC_NUMBA_PARALLEL")}
     print(f"-- arf animate, sample avatar ({vertices} vertices), whole process vs in-process, "
-          f"median of {repeat}")
+          f"medians of {repeat}, the two alternating round by round")
     print(f"{'frames':>6} {'backend':8} {'chose':6} {'CLI s':>7} {'in-proc s':>9} {'CLI fps':>8} "
           f"{'in-proc fps':>11} {'CLI/in-proc':>11}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -348,12 +349,19 @@ def bench_cli(vertices: int, repeat: int) -> None:
                     res = subprocess.run(cmd, capture_output=True, check=True, env=env)
                     chose.append(json.loads(res.stdout)["backend"])
 
-                t_cli = median_seconds(cli, repeat)
                 req = AnimateRequest(pkg, str(track), out, backend=backend)  # type: ignore[arg-type]
-                run_animation(req)  # warm: what a notebook has after its first call
-                t_in = median_seconds(lambda req=req: run_animation(req), repeat)
+                # Alternating round by round, so a change in the machine's load moves both alike;
+                # the in-process case's warm-up call is what a notebook has after its first call.
+                # Each writes a new file, the last one's removed untimed (see `interleaved`).
+                times, ratios = interleaved({"in-proc": lambda req=req: run_animation(req), "cli": cli}, repeat,
+                                            before=lambda out=out: out.unlink(missing_ok=True))
+                t_cli, t_in = times["cli"], times["in-proc"]
+                ratio = 1 / ratios["cli"]
+                verdict = ""
+                if frames == 1000 and backend == "auto":
+                    verdict = ", target >= 0.8" + (" PASS" if ratio >= 0.8 else " MISS")
                 print(f"{frames:6d} {backend:8} {chose[-1]:6} {t_cli:7.2f} {t_in:9.2f} {frames / t_cli:8.0f} "
-                      f"{frames / t_in:11.0f} {t_in / t_cli:10.2f}x")
+                      f"{frames / t_in:11.0f} {ratio:10.2f}x{verdict}")
 
 
 def main() -> None:

@@ -36,7 +36,10 @@ blendshape weights (216,000 samples, ~70 MB) protected as `arfsec-cenc-v1`, agai
       `CencItemReader.read_all` from a package (the reader's whole path).
 
 The cases of each comparison take turns, round after round, and each ratio is the median of the
-per-round ratios, so a change of load on a shared machine hits both sides of a ratio alike.
+per-round ratios, so a change of load on a shared machine hits both sides of a ratio alike. In
+(d), each case writes a new file, the previous output removed untimed: a user's `-o` names a
+new file, and on our VMs (free page reporting) pages freed seconds earlier cost ~3 s per GiB to
+touch again, which had made the ratio swing 1.4-3.1x from run to run.
 
     .venv/bin/python benchmarks/bench_protect.py                 # 1 GiB item, then 64/256/1024 MiB paths
     .venv/bin/python benchmarks/bench_protect.py --size-mib 64 --path-sizes 16,32,64
@@ -368,18 +371,24 @@ def measure(tmp: Path, mib: int, seg: int, recipient: PrivateKey, runs: int, env
     cli = functools.partial(subprocess.run, argv, check=True, env=env, stdout=subprocess.DEVNULL)
     # Each comparison is interleaved (the cases take turns, round after round) and its ratio is
     # the median of the per-round ratios: on a shared machine the load changes between rounds.
-    t1, r1 = interleaved({"raw_file": raw, "cli": cli}, runs)
+    # Every case writes a new file (what a user's `-o` names), the last one's removed untimed.
+
+    def fresh_outputs() -> None:
+        (tmp / "raw.bin").unlink(missing_ok=True)
+        (tmp / "clear.arf").unlink(missing_ok=True)
+
+    t1, r1 = interleaved({"raw_file": raw, "cli": cli}, runs, before=fresh_outputs)
     with ZipReader(tmp / "clear.arf") as r:
         if r.read(URI) != plain:
             raise SystemExit("arf unprotect wrote the wrong bytes")
     with bytecode():
         t2, r2 = interleaved({"raw_file": raw, "cli_pyc": cli,
-                              "in_process": lambda: unprotect_package(paid, tmp / "clear.arf", ring)}, runs)
+                              "in_process": lambda: unprotect_package(paid, tmp / "clear.arf", ring)}, runs,
+                              before=fresh_outputs)
     row.update(t1 | t2, raw_file=statistics.median([t1["raw_file"], t2["raw_file"]]))
     row["cli_ratio"], row["cli_pyc_ratio"] = r1["cli"], r2["cli_pyc"]
     row["in_process_ratio"] = r2["in_process"]
-    (tmp / "raw.bin").unlink()
-    (tmp / "clear.arf").unlink()
+    fresh_outputs()
     out = bytearray(size)
     np.frombuffer(out, np.uint8)[::4096] = 1  # touched once: no first-touch faults in timings
     with Package.open(paid) as pkg:

@@ -20,7 +20,9 @@ a shared machine wall time mostly measures the other jobs), with and without ava
 Scaling (issue 15: linear in units): `decode_track` per-unit cost at 10k, 100k and 1M units of
 a mixed stream of small units (8 blendshapes, 2 joints, 4 landmarks: 93 MB at 1M, under the
 256 MiB budget), and `to_units` at 10k, 100k and 200k (a million unit objects would pass the
-budget), each as a ratio to the 10k cost.
+budget), each as a ratio to the 10k cost. `decode_track`'s CPU time is also split into user and
+kernel time: at 1M units the kernel's first-touch faults of ~100 MB of fresh output arrays are
+most of what the total grows by, while the decoder's own (user) time stays near linear.
 
 Usage: python benchmarks/bench_stream_decode.py [--units N] [--repeat R] [--check] [--no-scaling]
 """
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import resource
 import statistics
 import struct
 import sys
@@ -226,19 +229,29 @@ def _small_mixed(n: int) -> bytes:
     return bytes(out)
 
 
+def _cpu() -> tuple[float, float]:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime, r.ru_stime
+
+
 def scaling_table(repeat: int) -> None:
-    print(f"\nscaling: CPU us per unit, small mixed units in random order, median of {repeat}")
-    print(f"{'units':>9} {'MB':>6} {'decode_track':>13} {'vs 10k':>7} {'to_units':>9} {'vs 10k':>7}")
-    base_track = base_units = 0.0
+    print(f"\nscaling: CPU us per unit, small mixed units in random order, median of {repeat}; user and "
+          "kernel split for decode_track (the kernel part is first-touch faults of the output arrays)")
+    print(f"{'units':>9} {'MB':>6} {'decode_track':>13} {'vs 10k':>7} {'user':>6} {'vs 10k':>7} {'kernel':>6} "
+          f"{'to_units':>9} {'vs 10k':>7}")
+    base_track = base_units = base_user = 0.0
     for n in (10_000, 100_000, 1_000_000):
         data = _small_mixed(n)
-        times = []
+        user, kernel = [], []
         for _ in range(repeat):
-            t0 = time.process_time()
+            u0, k0 = _cpu()
             track = decode_track(data)
-            times.append(time.process_time() - t0)
+            u1, k1 = _cpu()
+            user.append(u1 - u0)
+            kernel.append(k1 - k0)
             del track
-        per_track = statistics.median(times) / n * 1e6
+        per_track = statistics.median(u + k for u, k in zip(user, kernel, strict=True)) / n * 1e6
+        per_user, per_kernel = statistics.median(user) / n * 1e6, statistics.median(kernel) / n * 1e6
         per_units = float("nan")
         if n <= 100_000:
             track = decode_track(data)
@@ -251,10 +264,12 @@ def scaling_table(repeat: int) -> None:
             per_units = statistics.median(ut) / n * 1e6
             del track
         base_track = base_track or per_track
+        base_user = base_user or per_user
         base_units = base_units or per_units
         ratio_u = f"{per_units / base_units:6.2f}x" if per_units == per_units else "      -"
         units_col = f"{per_units:9.2f}" if per_units == per_units else "        -"
-        print(f"{n:9d} {len(data) / 1e6:6.0f} {per_track:13.2f} {per_track / base_track:6.2f}x {units_col} {ratio_u}")
+        print(f"{n:9d} {len(data) / 1e6:6.0f} {per_track:13.2f} {per_track / base_track:6.2f}x {per_user:6.2f} "
+              f"{per_user / base_user:6.2f}x {per_kernel:6.2f} {units_col} {ratio_u}")
         del data
     n = 200_000
     data = _small_mixed(n)
@@ -265,8 +280,9 @@ def scaling_table(repeat: int) -> None:
         units = track.to_units()
         ut.append(time.process_time() - t0)
         del units
-    print(f"{n:9d} {len(data) / 1e6:6.0f} {'':>13} {'':>7} {statistics.median(ut) / n * 1e6:9.2f} "
-          f"{statistics.median(ut) / n * 1e6 / base_units:6.2f}x")
+    per_units = statistics.median(ut) / n * 1e6
+    print(f"{n:9d} {len(data) / 1e6:6.0f} {'':>13} {'':>7} {'':>6} {'':>7} {'':>6} {per_units:9.2f} "
+          f"{per_units / base_units:6.2f}x")
 
 
 def main(argv: list[str] | None = None) -> int:
