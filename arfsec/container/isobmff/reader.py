@@ -129,6 +129,7 @@ class IsobmffReader:
         self._kept: dict[str, bytes] = {}
         self._moov: Box | None = None
         self._moofs: list[Box] = []
+        self._boxes = 0
         try:
             self._fp.seek(0, os.SEEK_END)
             self._size = self._fp.tell()
@@ -151,6 +152,12 @@ class IsobmffReader:
     def brands(self) -> tuple[str, ...]:
         """Major brand first, then the compatible brands, as in `ftyp`."""
         return self._brands
+
+    @property
+    def boxes(self) -> int:
+        """Boxes the open-time walk counted against `Limits.max_boxes`: what a recorder
+        appending fragments must keep under the limit for the file to open again."""
+        return self._boxes
 
     @property
     def fragmented(self) -> bool:
@@ -365,6 +372,7 @@ class IsobmffReader:
         self._meta = meta
         data = read(meta.offset, meta.size)
         self._parse_meta(meta, data, mdats, counter)
+        self._boxes = counter.count
         self._meta_at, self._meta_bytes = meta.offset, data
         # Sample tables are read on first use of `tracks`: opening for items (Package.open,
         # a LOD over HTTP Range) must not pay for an hour of sample tables. A recording's

@@ -15,7 +15,10 @@ recorded track reads as the entry `animations/NAME.aau` (CONFIG, then the sample
 Checked, in order, before anything is written for a unit: the framing (a 5-byte header whose
 payload length is at most `Limits.max_aau_payload`), the first unit is CONFIG with a
 whole-number timescale and no later unit is, no tag unit (type 127: decision I17's), a
-timestamp opening every sample that never goes back, at most `Limits.max_aau_units` samples.
+timestamp opening every sample that never goes back, at most `Limits.max_aau_units` samples,
+and no fragment that would take the file past `Limits.max_boxes` as a reader walks it (the head's
+boxes, then `_FRAGMENT_BOXES` per fragment: a sample that would open one more is refused, so a
+small `flush_every` cannot record a file that no reader opens; a larger one records longer).
 Payloads are not decoded: a recorder keeps what arrives, players decode it with every check.
 A unit that fails these checks (`StreamError` at its byte offset in the stream, or
 `LimitExceeded`) ends the recording: the whole units before it are written as a last fragment
@@ -36,6 +39,7 @@ from arfsec.container.isobmff import cencform
 from arfsec.container.isobmff.boxes import box, box_header, full_box
 from arfsec.container.isobmff.convert import entry_source, reader_plans
 from arfsec.container.isobmff.detect import Source, open_container
+from arfsec.container.isobmff.reader import IsobmffReader
 from arfsec.container.isobmff.track import (
     _CONFIG_TYPE,
     FRAGMENT_SAMPLES,
@@ -52,6 +56,8 @@ from arfsec.limits import DEFAULT_LIMITS, Limits
 __all__ = ["RecordResult", "TrackRecorder"]
 
 _HEADER = 5
+#: Boxes a reader walks per fragment: `moof`, `mfhd`, `traf`, `tfhd`, `tfdt`, `trun`, `mdat`.
+_FRAGMENT_BOXES = 7
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +104,7 @@ class TrackRecorder:
         self._count = self._fragments = self._sequence = 0
         self._track_id = 0
         self._good = 0  # file size after the last whole fragment
+        self._boxes = 0  # boxes a reader walks in the file as written so far
         self._dropped = False
         self._failed = False
         self._result: RecordResult | None = None
@@ -153,6 +160,11 @@ class TrackRecorder:
         if self._count >= self._limits.max_aau_units:
             self._refuse(LimitExceeded("max_aau_units", self._count + 1, self._limits.max_aau_units,
                                        where=self.entry))
+        if not self._samples and self._boxes + _FRAGMENT_BOXES > self._limits.max_boxes:
+            self._refuse(LimitExceeded(
+                "max_boxes", self._boxes + _FRAGMENT_BOXES, self._limits.max_boxes,
+                where=f"{self.entry}: fragment {self._fragments + 1} would take the file past what a reader "
+                      f"walks (at {self._flush_every} sample(s) per fragment; more per fragment records longer)"))
         self._at += len(unit)
         self._last_time = ts
         self._samples.append((unit, ts))
@@ -184,6 +196,8 @@ class TrackRecorder:
                 build_isobmff(out, entries, limits=self._limits, tracks=tracks, fragmented=True,
                               recorded=[TrackPlan(self.entry, plan.timescale, config, [])])
                 self._sync(out)
+                with IsobmffReader(self._path, limits=self._limits) as head:  # as every reader will count it
+                    self._boxes = head.boxes
             except BaseException:
                 out.close()
                 self._path.unlink(missing_ok=True)
@@ -218,6 +232,7 @@ class TrackRecorder:
         self._good = self._out.tell()
         self._samples.clear()
         self._fragments += 1
+        self._boxes += _FRAGMENT_BOXES
 
     def close(self, *, drop_partial: bool = False) -> RecordResult:
         """Flush the last samples and close the file (again: the same result). Bytes of a unit

@@ -160,6 +160,44 @@ def test_an_oversized_unit_is_refused_before_it_is_buffered(animated_sample: Pat
     whole.close()
 
 
+def test_a_recording_stops_at_the_fragment_a_reader_would_refuse(animated_sample: Path, face: bytes,
+                                                                  tmp_path: Path) -> None:
+    """One fragment per sample walks 7 boxes each: without the recorder's own count, a small
+    `flush_every` recorded files past `max_boxes` that no reader under the same limits opens."""
+    units = _units(face)
+    with TrackRecorder(animated_sample, tmp_path / "head.mp4", "live", durable=False) as rec:
+        rec.append(units[0])
+    with IsobmffReader(tmp_path / "head.mp4") as r:
+        head = r.boxes
+    small = DEFAULT_LIMITS.with_(max_boxes=head + 3 * 7 + 6)  # room for 3 fragments, not 4
+    out = tmp_path / "rec.mp4"
+    rec = TrackRecorder(animated_sample, out, "live", flush_every=1, durable=False, limits=small)
+    for unit in units[:4]:
+        rec.append(unit)
+    written = out.read_bytes()
+    with pytest.raises(LimitExceeded, match="max_boxes") as err:
+        rec.append(units[4])
+    assert "fragment 4" in str(err.value) and "more per fragment" in str(err.value)
+    assert out.read_bytes() == written  # nothing moved: the refused sample wrote nothing
+    assert rec.close().samples == 3
+    with IsobmffReader(out, limits=small) as r:  # opens under the limits it was recorded with
+        assert r.boxes == head + 3 * 7
+        assert r.read(LIVE) == b"".join(units[:4])
+    # the same four samples as four fragments, recorded without the limit, are what it refused
+    loose = tmp_path / "loose.mp4"
+    with TrackRecorder(animated_sample, loose, "live", flush_every=1, durable=False) as rec:
+        for unit in units[:5]:
+            rec.append(unit)
+    with pytest.raises(LimitExceeded, match="max_boxes"):
+        IsobmffReader(loose, limits=small)
+    # more samples per fragment record longer under the same limits
+    longer = TrackRecorder(animated_sample, tmp_path / "longer.mp4", "live", flush_every=4, durable=False,
+                           limits=small)
+    for unit in units[:13]:
+        longer.append(unit)
+    assert longer.close().samples == 12
+
+
 def test_a_stream_cut_inside_a_unit_keeps_the_whole_units(animated_sample: Path, face: bytes, tmp_path: Path) -> None:
     units = _units(face)
     out = tmp_path / "rec.mp4"
