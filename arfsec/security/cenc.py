@@ -31,6 +31,10 @@ last is the tag unit of exactly 37 bytes; no sample unit is shorter than its 14 
 at most `Limits.max_aau_units` units; then the tag (constant time, the one `DecryptionError`);
 only then is anything decrypted.
 
+Protecting (`encrypt_cenc_into`, which `protect_package` streams into the new entry) makes the
+same checks on the clear stream, window by window of whole units (`_windows`), so a long
+stream is never held; `check_cenc_stream` makes them alone, before anything is written.
+
 ```python
 key, kid = os.urandom(32), os.urandom(16)
 ct = encrypt_cenc(stream, key, avatar_id="av", uri="animations/body.aau", kid=kid)
@@ -42,6 +46,10 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import io
+import struct
+from collections.abc import Callable, Iterator
+from typing import BinaryIO
 
 from arfsec.container.isobmff.cencform import (
     CLEAR_BYTES,
@@ -53,13 +61,15 @@ from arfsec.container.isobmff.cencform import (
     CencLayout,
     cenc_layout,
 )
-from arfsec.errors import DecryptionError
+from arfsec.errors import DecryptionError, ProtectedItemMalformed
 from arfsec.limits import DEFAULT_LIMITS, Limits
 
-__all__ = ["CLEAR_BYTES", "IV_SIZE", "SCHEME", "TAG_UNIT_SIZE", "CencLayout", "cenc_layout", "decrypt_cenc",
-           "encrypt_cenc", "track_key"]
+__all__ = ["CLEAR_BYTES", "IV_SIZE", "SCHEME", "TAG_UNIT_SIZE", "CencLayout", "cenc_layout", "check_cenc_stream",
+           "decrypt_cenc", "encrypt_cenc", "encrypt_cenc_into", "track_key"]
 
 _TAG_HEAD = TAG_UNIT_SIZE - TAG_SIZE  # the tag unit's own 5-byte header
+_HEADER, _CONFIG = 5, 0
+_UNIT_HEADER = struct.Struct(">BI")
 
 
 def _derive(content_key: bytes, label: bytes, avatar_id: str, uri: str, kid: bytes, size: int) -> bytes:
@@ -86,11 +96,12 @@ def _mac_key(content_key: bytes, avatar_id: str, uri: str, kid: bytes) -> bytes:
 _BATCH = 8192
 
 
-def _xor_keystream(buf: bytearray | memoryview, layout: CencLayout, key: bytes) -> None:
+def _xor_keystream(buf: bytearray | memoryview, layout: CencLayout, key: bytes, *, first: int = 0) -> None:
     """XOR every sample's protected bytes in `buf` with its CENC keystream, in place: AES-128-CTR
     from IV(i) || 0^64, i.e. the AES-ECB encryption of the counter blocks (i, 0), (i, 1), ...
     (23001-7 section 9.5 with 8-byte IVs). One AES call and a few array operations per batch
-    of samples instead of a cipher object per sample (10 us each)."""
+    of samples instead of a cipher object per sample (10 us each). `first` is the stream index
+    of the layout's first sample (a window of a longer stream)."""
     import numpy as np
     from cryptography.hazmat.primitives.ciphers import Cipher, algorithms, modes
 
@@ -107,10 +118,10 @@ def _xor_keystream(buf: bytearray | memoryview, layout: CencLayout, key: bytes) 
             continue
         if np.any(rows[1:, 0] != rows[:-1, 0] + rows[:-1, 1]):
             raise ValueError("the samples of a CENC layout are back to back")
-        first = np.cumsum(blocks) - blocks
+        block0 = np.cumsum(blocks) - blocks  # each sample's first block in the batch
         counters = np.empty((total, 2), dtype=">u8")
-        counters[:, 0] = np.repeat(np.arange(lo, lo + len(rows), dtype=np.uint64), blocks)
-        counters[:, 1] = np.arange(total, dtype=np.uint64) - np.repeat(first, blocks).astype(np.uint64)
+        counters[:, 0] = np.repeat(np.arange(first + lo, first + lo + len(rows), dtype=np.uint64), blocks)
+        counters[:, 1] = np.arange(total, dtype=np.uint64) - np.repeat(block0, blocks).astype(np.uint64)
         stream = np.frombuffer(ecb.update(counters.tobytes()), dtype=np.uint8)
         # Samples are back to back (the framing fills the item), so the batch's bytes alternate
         # 14 clear / `length` protected, and the keystream `length` used / the rest of a block.
@@ -123,17 +134,96 @@ def _xor_keystream(buf: bytearray | memoryview, layout: CencLayout, key: bytes) 
         span[where] ^= stream[keep]
 
 
+#: Plaintext bytes held at a time while a stream is encrypted (whole units: more when one unit
+#: is longer), so protecting a long stream never holds the stream. The keystream, its counter
+#: blocks and masks take ~5x the window again.
+_WINDOW = 1 << 20
+
+
+def _windows(src: BinaryIO, size: int, limits: Limits,
+             window: int = _WINDOW) -> Iterator[tuple[memoryview, list[tuple[int, int]], int]]:
+    """The `size` bytes of the clear stream `src` as windows of whole units, after the checks a
+    reader of the protected item makes (`cenc_layout`), each found before its window is
+    yielded: the framing fills the stream exactly, unit 0 is CONFIG, no later unit is a tag
+    unit or shorter than a sample head, at most `Limits.max_aau_units` units. Yields the
+    window (valid until the next step), its samples as (offset in the window, size), and the
+    stream index of its first sample."""
+    buf = bytearray()
+    base = units = sample = 0  # stream offset of buf[0], units and samples so far
+    cap, header = limits.max_aau_units, _UNIT_HEADER.unpack_from
+    need = window
+    while base < size:
+        if len(buf) < need and base + len(buf) < size:
+            chunk = src.read(min(need - len(buf), size - base - len(buf)))
+            if not chunk:
+                raise ProtectedItemMalformed(f"{SCHEME}: the stream ends at byte {base + len(buf)} of its {size}")
+            buf += chunk
+            continue
+        pos, samples = 0, []
+        while len(buf) - pos >= _HEADER:
+            kind, length = header(buf, pos)
+            at, n = base + pos, _HEADER + length
+            if at + n > size:
+                raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {at} declares {length} bytes past the end")
+            if pos + n > len(buf):
+                break
+            units += 1
+            if units > cap:
+                raise ProtectedItemMalformed(f"{SCHEME}: more than max_aau_units ({cap}) units")
+            if at == 0:
+                if kind >> 1 != _CONFIG:
+                    raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
+            elif kind >> 1 == TAG_TYPE:
+                raise ProtectedItemMalformed(f"{SCHEME}: a tag unit at byte {at} before the end")
+            elif n < CLEAR_BYTES:
+                raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {at} is shorter than a sample head")
+            else:
+                samples.append((pos, n))
+            pos += n
+        if pos == 0:  # no whole unit buffered: read on to the end of the one that starts here
+            if base + len(buf) >= size:
+                raise ProtectedItemMalformed(f"{SCHEME}: a unit header is cut at byte {base}")
+            need = max(window, _HEADER + (header(buf, 0)[1] if len(buf) >= _HEADER else 0))
+            continue
+        view = memoryview(buf)[:pos]
+        yield view, samples, sample
+        view.release()
+        del buf[:pos]
+        base, sample, need = base + pos, sample + len(samples), window
+    if size == 0:
+        raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
+
+
+def check_cenc_stream(src: BinaryIO, size: int, *, limits: Limits = DEFAULT_LIMITS) -> None:
+    """Whether the clear stream can take this scheme (`ProtectedItemMalformed` if not), read
+    window by window: what `protect_package` asks before it writes anything."""
+    for _window in _windows(src, size, limits):
+        pass
+
+
+def encrypt_cenc_into(src: BinaryIO, size: int, write: Callable[[memoryview | bytes], object], content_key: bytes,
+                      *, avatar_id: str, uri: str, kid: bytes, limits: Limits = DEFAULT_LIMITS,
+                      window: int = _WINDOW) -> None:
+    """The protected form of the `size`-byte clear stream `src`, handed to `write` window by
+    window (`size + TAG_UNIT_SIZE` bytes in all; a window may be reused once `write` returns):
+    each window's samples encrypted in place and added to the tag, then the tag unit.
+    `ProtectedItemMalformed` for a stream that is not CONFIG-first AAU framing."""
+    key = track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid)
+    mac = hmac.new(_mac_key(content_key, avatar_id, uri, kid), digestmod=hashlib.sha256)
+    for view, samples, first in _windows(src, size, limits, window):
+        if samples:
+            _xor_keystream(view, CencLayout(samples, len(view)), key, first=first)
+        mac.update(view)
+        write(view)
+    write(bytes([TAG_TYPE << 1]) + TAG_SIZE.to_bytes(4, "big") + mac.digest())
+
+
 def encrypt_cenc(stream: bytes | bytearray | memoryview, content_key: bytes, *, avatar_id: str, uri: str,
                  kid: bytes, limits: Limits = DEFAULT_LIMITS) -> bytes:
     """The protected form of a CONFIG-first AAU stream (`ProtectedItemMalformed` for another)."""
-    out = bytearray(stream)
-    out += bytes([TAG_TYPE << 1]) + TAG_SIZE.to_bytes(4, "big") + bytes(TAG_SIZE)  # the tag, filled below
-    layout = cenc_layout(out, limits=limits)  # the same checks a reader makes
-    _xor_keystream(out, layout, track_key(content_key, avatar_id=avatar_id, uri=uri, kid=kid))
-    body = memoryview(out)[:layout.tag_at]
-    out[layout.tag_at + _TAG_HEAD:] = hmac.new(_mac_key(content_key, avatar_id, uri, kid), body,
-                                               hashlib.sha256).digest()
-    body.release()
+    out = bytearray()
+    encrypt_cenc_into(io.BytesIO(stream), len(stream), out.extend, content_key, avatar_id=avatar_id, uri=uri,
+                      kid=kid, limits=limits)
     return bytes(out)
 
 

@@ -23,8 +23,9 @@ every clear item and every LOD that does not need a protected one.
 4. write a new container through the rewrite primitive (`container/rewrite.py`): the new
    `arf.json`; each selected entry encrypted from `ZipReader.open(entry)` straight into its
    new STORED entry (`protected_entries`: bounded memory, one record at a time, written
-   once; the CRC-32 of the source is checked as it streams; a CENC stream is encrypted in
-   memory, the whole stream being its tag's input); every other entry copied as
+   once; the CRC-32 of the source is checked as it streams; a CENC stream is read through
+   once before anything is written, for its framing, then encrypted window by window of
+   whole units, its tag computed as the windows pass); every other entry copied as
    stored after its CRC-32 is checked. `META-INF/arfsec/` is dropped: a signature over
    the old bytes is void, so sign again (protect, then sign: the signature then covers the
    encrypted bytes, SECURITY.md 0 rule 4). The source must be the
@@ -72,7 +73,7 @@ from arfsec.security.package_unprotect import UnprotectResult, unprotect_package
 from arfsec.security.protect import DEFAULT_SEGMENT, SCHEME, protected_size
 from arfsec.security.protect_keys import check_key_uri, check_recipients, plan_keys
 from arfsec.security.protect_select import COMPONENT_KINDS, select_items
-from arfsec.security.protected_entries import check_output, encrypting_entry
+from arfsec.security.protected_entries import cenc_entry, check_output, encrypting_entry
 from arfsec.security.protected_read import ProtectedItemReader, open_protected_item
 
 __all__ = [
@@ -214,18 +215,17 @@ def protect_package(
                                avatar_id=avatar_id, scheme_of=scheme_of)
         position = {id(d): i for i, d in enumerate(doc.data)}
         done: list[ProtectedItem] = []
-        streams: dict[str, bytes] = {}
         for item, key, cid in plan.values():
             size, scheme = reader.info(item.uri).size, scheme_of(item)
             if scheme == cenc.SCHEME:
-                try:
-                    streams[item.uri] = cenc.encrypt_cenc(reader.read(item.uri), key.secret(), avatar_id=avatar_id,
-                                                          uri=item.uri, kid=key.kid_bytes, limits=limits)
+                try:  # read through once here, so that a stream this scheme cannot take writes nothing
+                    with reader.open(item.uri) as plain:
+                        cenc.check_cenc_stream(plain, size, limits=limits)
                 except ProtectedItemMalformed as e:
                     raise UsageError(f"data item {item.id} ({item.uri}) is not a CONFIG-first AAU stream "
                                      f"({e.message}); protect it with stream_scheme='records' (--stream-scheme "
                                      "records)") from None
-                psize = len(streams[item.uri])
+                psize = size + cenc.TAG_UNIT_SIZE
             else:
                 psize = protected_size(size, seg_size)
             entry = obj["data"][position[id(item)]]
@@ -236,8 +236,9 @@ def protect_package(
         parse_document(new_doc, mode="lenient", entry_names=set(names), limits=limits)  # still valid ARF
         # Step 4: write.
         new_entries: dict[str, bytes | EntryWriter] = {DOCUMENT_ENTRY: new_doc}
-        for n, (_item, key, _cid) in plan.items():
-            new_entries[n] = streams[n] if n in streams else encrypting_entry(reader, key, avatar_id, seg_size)
+        for n, (item, key, _cid) in plan.items():
+            new_entries[n] = (cenc_entry(reader, key, avatar_id, limits) if scheme_of(item) == cenc.SCHEME
+                              else encrypting_entry(reader, key, avatar_id, seg_size))
         # The signature covered the clear bytes: it goes (the caller signs the protected package).
         outcome = rw.write(dst, replace_entries=new_entries, security="drop")
         drop = outcome.dropped_security

@@ -8,8 +8,11 @@ plays them with the keys and only with them, `arf unprotect` restores them byte 
 
 from __future__ import annotations
 
+import io
 import json
 import shutil
+import struct
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +24,11 @@ from arfsec import Package
 from arfsec.cli import app
 from arfsec.container import ZipReader
 from arfsec.errors import DecryptionError, NotLicensed, ProtectedItemMalformed, UsageError
+from arfsec.limits import DEFAULT_LIMITS
 from arfsec.playback import AnimateRequest, open_animation
 from arfsec.security import KeyRing, cenc, protect_package, unprotect_package
 from arfsec.security.protect import SCHEME as RECORDS
-from tests.security.helpers import VERIFIER, read_entries
+from tests.security.helpers import VERIFIER, read_entries, rewrite
 
 KEY, KID = bytes(range(32)), bytes(range(16))
 CTX = {"avatar_id": "avatar-1", "uri": "animations/body.aau", "kid": KID}
@@ -129,6 +133,55 @@ def test_a_stream_that_does_not_start_with_config_cannot_be_protected(stream: by
         cenc.encrypt_cenc(stream[first:], KEY, **CTX)
 
 
+@pytest.mark.parametrize("window", [1, 37, 4096])
+def test_the_protected_form_is_the_same_window_by_window(stream: bytes, item: bytes, window: int) -> None:
+    """Windows of whole units (a unit longer than the window is read whole): the same bytes as
+    in one piece, which the first test decrypts independently; the writes add up to the item."""
+    parts: list[bytes] = []
+    cenc.encrypt_cenc_into(io.BytesIO(stream), len(stream), lambda b: parts.append(bytes(b)), KEY, **CTX,
+                           window=window)
+    assert b"".join(parts) == item and len(parts) > (2 if window < 4096 else 1)
+
+
+def _config_and_sample(stream: bytes) -> tuple[bytes, bytes]:
+    (c0, cn), (s0, sn) = _units(stream)[:2]
+    return stream[c0:c0 + cn], stream[s0:s0 + sn]
+
+
+FRAMINGS = [
+    ("empty", lambda c, s: b"", "CONFIG"),
+    ("no CONFIG first", lambda c, s: s + c, "does not start with a CONFIG"),
+    ("cut header", lambda c, s: c + s + s[:3], "header is cut"),
+    ("unit past the end", lambda c, s: c + s + s[:-1], "past the end"),
+    ("tag unit inside", lambda c, s: c + bytes([0xFE]) + struct.pack(">I", 32) + bytes(32) + s, "tag unit at byte"),
+    ("short sample", lambda c, s: c + bytes([4]) + struct.pack(">I", 3) + bytes(3), "shorter than a sample head"),
+]
+
+
+@pytest.mark.parametrize(("what", "make", "match"), FRAMINGS, ids=[f[0] for f in FRAMINGS])
+@pytest.mark.parametrize("window", [1, 4096])
+def test_a_stream_this_scheme_cannot_take_is_refused_before_a_byte_is_written(
+        stream: bytes, what: str, make: object, match: str, window: int) -> None:
+    """`check_cenc_stream` is what `protect_package` asks first; encrypting refuses the same."""
+    bad = make(*_config_and_sample(stream))  # type: ignore[operator]
+    with pytest.raises(ProtectedItemMalformed, match=match):
+        cenc.check_cenc_stream(io.BytesIO(bad), len(bad))
+    written: list[bytes] = []
+    with pytest.raises(ProtectedItemMalformed, match=match):
+        cenc.encrypt_cenc_into(io.BytesIO(bad), len(bad), lambda b: written.append(bytes(b)), KEY, **CTX,
+                               window=window)
+    assert not any(b[0] >> 1 == cenc.TAG_TYPE for b in written if b)  # never a tag: never a whole item
+
+
+def test_more_units_than_the_budget_are_refused(stream: bytes) -> None:
+    config, sample = _config_and_sample(stream)
+    small = DEFAULT_LIMITS.with_(max_aau_units=3)
+    ok = config + sample * 2
+    cenc.check_cenc_stream(io.BytesIO(ok), len(ok), limits=small)
+    with pytest.raises(ProtectedItemMalformed, match="max_aau_units"):
+        cenc.check_cenc_stream(io.BytesIO(ok + sample), len(ok + sample), limits=small)
+
+
 # ------------------------------------------------------------------ packages
 
 
@@ -181,6 +234,34 @@ def test_records_stay_available_for_streams(animated_sample: Path, tmp_path: Pat
     with pytest.raises(UsageError, match="stream scheme"):
         protect_package(animated_sample, tmp_path / "x.arf", BODY, recipients=[VERIFIER.public_key],
                         stream_scheme="cbcs")
+
+
+def test_protecting_a_long_stream_holds_a_window_not_the_stream(animated_sample: Path, stream: bytes,
+                                                                tmp_path: Path) -> None:
+    """A 32 MB stream: memory stays within a few windows (it was three copies of the stream).
+    Its samples are 4 KiB (a sample head, then bytes the scheme does not read) to keep it quick."""
+    config, sample = _config_and_sample(stream)
+    big = sample[:1] + struct.pack(">I", 4091) + sample[5:14] + (bytes(range(256)) * 16)[:4082]
+    long = config + big * (32_000_000 // len(big))
+
+    def longer(entries: dict[str, bytes]) -> None:
+        doc = json.loads(entries["arf.json"])
+        (entry,) = [d for d in doc["data"] if d["uri"] == BODY]
+        entry["byteLength"] = len(long)
+        entries["arf.json"], entries[BODY] = json.dumps(doc).encode(), long
+
+    src = rewrite(animated_sample, longer, tmp_path / "long.arf")
+    tracemalloc.start()
+    try:
+        protect_package(src, tmp_path / "p.arf", BODY, recipients=[VERIFIER.public_key])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16_000_000, peak
+    ring = KeyRing.from_document(Package.open(tmp_path / "p.arf").document, VERIFIER)
+    unprotect_package(tmp_path / "p.arf", tmp_path / "u.arf", ring)
+    with ZipReader(tmp_path / "u.arf") as r:
+        assert r.read(BODY) == long
 
 
 def test_a_grouped_key_gets_one_configuration_per_scheme(animated_sample: Path, tmp_path: Path) -> None:
