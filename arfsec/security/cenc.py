@@ -145,7 +145,8 @@ def _windows(src: BinaryIO, size: int, limits: Limits,
     """The `size` bytes of the clear stream `src` as windows of whole units, after the checks a
     reader of the protected item makes (`cenc_layout`), each found before its window is
     yielded: the framing fills the stream exactly, unit 0 is CONFIG, no later unit is a tag
-    unit or shorter than a sample head, at most `Limits.max_aau_units` units. Yields the
+    unit or shorter than a sample head, at most `Limits.max_aau_units` units, nothing after
+    the `size` bytes (read for, so a zip entry's stream checks its CRC-32). Yields the
     window (valid until the next step), its samples as (offset in the window, size), and the
     stream index of its first sample."""
     buf = bytearray()
@@ -192,6 +193,8 @@ def _windows(src: BinaryIO, size: int, limits: Limits,
         base, sample, need = base + pos, sample + len(samples), window
     if size == 0:
         raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
+    if src.read(1):  # and the read to the end is what has a zip entry's CRC-32 checked
+        raise ProtectedItemMalformed(f"{SCHEME}: the stream holds more than its {size} bytes")
 
 
 def check_cenc_stream(src: BinaryIO, size: int, *, limits: Limits = DEFAULT_LIMITS) -> None:

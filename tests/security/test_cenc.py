@@ -23,7 +23,7 @@ from cryptography.hazmat.primitives.ciphers import Cipher, algorithms, modes
 from arfsec import Package
 from arfsec.cli import app
 from arfsec.container import ZipReader
-from arfsec.errors import DecryptionError, NotLicensed, ProtectedItemMalformed, UsageError
+from arfsec.errors import CorruptEntry, DecryptionError, NotLicensed, ProtectedItemMalformed, UsageError
 from arfsec.limits import DEFAULT_LIMITS
 from arfsec.playback import AnimateRequest, open_animation
 from arfsec.security import KeyRing, cenc, protect_package, unprotect_package
@@ -262,6 +262,21 @@ def test_protecting_a_long_stream_holds_a_window_not_the_stream(animated_sample:
     unprotect_package(tmp_path / "p.arf", tmp_path / "u.arf", ring)
     with ZipReader(tmp_path / "u.arf") as r:
         assert r.read(BODY) == long
+
+
+def test_a_corrupt_stream_entry_is_not_laundered(animated_sample: Path, stream: bytes, tmp_path: Path) -> None:
+    """A byte of the stream flipped in the zip (its CRC-32 no longer matches) is not encrypted
+    into a new entry with a fresh CRC: protect refuses, and nothing is written."""
+    data = bytearray(animated_sample.read_bytes())
+    with ZipReader(animated_sample) as r:
+        data[r.data_offset(BODY) + r.info(BODY).size // 2] ^= 0x01
+    bad = tmp_path / "bad.arf"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CorruptEntry):
+        protect_package(bad, tmp_path / "out.arf", BODY, recipients=[VERIFIER.public_key])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.arf"]
+    with pytest.raises(ProtectedItemMalformed, match="more than"):  # a source longer than its size
+        cenc.check_cenc_stream(io.BytesIO(stream + b"\0"), len(stream))
 
 
 def test_a_grouped_key_gets_one_configuration_per_scheme(animated_sample: Path, tmp_path: Path) -> None:
