@@ -83,6 +83,7 @@ _MAX_HISTORY = 64  # forget older shapes when no period shows up
 _PROBE_FIRST = 16  # periods checked by the first vectorised probe ...
 _PROBE_GROWTH = 4  # ... and by how much each further probe grows
 _PROBE_WORTH = 32  # units a probe must book to count as a hit
+_GATHER_BYTES = 4 << 20  # unit bytes gathered at a time from an irregular group (`_columns`)
 _BACKOFF_FIRST, _BACKOFF_MAX = 16, 4096  # units walked without probing after a miss
 
 # Ranks order the checks applied to one unit after the walk, as codec's module docstring lists
@@ -549,13 +550,21 @@ class _Decoded:
     floats: dict[str, NDArray[np.float32]]
 
 
-def _columns(buf: bytes, g: _Group, offsets: NDArray[np.int64]) -> Any:
-    """Native copies of a group's fields: a callable `column(path) -> array`.
+def _field(records: np.ndarray[Any, Any], path: tuple[str, ...]) -> np.ndarray[Any, Any]:
+    x: np.ndarray[Any, Any] = records[path[0]]
+    return x if len(path) == 1 else x[path[1]]
+
+
+def _columns(buf: bytes, g: _Group, offsets: NDArray[np.int64],
+             paths: list[tuple[str, ...]]) -> dict[tuple[str, ...], np.ndarray[Any, Any]]:
+    """Native copies of a group's fields at `paths`.
 
     Units at a constant stride (a homogeneous track, a regular interleave) are one zero-copy
-    strided view, and each column is one `astype` pass. Otherwise every column is gathered by
-    fancy indexing an overlapping view (one record starting at every byte) and byte-swapped in
-    place: one pass over fresh memory instead of a gather plus a conversion.
+    strided view, and each column is one `astype` pass. Otherwise the units are gathered whole,
+    `_GATHER_BYTES` at a time, by fancy indexing an overlapping view (one record starting at
+    every byte), and every column is taken from that copy: one pass of scattered reads over
+    the stream instead of one per column, which had made a million units in random order
+    cost 1.3-1.6x per unit what ten thousand did (the stream no longer fits the caches).
     """
     dt = layout.unit_dtype(g.code, g.flags, g.count)
     n = offsets.shape[0]
@@ -567,41 +576,34 @@ def _columns(buf: bytes, g: _Group, offsets: NDArray[np.int64]) -> Any:
         regular = bool((d == stride).all())
     if regular:
         v = np.ndarray(shape=(n,), dtype=dt, buffer=buf, offset=int(offsets[0]), strides=(stride,))
-
-        def column(*path: str) -> np.ndarray[Any, Any]:
-            x: np.ndarray[Any, Any] = v[path[0]] if len(path) == 1 else v[path[0]][path[1]]
-            return x.astype(x.dtype.newbyteorder("="))
-
-        return column
+        return {p: (x := _field(v, p)).astype(x.dtype.newbyteorder("=")) for p in paths}
     every = np.ndarray(shape=(len(buf) - dt.itemsize + 1,), dtype=dt, buffer=buf, strides=(1,))
-
-    def gather(*path: str) -> np.ndarray[Any, Any]:
-        src = every[path[0]] if len(path) == 1 else every[path[0]][path[1]]
-        x: np.ndarray[Any, Any] = src[offsets]  # a fresh array: safe to swap in place
-        if not x.dtype.isnative:
-            x.byteswap(inplace=True)
-            x = x.view(x.dtype.newbyteorder("="))
-        return x
-
-    return gather
+    out = {}
+    for p in paths:
+        x = _field(every[:1], p)
+        out[p] = np.empty((n, *x.shape[1:]), dtype=x.dtype.newbyteorder("="))
+    step = max(1, _GATHER_BYTES // dt.itemsize)
+    for lo in range(0, n, step):
+        rows = every[offsets[lo:lo + step]]
+        for p, o in out.items():
+            o[lo:lo + len(rows)] = _field(rows, p)
+    return out
 
 
 def _decode_group(buf: bytes, g: _Group, check: _Checks) -> _Decoded:
     offsets, units = g.positions()
-    column = _columns(buf, g, offsets)
     edt = layout.entry_dtype(g.code, g.flags)
-    floats = {
-        name: column("entries", name)
-        for name in UNIT_FIELDS[g.code]
-        if name in edt.fields  # type: ignore[operator]
-    }
+    names = [name for name in UNIT_FIELDS[g.code] if name in edt.fields]  # type: ignore[operator]
+    column = _columns(buf, g, offsets, [("timestamp",), ("set",), ("entries", "index")]
+                      + [("entries", name) for name in names])
+    floats = {name: column["entries", name] for name in names}
     d = _Decoded(
         group=g,
         offsets=offsets,
         units=units,
-        timestamps=column("timestamp").astype(_I64),
-        set_ids=column("set"),
-        indices=column("entries", "index"),
+        timestamps=column["timestamp",].astype(_I64),
+        set_ids=column["set",],
+        indices=column["entries", "index"],
         floats=floats,
     )
     entries_at = layout.HEADER_SIZE + layout.SAMPLE_HEAD_SIZE

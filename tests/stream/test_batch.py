@@ -81,6 +81,32 @@ def test_irregular_stream_uses_the_gather_path() -> None:
     assert_agree(data)
 
 
+@pytest.mark.parametrize("gather_bytes", [1, 100, 4096])
+def test_the_gather_path_is_the_same_in_any_chunks(monkeypatch: pytest.MonkeyPatch, gather_bytes: int) -> None:
+    """Irregular groups are gathered whole units at a time, `_GATHER_BYTES` of them per step
+    (one unit when a unit is larger): every chunking gives the reference's units, and a bad
+    value in a late chunk is found at its offset."""
+    from arfsec.stream import batch
+
+    rng = np.random.default_rng(2)
+    units: list[Unit] = [CONFIG]
+    for t in range(300):
+        choices: list[Unit] = [blend(t, n=3, conf=True), joint(t, n=2, vel=t % 2 == 0), landmark(t, n=2)]
+        units.append(choices[int(rng.integers(0, 3))])
+    data = encode_stream(units)
+    monkeypatch.setattr(batch, "_GATHER_BYTES", gather_bytes)
+    assert decode_track(data).to_units() == decode_stream(data).units == units
+    assert_agree(data)
+    late = next(i for i in range(len(units) - 1, 0, -1) if isinstance(units[i], BlendshapeUnit))
+    bad = bytearray(data)
+    at = sum(len(encode_unit(u)) for u in units[:late]) + 5 + 9 + 2  # its first weight
+    bad[at:at + 4] = np.array([np.nan], dtype=">f4").tobytes()
+    with pytest.raises(StreamError) as info:
+        decode_track(bytes(bad))
+    assert (info.value.offset, info.value.unit) == (at, late)
+    assert_agree(bytes(bad))
+
+
 def test_run_break_inside_a_probed_region() -> None:
     # 200 equal units, then one with a different count, then 200 more: the probe must stop at
     # the odd unit, and a decrease after it must still be found at its exact offset.
