@@ -47,7 +47,6 @@ from __future__ import annotations
 import hashlib
 import hmac
 import io
-import struct
 from collections.abc import Callable, Iterator
 from typing import BinaryIO
 
@@ -60,6 +59,7 @@ from arfsec.container.isobmff.cencform import (
     TAG_UNIT_SIZE,
     CencLayout,
     cenc_layout,
+    walk_samples,
 )
 from arfsec.errors import DecryptionError, ProtectedItemMalformed
 from arfsec.limits import DEFAULT_LIMITS, Limits
@@ -68,8 +68,7 @@ __all__ = ["CLEAR_BYTES", "IV_SIZE", "SCHEME", "TAG_UNIT_SIZE", "CencLayout", "c
            "decrypt_cenc", "encrypt_cenc", "encrypt_cenc_into", "track_key"]
 
 _TAG_HEAD = TAG_UNIT_SIZE - TAG_SIZE  # the tag unit's own 5-byte header
-_HEADER, _CONFIG = 5, 0
-_UNIT_HEADER = struct.Struct(">BI")
+_HEADER = 5
 
 
 def _derive(content_key: bytes, label: bytes, avatar_id: str, uri: str, kid: bytes, size: int) -> bytes:
@@ -142,17 +141,16 @@ _WINDOW = 1 << 20
 
 def _windows(src: BinaryIO, size: int, limits: Limits,
              window: int = _WINDOW) -> Iterator[tuple[memoryview, list[tuple[int, int]], int]]:
-    """The `size` bytes of the clear stream `src` as windows of whole units, after the checks a
-    reader of the protected item makes (`cenc_layout`), each found before its window is
-    yielded: the framing fills the stream exactly, unit 0 is CONFIG, no later unit is a tag
-    unit or shorter than a sample head, at most `Limits.max_aau_units` units, nothing after
-    the `size` bytes (read for, so a zip entry's stream checks its CRC-32). Yields the
-    window (valid until the next step), its samples as (offset in the window, size), and the
-    stream index of its first sample."""
+    """The `size` bytes of the clear stream `src` as windows of whole units, each after the
+    framing rules of the item (`cencform.walk_samples`, as a reader of the protected item
+    applies them) hold for it, and nothing after the `size` bytes (read for, so a zip
+    entry's stream checks its CRC-32). Yields the window (valid until the next step), its
+    samples as (offset in the window, size), and the stream index of its first sample."""
     buf = bytearray()
     base = units = sample = 0  # stream offset of buf[0], units and samples so far
-    cap, header = limits.max_aau_units, _UNIT_HEADER.unpack_from
     need = window
+    if size == 0:
+        raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
     while base < size:
         if len(buf) < need and base + len(buf) < size:
             chunk = src.read(min(need - len(buf), size - base - len(buf)))
@@ -160,39 +158,17 @@ def _windows(src: BinaryIO, size: int, limits: Limits,
                 raise ProtectedItemMalformed(f"{SCHEME}: the stream ends at byte {base + len(buf)} of its {size}")
             buf += chunk
             continue
-        pos, samples = 0, []
-        while len(buf) - pos >= _HEADER:
-            kind, length = header(buf, pos)
-            at, n = base + pos, _HEADER + length
-            if at + n > size:
-                raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {at} declares {length} bytes past the end")
-            if pos + n > len(buf):
-                break
-            units += 1
-            if units > cap:
-                raise ProtectedItemMalformed(f"{SCHEME}: more than max_aau_units ({cap}) units")
-            if at == 0:
-                if kind >> 1 != _CONFIG:
-                    raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
-            elif kind >> 1 == TAG_TYPE:
-                raise ProtectedItemMalformed(f"{SCHEME}: a tag unit at byte {at} before the end")
-            elif n < CLEAR_BYTES:
-                raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {at} is shorter than a sample head")
-            else:
-                samples.append((pos, n))
-            pos += n
+        samples, pos, units = walk_samples(buf, len(buf), base=base, size=size, units=units, limits=limits)
         if pos == 0:  # no whole unit buffered: read on to the end of the one that starts here
             if base + len(buf) >= size:
                 raise ProtectedItemMalformed(f"{SCHEME}: a unit header is cut at byte {base}")
-            need = max(window, _HEADER + (header(buf, 0)[1] if len(buf) >= _HEADER else 0))
+            need = max(window, _HEADER + (int.from_bytes(buf[1:5], "big") if len(buf) >= _HEADER else 0))
             continue
         view = memoryview(buf)[:pos]
         yield view, samples, sample
         view.release()
         del buf[:pos]
         base, sample, need = base + pos, sample + len(samples), window
-    if size == 0:
-        raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
     if src.read(1):  # and the read to the end is what has a zip entry's CRC-32 checked
         raise ProtectedItemMalformed(f"{SCHEME}: the stream holds more than its {size} bytes")
 

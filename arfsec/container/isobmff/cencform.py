@@ -36,7 +36,7 @@ from arfsec.limits import DEFAULT_LIMITS, Limits
 
 __all__ = ["CLEAR_BYTES", "ENCRYPTED_ENTRY", "IV_SIZE", "SCHEME", "TAG_SIZE", "TAG_TYPE", "TAG_UNIT_SIZE",
            "CencLayout", "TrackProtection", "cenc_layout", "parse_protection", "parse_sinf", "patch_saio",
-           "protection_boxes", "sinf"]
+           "protection_boxes", "sinf", "walk_samples"]
 
 #: The `data[].protection` scheme whose items take this form.
 SCHEME = "arfsec-cenc-v1"
@@ -78,43 +78,53 @@ class TrackProtection:
     subsamples: list[tuple[tuple[int, int], ...]] = field(default_factory=list)
 
 
-def _units(data: bytes | bytearray | memoryview, end: int, limits: Limits) -> list[tuple[int, int, int]]:
-    """(offset, size, type) of every unit in data[:end]; the framing must fill it exactly."""
-    out: list[tuple[int, int, int]] = []
-    append, header, cap = out.append, _UNIT_HEADER.unpack_from, limits.max_aau_units
+def walk_samples(data: bytes | bytearray | memoryview, end: int, *, base: int, size: int, units: int,
+                 limits: Limits) -> tuple[list[tuple[int, int]], int, int]:
+    """The framing rules of the clear part of an item, over the whole units of `data[:end]`,
+    which holds the stream's bytes from offset `base` of its `size` (the whole stream, or one
+    window of it): no unit runs past `size`, unit 0 is CONFIG, no later unit is a tag unit or
+    shorter than its clear head, at most `Limits.max_aau_units` units (`units` were counted
+    before `data`). Returns the samples as (offset in `data`, size), the bytes of whole units
+    walked, and the units counted. Errors name stream offsets (`ProtectedItemMalformed`)."""
+    samples: list[tuple[int, int]] = []
+    append, header, cap = samples.append, _UNIT_HEADER.unpack_from, limits.max_aau_units
     pos = 0
-    while pos < end:
-        if end - pos < _HEADER:
-            raise ProtectedItemMalformed(f"{SCHEME}: a unit header is cut at byte {pos}")
+    while end - pos >= _HEADER:
         kind, length = header(data, pos)
-        if pos + _HEADER + length > end:
-            raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {pos} declares {length} bytes past the end")
-        append((pos, _HEADER + length, kind >> 1))
-        if len(out) > cap:
+        at, n, kind = base + pos, _HEADER + length, kind >> 1
+        if at + n > size:
+            raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {at} declares {length} bytes past the end")
+        if pos + n > end:
+            break  # the rest of this unit is in the next window
+        units += 1
+        if units > cap:
             raise ProtectedItemMalformed(f"{SCHEME}: more than max_aau_units ({cap}) units")
-        pos += _HEADER + length
-    return out
+        if at == 0:
+            if kind != _CONFIG:
+                raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
+        elif kind == TAG_TYPE:
+            raise ProtectedItemMalformed(f"{SCHEME}: a tag unit at byte {at} before the end")
+        elif n < CLEAR_BYTES:
+            raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {at} is shorter than a sample head")
+        else:
+            append((pos, n))
+        pos += n
+    return samples, pos, units
 
 
 def cenc_layout(data: bytes | bytearray | memoryview, *, limits: Limits = DEFAULT_LIMITS) -> CencLayout:
     """The samples and tag of a protected stream after the structural checks (no key involved):
-    the framing fills the item exactly, unit 0 is CONFIG, the last unit is the tag unit of
-    exactly `TAG_UNIT_SIZE` bytes and the only one, no sample is shorter than its clear head.
-    Raises `ProtectedItemMalformed`."""
+    the item ends with the tag unit of exactly `TAG_UNIT_SIZE` bytes, and before it the framing
+    rules of `walk_samples` hold and fill it exactly. Raises `ProtectedItemMalformed`."""
     n = len(data)
     tag = n - TAG_UNIT_SIZE
     if tag < 0 or data[tag] >> 1 != TAG_TYPE or int.from_bytes(data[tag + 1:tag + 5], "big") != TAG_SIZE:
         raise ProtectedItemMalformed(f"{SCHEME}: the item does not end with its {TAG_UNIT_SIZE}-byte tag unit")
-    units = _units(data, tag, limits)
-    if not units or units[0][2] != _CONFIG:
+    if tag == 0:
         raise ProtectedItemMalformed(f"{SCHEME}: the stream does not start with a CONFIG unit")
-    samples = []
-    for pos, size, kind in units[1:]:
-        if kind == TAG_TYPE:
-            raise ProtectedItemMalformed(f"{SCHEME}: a tag unit at byte {pos} before the end")
-        if size < CLEAR_BYTES:
-            raise ProtectedItemMalformed(f"{SCHEME}: the unit at byte {pos} is shorter than a sample head")
-        samples.append((pos, size))
+    samples, walked, _ = walk_samples(data, tag, base=0, size=tag, units=0, limits=limits)
+    if walked < tag:
+        raise ProtectedItemMalformed(f"{SCHEME}: a unit header is cut at byte {walked}")
     return CencLayout(samples, tag)
 
 
