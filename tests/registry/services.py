@@ -18,17 +18,18 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 from urllib.parse import urlencode, urlsplit, urlunsplit
 
 import pytest
 
+from tests.missing import missing
+
 DEFAULT_DATABASE_URL = "postgresql://postgres@127.0.0.1:5432/test"
 
 
-def unavailable(reason: str) -> None:
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"scale-out service unavailable under CI: {reason}")
-    pytest.skip(reason)
+def unavailable(reason: str) -> NoReturn:
+    missing(reason, ci="the scale-out services must run")
 
 
 def _free_port() -> int:

@@ -24,6 +24,7 @@ from arfsec.security import KeyRing, TrustPolicy, cenc, protect_package, sign_pa
 from arfsec.tracks import add_track
 from tests.conftest import ROOT
 from tests.container.isobmff.test_fragments import UNITS, _long_stream
+from tests.missing import missing
 from tests.security.helpers import ALICE, VERIFIER
 
 STREAMS = ("animations/body.aau", "animations/face.aau", "animations/long.aau")
@@ -159,9 +160,7 @@ def test_ffprobe_and_mp4box_js_list_the_protected_tracks(forms: tuple[Path, Path
         pytest.fail("ffprobe is missing (.ci/run installs ffmpeg)")
     node, mp4box = shutil.which("node"), ROOT / ".tools" / "node_modules" / "mp4box"
     if node is None or not (mp4box / "package.json").exists():
-        if os.environ.get("CI") == "true":
-            pytest.fail("mp4box.js is not installed (make tools)")
-        pytest.skip("mp4box.js is not installed (make tools installs it with npm)")
+        missing("mp4box.js is not installed (make tools installs it with npm)", ci="the independent parsers must run")
     script = Path(__file__).with_name("mp4box_info.mjs")
     seen = []
     for mp4 in (plain, frag):

@@ -21,6 +21,7 @@ from arfsec.errors import ExtentOutOfBounds, IsobmffError, LimitExceeded
 from arfsec.limits import DEFAULT_LIMITS
 from arfsec.sample.build import SampleOptions, generate_sample
 from tests.conftest import ROOT, CountingFile
+from tests.missing import missing
 
 
 @pytest.fixture(scope="module")
@@ -84,10 +85,8 @@ def test_seeking_to_a_sequence_reads_only_its_samples(pair: tuple[Path, Path]) -
 def test_ffprobe_lists_each_track_with_its_samples_and_times(pair: tuple[Path, Path]) -> None:
     ffprobe = shutil.which("ffprobe")
     if ffprobe is None:
-        reason = "ffprobe not installed (Debian package ffmpeg; .ci/run installs it)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"{reason}; CI=true: the independent parsers must run")
-        pytest.skip(reason)
+        missing("ffprobe not installed (Debian package ffmpeg; .ci/run installs it)",
+                ci="the independent parsers must run")
     _, mp4 = pair
     probe = json.loads(subprocess.run(
         [ffprobe, "-v", "error", "-show_streams", "-show_packets", "-of", "json", str(mp4)],
@@ -141,10 +140,7 @@ def test_mp4box_js_reads_the_items_tracks_and_samples(pair: tuple[Path, Path], f
     track's samples are the units our reader reads (sizes, times and bytes), in both layouts."""
     node = shutil.which("node")
     if node is None or not (MP4BOX_JS / "package.json").exists():
-        reason = "mp4box.js is not installed (make tools installs it with npm)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"{reason}; CI=true: the independent parsers must run")
-        pytest.skip(reason)
+        missing("mp4box.js is not installed (make tools installs it with npm)", ci="the independent parsers must run")
     arf, mp4 = pair
     if fragmented:
         mp4 = tmp_path / "f.mp4"

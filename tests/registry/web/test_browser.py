@@ -21,12 +21,13 @@ import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import pytest
 
 from arfsec.codec.png import decode_png
+from tests.missing import missing
 from tests.registry import helpers
 from tests.registry.conftest import Server, make_server, new_engine
 from tests.registry.web import packages
@@ -44,10 +45,8 @@ SAMPLE = "admin/sample-avatar"
 HOSTILE = "admin/hostile"
 
 
-def _missing(reason: str) -> None:
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"{reason} (CI=true: the browser tests must run; .ci/run installs chromium)")
-    pytest.skip(reason)
+def _missing(reason: str) -> NoReturn:
+    missing(reason, ci="the browser tests must run; .ci/run installs chromium")
 
 
 @pytest.fixture(scope="module")
